@@ -62,3 +62,60 @@ def test_open_fibre_curvature_undefined_at_ends():
 def test_shape_mismatch_is_rejected():
     with pytest.raises(ValueError, match="positions must have shape"):
         O.compute(np.zeros(3), np.zeros((4, 5, 3)))
+
+
+def folded(beads: int, radius: float, width: float) -> np.ndarray:
+    """A closed curve with rms extents radius/sqrt(2) along x and width/sqrt(2) along y and z."""
+    s = 2 * np.pi * np.arange(beads) / beads
+    return np.stack([radius * np.cos(s), width * np.sin(2 * s), width * np.cos(2 * s)], axis=1)
+
+
+def test_eigenvalue_gap_of_flat_and_folded_loops():
+    gyration = O.gyration_tensor(np.stack([ring(36), folded(36, 5.0, 2.0)]))
+    gap = O.eigenvalue_gap(gyration)
+    np.testing.assert_allclose(gap, [1.0, 0.0], atol=1e-12)
+    assert O.normal_defined(gyration).tolist() == [True, False]
+
+
+def test_folded_frames_have_no_normal_and_sign_survives_the_gap():
+    """A ring turning about x, with a gap of folded frames, keeps its normal sign either side."""
+    angles = np.linspace(60, 120, 40)
+    pos = []
+    for a in angles:
+        t = np.radians(a)
+        rx = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+        pos.append(ring(12) @ rx.T)
+    pos = np.array(pos)
+    gap = slice(15, 22)
+    pos[gap] = folded(12, 2.0, 1.0)
+    obs = O.compute(np.linspace(0, 1, 40), pos)
+    assert not obs["normal_defined"][gap].any() and obs["normal_defined"].sum() == 33
+    assert np.isnan(obs["theta"][gap]).all() and np.isnan(obs["phi"][gap]).all()
+    assert np.isnan(obs["normal"][gap]).all()
+    n = obs["normal"][obs["normal_defined"]]
+    assert np.all(np.sum(n[1:] * n[:-1], axis=1) > 0.9)
+    kept = obs["normal_defined"]
+    np.testing.assert_allclose(obs["theta"][kept], 90 - np.abs(90 - angles[kept]), atol=1e-9)
+    assert np.ptp(obs["phi"][kept]) < 1e-6
+
+
+def test_phi_is_undefined_for_a_horizontal_loop():
+    times = np.linspace(0, 10, 11)
+    tilts = np.array([0.0, 0.3, 0.9, 1.1, 5.0, 0.0, 0.0, 2.0, 3.0, 0.5, 20.0])
+    pos = np.stack([ring(24) @ rotation_y(t).T for t in tilts])
+    obs = O.compute(times, pos)
+    np.testing.assert_allclose(obs["theta"], tilts, atol=1e-6)
+    assert np.array_equal(np.isnan(obs["phi"]), tilts < O.THETA_MIN_FOR_PHI)
+    np.testing.assert_allclose(obs["phi"][tilts >= O.THETA_MIN_FOR_PHI], 0.0, atol=1e-6)
+
+
+def test_blocks_continue_the_normal_sign():
+    """loop_normal on a second block with ``previous`` gives the normal of the whole run."""
+    angles = np.linspace(0, 170, 30)
+    pos = np.stack([ring(18) @ rotation_y(a).T for a in angles])
+    gyration = O.gyration_tensor(pos)
+    whole = O.loop_normal(gyration)
+    first = O.loop_normal(gyration[:17])
+    second = O.loop_normal(gyration[17:], previous=first[-1])
+    np.testing.assert_allclose(np.concatenate([first, second]), whole, atol=1e-12)
+    assert whole[-1, 2] < 0  # continued through the vertical, not flipped back up

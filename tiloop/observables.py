@@ -1,7 +1,15 @@
-"""Observables of a loop trajectory (MODEL.md, "Observables").
+"""Observables of a loop trajectory.
 
 All functions take a trajectory as ``times`` of shape (F,) [tau_b] and ``positions`` of shape
 (F, N, 3) [d] and return arrays with a leading frame axis.
+
+The loop normal is the eigenvector of the smallest eigenvalue of the gyration tensor. It is only
+meaningful where that eigenvalue is clearly separated from the next one: when a loop folds, the
+two smallest eigenvalues can come close (or cross), and the eigenvector then turns by up to 90
+degrees between neighbouring frames for no physical reason. Such frames are flagged by
+:func:`normal_defined` (relative eigenvalue gap below :data:`GAP_MIN`); there the normal, theta
+and phi are NaN. phi is NaN too where the normal is within :data:`THETA_MIN_FOR_PHI` of the
+vertical, where its azimuth is undefined.
 """
 
 from __future__ import annotations
@@ -13,12 +21,29 @@ NAMES = (
     "com_velocity",
     "gyration",
     "normal",
+    "normal_defined",
     "theta",
     "phi",
     "curvature",
     "z_rel",
 )
 """Names of the observables returned by :func:`compute`, in order."""
+
+GAP_MIN = 0.1
+"""Smallest relative gap ``(lambda_2 - lambda_1) / lambda_2`` of the two smallest gyration
+eigenvalues at which the loop normal counts as defined.
+
+A perturbation ``dS`` of the gyration tensor turns the eigenvector of ``lambda_1`` by at most
+``|dS| / (lambda_2 - lambda_1)`` radians (Davis-Kahan), i.e. by ``epsilon / gap`` for a relative
+change ``epsilon = |dS| / lambda_2`` of the shape. At a gap of 0.1, a 1 % change of the shape can
+turn the normal by up to 6 degrees; below it the normal follows the bead positions' details
+rather than the loop's orientation. A flat circle has gap 1; a loop folded into two nearly equal
+lobes has gaps of a few per cent."""
+
+THETA_MIN_FOR_PHI = 1.0
+"""Polar angle [degrees] below which phi is undefined (NaN): the horizontal projection of the
+normal is shorter than ``sin(1 degree) = 0.017``, so an error ``delta`` [rad] in the normal turns
+phi by ``delta / sin(theta)``, more than 57 times ``delta``."""
 
 
 def centre_of_mass(positions: np.ndarray) -> np.ndarray:
@@ -87,11 +112,8 @@ def gyration_tensor(positions: np.ndarray) -> np.ndarray:
     return np.einsum("fja,fjb->fab", rel, rel) / positions.shape[1]
 
 
-def loop_normal(gyration: np.ndarray) -> np.ndarray:
-    """Unit eigenvector of the smallest eigenvalue of S, with a sign continuous in time.
-
-    The first frame's normal points up (n_z >= 0); each later one is flipped if needed to keep
-    a positive overlap with its predecessor, so that ``phi`` can be unwrapped.
+def eigenvalue_gap(gyration: np.ndarray) -> np.ndarray:
+    """Relative gap ``(lambda_2 - lambda_1) / lambda_2`` of the two smallest eigenvalues of S.
 
     Parameters
     ----------
@@ -99,17 +121,61 @@ def loop_normal(gyration: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray, shape (F, 3), float64, unit vectors
+    ndarray, shape (F,), float64, dimensionless in [0, 1]; 0 where ``lambda_2 = 0``.
+    """
+    values = np.linalg.eigvalsh(gyration)
+    second = values[:, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gap = (second - values[:, 0]) / second
+    return np.where(second > 0, gap, 0.0)
+
+
+def normal_defined(gyration: np.ndarray) -> np.ndarray:
+    """Frames whose loop normal is defined: relative eigenvalue gap at least :data:`GAP_MIN`.
+
+    Parameters
+    ----------
+    gyration : ndarray, shape (F, 3, 3), float64 [d^2]
+
+    Returns
+    -------
+    ndarray, shape (F,), bool
+    """
+    return eigenvalue_gap(gyration) >= GAP_MIN
+
+
+def loop_normal(gyration: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+    """Unit eigenvector of the smallest eigenvalue of S, with a sign continuous in time.
+
+    Frames where the normal is not defined (:func:`normal_defined`) get NaN. The first defined
+    frame's normal points up (n_z >= 0), or has a positive overlap with ``previous`` when given;
+    each later defined one is flipped if needed to keep a positive overlap with the last defined
+    one before it, across any gap of undefined frames, so that ``phi`` can be unwrapped. (Across a
+    gap the sign is right as long as the normal turned by less than 90 degrees during the gap.)
+
+    Parameters
+    ----------
+    gyration : ndarray, shape (F, 3, 3), float64 [d^2]
+    previous : ndarray, shape (3,), float64, optional
+        Last defined normal of the frames before these ones (to continue a trajectory in blocks).
+
+    Returns
+    -------
+    ndarray, shape (F, 3), float64, unit vectors or NaN
     """
     _, vectors = np.linalg.eigh(gyration)
-    raw = vectors[:, :, 0]
+    normal = np.full((len(gyration), 3), np.nan)
+    defined = normal_defined(gyration)
+    raw = vectors[defined, :, 0]
     if len(raw) == 0:
-        return raw.copy()
-    # c_k = c_{k-1} sign(raw_k . raw_{k-1}), c_0 = sign(raw_0,z): a cumulative product of flips
+        return normal
+    # c_k = c_{k-1} sign(raw_k . raw_{k-1}) over the defined frames: a cumulative product of flips
     overlap = np.einsum("ka,ka->k", raw[1:], raw[:-1])
-    first = 1.0 if raw[0, 2] >= 0 else -1.0
+    reference = raw[0, 2] if previous is None else raw[0] @ previous
+    first = 1.0 if reference >= 0 else -1.0
     flips = np.concatenate([[first], np.where(overlap < 0, -1.0, 1.0)])
-    return raw * np.cumprod(flips)[:, None]
+    normal[defined] = raw * np.cumprod(flips)[:, None]
+    return normal
 
 
 def polar_angles(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -117,16 +183,29 @@ def polar_angles(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Parameters
     ----------
-    normal : ndarray, shape (F, 3), float64, unit vectors continuous in time
+    normal : ndarray, shape (F, 3), float64, unit vectors continuous in time, NaN where undefined
 
     Returns
     -------
-    theta : ndarray, shape (F,), float64 [degrees], angle between the (unsigned) normal and +z
+    theta : ndarray, shape (F,), float64 [degrees], angle between the (unsigned) normal and +z;
+        NaN where the normal is
     phi : ndarray, shape (F,), float64 [degrees], azimuth of the horizontal projection of the
-        continuous normal from +x, unwrapped
+        continuous normal from +x, unwrapped over the frames where it is defined; NaN where the
+        normal is NaN or theta < :data:`THETA_MIN_FOR_PHI`
+
+    Examples
+    --------
+    >>> theta, phi = polar_angles(np.array([[0.0, 0.6, 0.8], [0.0, 0.0, 1.0]]))
+    >>> np.round(theta, 2).tolist(), np.round(phi, 2).tolist()
+    ([36.87, 0.0], [90.0, nan])
     """
+    normal = np.asarray(normal, dtype=np.float64)
     theta = np.degrees(np.arccos(np.clip(np.abs(normal[:, 2]), 0.0, 1.0)))
-    phi = np.degrees(np.unwrap(np.arctan2(normal[:, 1], normal[:, 0])))
+    phi = np.full(len(normal), np.nan)
+    azimuth_defined = theta >= THETA_MIN_FOR_PHI
+    phi[azimuth_defined] = np.degrees(
+        np.unwrap(np.arctan2(normal[azimuth_defined, 1], normal[azimuth_defined, 0]))
+    )
     return theta, phi
 
 
@@ -169,7 +248,9 @@ def compute(times: np.ndarray, positions: np.ndarray, closed: bool = True) -> di
     -------
     dict
         ``com`` (F, 3) [d]; ``com_velocity`` (F, 3) [d/tau_b]; ``gyration`` (F, 3, 3) [d^2];
-        ``normal`` (F, 3); ``theta``, ``phi`` (F,) [degrees]; ``curvature`` (F, N) [1/d];
+        ``normal`` (F, 3), NaN where undefined; ``normal_defined`` (F,) bool (see
+        :func:`normal_defined`); ``theta``, ``phi`` (F,) [degrees], NaN where undefined (see
+        :func:`polar_angles`); ``curvature`` (F, N) [1/d];
         ``z_rel`` (F, N) [d], z of each bead minus z of the centre of mass.
     """
     times = np.asarray(times, dtype=np.float64)
@@ -188,6 +269,7 @@ def compute(times: np.ndarray, positions: np.ndarray, closed: bool = True) -> di
         "com_velocity": velocity(times, com),
         "gyration": gyration,
         "normal": normal,
+        "normal_defined": normal_defined(gyration),
         "theta": theta,
         "phi": phi,
         "curvature": curvature(positions, closed),
