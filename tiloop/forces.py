@@ -167,6 +167,13 @@ def angles(n_beads: int, closed: bool) -> np.ndarray:
     )
 
 
+def non_bonded(n_beads: int, closed: bool) -> np.ndarray:
+    """Bead pairs (i, j), i < j, not joined by a bond; shape (M, 2), int32."""
+    i, j = np.triu_indices(n_beads, k=1)
+    bonded = (j - i == 1) | (closed & (i == 0) & (j == n_beads - 1))
+    return np.stack([i[~bonded], j[~bonded]], axis=1).astype(np.int32)
+
+
 _PAIR_LOCAL = np.array([[-1.0, 1.0]])  # x = r_j - r_i
 _ANGLE_LOCAL = np.array(
     [[-1.0, 1.0, 0.0], [0.0, -1.0, 1.0]]
@@ -300,9 +307,7 @@ class SoftRepulsion(Force):
 
     def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
         super().__init__(n_beads)
-        i, j = np.triu_indices(n_beads, k=1)
-        bonded = (j - i == 1) | (closed & (i == 0) & (j == n_beads - 1))
-        self.elements = np.stack([i[~bonded], j[~bonded]], axis=1).astype(np.int32)
+        self.elements = non_bonded(n_beads, closed)
         self.strength, self.reach = float(strength), float(reach)
 
     def settings(self) -> dict[str, Any]:

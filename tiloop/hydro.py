@@ -38,6 +38,14 @@ class Mobility(abc.ABC):
        [1 / (pi eta d)], flat index ``3 * i + a``.
     3. optionally ``_velocities(r, f)`` when a matrix-free product is cheaper than the matrix.
     4. ``settings()``: a dict of the options that define the model (stored in trajectories).
+    5. optionally ``_velocity_jacobian(r, f)``: for validated ``r`` and ``f`` of shape (N, 3),
+       the configuration derivative of the velocities at fixed forces, ``(d mu / d r) . f``, of
+       shape (3N, 3N), float64 [1 / tau_b], flat index ``3 * i + a`` (row: velocity, column:
+       position), restricted to the terms the model says matter; or None when they are
+       negligible at ``r`` (the default: free-draining has none, RPY's is smooth on the scale
+       of d). A hook that evaluates the mobility at ``r`` on the way hands its translational
+       block to ``_remember(r, mu)``, which counts the evaluation and caches it for
+       ``matrix(r)``.
 
     The base class validates shapes, casts to float64, counts evaluations and keeps the matrix of
     the last configuration, so the Jacobian of an implicit step reuses the right-hand side's
@@ -71,8 +79,7 @@ class Mobility(abc.ABC):
         if self._cached_r is not None and np.array_equal(r, self._cached_r):
             return self._cached_mu
         mu = self._matrix(r)
-        self.evaluations += 1
-        self._cached_r, self._cached_mu = r.copy(), mu
+        self._remember(r, mu)
         return mu
 
     def velocities(self, positions: Any, forces: Any) -> np.ndarray:
@@ -93,9 +100,48 @@ class Mobility(abc.ABC):
             raise ValueError(f"forces must have shape {r.shape} like positions, got {f.shape}")
         return (self.matrix(r) @ f.ravel()).reshape(r.shape)
 
+    def velocity_jacobian(self, positions: Any, forces: Any) -> np.ndarray | None:
+        """Configuration derivative of the velocities at fixed forces, ``(d mu / d r) . F``.
+
+        The full Jacobian of the right-hand side ``mu(r) F(r)`` is ``mu dF/dr`` plus this term.
+        Models return only the part that matters (the lubrication of close pairs for the
+        multipole method) and None where it is negligible, so a caller adds it only when it is
+        not None. When it is not None, the mobility at ``positions`` was evaluated on the way
+        and ``matrix(positions)`` is then a cache hit.
+
+        Parameters
+        ----------
+        positions : array_like, shape (N, 3), float64 [d]
+        forces : array_like, shape (N, 3), float64 [G/N]
+
+        Returns
+        -------
+        ndarray, shape (3N, 3N), float64 [1 / tau_b], or None
+            ``C[3 i + a, 3 k + b] = sum_j,c d mu_ij,ac / d r_kb F_jc``.
+
+        Examples
+        --------
+        >>> r, f = [[0.0, 0.0, 0.0], [0.0, 0.0, 2.0]], [[0.0, 0.0, -1.0]] * 2
+        >>> print(RPY().velocity_jacobian(r, f))
+        None
+        """
+        r = as_positions(positions)
+        f = np.ascontiguousarray(forces, dtype=np.float64)
+        if f.shape != r.shape:
+            raise ValueError(f"forces must have shape {r.shape} like positions, got {f.shape}")
+        return self._velocity_jacobian(r, f)
+
     def settings(self) -> dict[str, Any]:
         """Options that define this model, for the trajectory metadata."""
         return {"model": self.name}
+
+    def _remember(self, r: np.ndarray, mu: np.ndarray) -> None:
+        """Count one evaluation of the mobility ``mu`` (3N, 3N) at ``r`` and cache it."""
+        self.evaluations += 1
+        self._cached_r, self._cached_mu = r.copy(), mu
+
+    def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+        return None
 
     @abc.abstractmethod
     def _matrix(self, r: np.ndarray) -> np.ndarray: ...

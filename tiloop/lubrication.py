@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import os
 import tempfile
+from collections.abc import Callable
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -210,6 +211,37 @@ def correction_scalars(r: Any, order: int) -> dict[str, np.ndarray]:
     return out
 
 
+def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
+    """Derivatives by r of :func:`correction_scalars`: the exact functions' closed forms
+    (:func:`tiloop.resistance.derivatives`) minus the derivative of the Chebyshev table.
+
+    Parameters
+    ----------
+    r : array_like, shape (M,), float64 [d]
+        Centre distances, all > 1.
+    order : int
+        Multipole order L.
+
+    Returns
+    -------
+    dict of str -> ndarray, shape (M,), float64 [1/d]
+        Zero beyond :func:`cutoff`.
+    """
+    table = multipole_table(_check_order(order))
+    r = np.atleast_1d(np.asarray(r, dtype=np.float64))
+    exact = resistance.derivatives(r)
+    t = 1.0 / r
+    piece = np.minimum((t * PIECES).astype(int), PIECES - 1)
+    x = 2.0 * (t * PIECES - piece) - 1.0
+    d_coeffs = _chebyshev_derivative(order)
+    out = {}
+    for i, name in enumerate(resistance.NAMES):
+        d_mp_dx = _clenshaw_rows(x, d_coeffs[i, piece])
+        d_mp_dr = d_mp_dx * (2.0 * PIECES) * -(t * t)  # dx/dt = 2 PIECES, dt/dr = -t^2
+        out[name] = np.where(r < table["r_cut"], exact[name] - d_mp_dr, 0.0)
+    return out
+
+
 def friction_correction(positions: Any, order: int) -> np.ndarray:
     """Lubrication correction to the N-sphere multipole friction of order L.
 
@@ -254,6 +286,194 @@ def friction_correction(positions: Any, order: int) -> np.ndarray:
     series = resistance.table()
     kernel.fill(r, series["h"], series["d"], table["coeffs"], table["r_cut"], out)
     return out
+
+
+CLOSE_GAP = 0.5
+"""Surface gap [d] below which a pair enters :func:`velocity_jacobian`."""
+
+_A_NORM = 3.0
+"""6 pi eta a with pi eta = 1, a = 1/2; the B and C functions have norm 1."""
+
+# Where each scalar's tensor goes in the (12, 12) pair block [U_i, U_j, W_i, W_j]: function
+# index in resistance.NAMES -> (structure, [(row block, column block, sign)]); the structures
+# are dd, P = I - dd and E = eps.d (E_ab = eps_abm d_m); B blocks also go transposed.
+_U1, _U2, _W1, _W2 = 0, 1, 2, 3
+_PLACES = {
+    "XA11": ("dd", [(_U1, _U1, _A_NORM), (_U2, _U2, _A_NORM)]),
+    "XA12": ("dd", [(_U1, _U2, _A_NORM), (_U2, _U1, _A_NORM)]),
+    "YA11": ("P", [(_U1, _U1, _A_NORM), (_U2, _U2, _A_NORM)]),
+    "YA12": ("P", [(_U1, _U2, _A_NORM), (_U2, _U1, _A_NORM)]),
+    "YB11": ("E", [(_W1, _U1, 1.0), (_W2, _U2, -1.0)]),  # B_22 = -B_11
+    "YB12": ("E", [(_W1, _U2, 1.0), (_W2, _U1, -1.0)]),  # B_21 = -B_12
+    "XC11": ("dd", [(_W1, _W1, 1.0), (_W2, _W2, 1.0)]),
+    "XC12": ("dd", [(_W1, _W2, 1.0), (_W2, _W1, 1.0)]),
+    "YC11": ("P", [(_W1, _W1, 1.0), (_W2, _W2, 1.0)]),
+    "YC12": ("P", [(_W1, _W2, 1.0), (_W2, _W1, 1.0)]),
+}
+_LEVI = np.zeros((3, 3, 3))
+_LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = 1.0
+_LEVI[0, 2, 1] = _LEVI[2, 1, 0] = _LEVI[1, 0, 2] = -1.0
+
+
+def _structures(r_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unit tensors of the pair block and their derivatives by the pair vector.
+
+    Parameters
+    ----------
+    r_vec : ndarray, shape (M, 3), float64 [d]
+        ``r_j - r_i`` of each pair.
+
+    Returns
+    -------
+    tensors : ndarray, shape (M, 10, 12, 12), float64
+        The block is ``sum_k f_k tensors[:, k]`` for the scalars f in :data:`resistance.NAMES`.
+    derivatives : ndarray, shape (M, 3, 10, 12, 12), float64 [1/d]
+        ``d tensors / d r_vec_c`` at fixed scalars.
+    """
+    dist = np.linalg.norm(r_vec, axis=1)
+    d = r_vec / dist[:, None]
+    dd = d[:, :, None] * d[:, None, :]
+    perp = np.eye(3) - dd
+    eps_d = np.einsum("abm,pm->pab", _LEVI, d)
+    # d(d_a)/d r_c = P_ac / r
+    d_dd = (np.einsum("pac,pb->pcab", perp, d) + np.einsum("pa,pbc->pcab", d, perp)) / dist[
+        :, None, None, None
+    ]
+    d_eps_d = np.einsum("abm,pmc->pcab", _LEVI, perp) / dist[:, None, None, None]
+    base = {"dd": (dd, d_dd), "P": (perp, -d_dd), "E": (eps_d, d_eps_d)}
+    m = len(r_vec)
+    tensors = np.zeros((m, 10, 4, 3, 4, 3))
+    derivs = np.zeros((m, 3, 10, 4, 3, 4, 3))
+    for k, name in enumerate(resistance.NAMES):
+        kind, places = _PLACES[name]
+        value, deriv = base[kind]
+        for row, col, sign in places:
+            tensors[:, k, row, :, col, :] += sign * value
+            derivs[:, :, k, row, :, col, :] += sign * deriv
+            if kind == "E":  # the forces from rotation are the transposed torque blocks
+                tensors[:, k, col, :, row, :] += sign * np.swapaxes(value, -1, -2)
+                derivs[:, :, k, col, :, row, :] += sign * np.swapaxes(deriv, -1, -2)
+    return tensors.reshape(m, 10, 12, 12), derivs.reshape(m, 3, 10, 12, 12)
+
+
+def pair_correction(r_vec: Any, order: int) -> tuple[np.ndarray, np.ndarray]:
+    """The lubrication correction of isolated pairs and its derivative by the pair vector.
+
+    Parameters
+    ----------
+    r_vec : array_like, shape (M, 3), float64 [d]
+        ``r_j - r_i`` of each pair, ``|r_vec| > 1``.
+    order : int
+        Multipole order L.
+
+    Returns
+    -------
+    block : ndarray, shape (M, 12, 12), float64, paper units
+        Index order [U_i, U_j, W_i, W_j] -> [F_i, F_j, T_i, T_j]: the pair's share of
+        :func:`friction_correction`.
+    derivative : ndarray, shape (M, 3, 12, 12), float64, paper units per d
+        ``d block / d r_vec_c``; the derivative by ``r_j`` is this, by ``r_i`` minus this.
+
+    Examples
+    --------
+    >>> block, deriv = pair_correction([[0.0, 0.0, 1.01]], order=2)
+    >>> bool(deriv[0, 2, 2, 2] < -1000)  # the squeeze friction falls steeply with the gap
+    True
+    """
+    vec = np.atleast_2d(np.asarray(r_vec, dtype=np.float64))
+    if vec.ndim != 2 or vec.shape[1] != 3:
+        raise ValueError(f"r_vec must have shape (M, 3), got {vec.shape}")
+    dist = np.linalg.norm(vec, axis=1)
+    values = correction_scalars(dist, order)
+    slopes = correction_derivatives(dist, order)
+    f = np.stack([values[name] for name in resistance.NAMES], axis=1)  # (M, 10)
+    df = np.stack([slopes[name] for name in resistance.NAMES], axis=1)
+    tensors, d_tensors = _structures(vec)
+    block = np.einsum("pk,pkij->pij", f, tensors)
+    along = np.einsum("pk,pkij->pij", df, tensors)  # d block / d r, times d r / d r_vec = d
+    unit = vec / dist[:, None]
+    derivative = unit[:, :, None, None] * along[:, None] + np.einsum("pk,pckij->pcij", f, d_tensors)
+    return block, derivative
+
+
+def close_pairs(positions: Any, gap: float = CLOSE_GAP) -> np.ndarray:
+    """Pairs of spheres whose surface gap is below ``gap``.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3), float64 [d]
+    gap : float [d]
+
+    Returns
+    -------
+    ndarray, shape (M, 2), int32
+        ``(i, j)`` with ``i < j``, bonded neighbours included.
+    """
+    r = as_positions(positions)
+    i, j = np.triu_indices(len(r), k=1)
+    dist = np.linalg.norm(r[j] - r[i], axis=1)
+    keep = dist - 1.0 < gap
+    return np.stack([i[keep], j[keep]], axis=1).astype(np.int32)
+
+
+def velocity_jacobian(
+    positions: Any,
+    forces: Any,
+    order: int,
+    mobility_6n: Callable[[np.ndarray], np.ndarray],
+    gap: float = CLOSE_GAP,
+) -> np.ndarray | None:
+    """The close pairs' part of ``(d mu / d r) . F``: how the torque-free velocities change
+    with the positions through the lubrication correction, at fixed forces.
+
+    With the full mobility ``M = (zeta_L + dzeta)^-1`` and the velocities ``W = (U, Omega) =
+    M (F, 0)``, ``dU / dr_k = -M_t (d zeta / d r_k) W``. Only the pairs closer than ``gap``
+    enter, through ``d dzeta / d r_k`` (:func:`pair_correction`); the multipole friction's own
+    derivative, smooth on the scale of the bead size, is left out.
+
+    Parameters
+    ----------
+    positions : array_like, shape (N, 3), float64 [d]
+    forces : array_like, shape (N, 3), float64 [G/N]
+    order : int
+        Multipole order L.
+    mobility_6n : callable
+        ``positions (N, 3) -> (6N, 6N)`` full mobility of :meth:`Multipole.mobility_6n`;
+        called only when a pair is close.
+    gap : float [d]
+        Surface gap below which a pair counts (:data:`CLOSE_GAP`).
+
+    Returns
+    -------
+    ndarray, shape (3N, 3N), float64 [1 / tau_b], or None
+        ``C[3 i + a, 3 k + b] = sum_j (d mu_ij / d r_kb) . F_j`` (flat index ``3 i + a``);
+        None when no pair is close (the term is then negligible).
+    """
+    r = as_positions(positions)
+    f = np.asarray(forces, dtype=np.float64).reshape(-1)
+    pairs = close_pairs(r, gap)
+    if len(pairs) == 0:
+        return None
+    n = len(r)
+    mob = mobility_6n(r)
+    w = mob[:, : 3 * n] @ f  # (U, Omega) [d / tau_b, 1 / tau_b]
+    _, derivative = pair_correction(r[pairs[:, 1]] - r[pairs[:, 0]], order)
+    beads = pairs[:, [0, 1, 0, 1]] + np.array([0, 0, n, n])  # U_i, U_j, W_i, W_j
+    idx = (3 * beads[:, :, None] + np.arange(3)).reshape(len(pairs), 12)
+    out = np.zeros((3 * n, 3 * n))
+    for p, (i, j) in enumerate(pairs):
+        change = derivative[p] @ w[idx[p]]  # (3, 12): d (F, T) / d r_vec_c at fixed W
+        columns = -mob[: 3 * n, idx[p]] @ change.T  # (3N, 3): dU / d r_vec_c
+        out[:, 3 * j : 3 * j + 3] += columns
+        out[:, 3 * i : 3 * i + 3] -= columns
+    return out
+
+
+@cache
+def _chebyshev_derivative(order: int) -> np.ndarray:
+    """Coefficients of d/dx of the multipole table, shape (10, PIECES, DEGREE), float64."""
+    coeffs = multipole_table(order)["coeffs"]
+    return np.polynomial.chebyshev.chebder(coeffs, axis=2)
 
 
 def _clenshaw_rows(x: np.ndarray, coeffs: np.ndarray) -> np.ndarray:

@@ -554,6 +554,19 @@ class Multipole(Mobility):
     def _matrix(self, r: np.ndarray) -> np.ndarray:
         return self._mobility_rows(r, 3 * len(r))
 
+    def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+        """The close pairs' lubrication term, :func:`tiloop.lubrication.velocity_jacobian`."""
+        if not self.lubrication:
+            return None
+        from tiloop import lubrication
+
+        def full_mobility(x: np.ndarray) -> np.ndarray:
+            mob = self.mobility_6n(x)
+            self._remember(x, mob[: 3 * len(x), : 3 * len(x)])
+            return mob
+
+        return lubrication.velocity_jacobian(r, f, self.order, full_mobility)
+
     def _mobility_rows(self, r: np.ndarray, rows: int | None) -> np.ndarray:
         """Leading ``rows`` x ``rows`` block of the 6N mobility (all of it for None).
 

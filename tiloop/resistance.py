@@ -137,6 +137,79 @@ def scalars(r: Any) -> dict[str, np.ndarray]:
     return out
 
 
+def singular_basis_derivative(r: np.ndarray) -> np.ndarray:
+    """Derivatives ``dS_j / dr`` of :func:`singular_basis`, same layout.
+
+    With ``dt/dr = -t^2`` and, written without cancellation near contact (``1 - t = eps``),
+    ``d/dt P[1/(1-t)] = P[1/(1-t)^2]`` (even part ``2t / (eps (1+t))^2``, odd part
+    ``(1 + t^2) / (eps (1+t))^2``), ``d/dt [-ln(1-t)] = 1/(1-t)`` and
+    ``d/dt [-(1-t)^k ln(1-t)] = (1-t)^(k-1) (k ln(1-t) + 1)``.
+
+    Parameters
+    ----------
+    r : ndarray, shape (M,), float64 [d], all > 1
+
+    Returns
+    -------
+    ndarray, shape (2, 5, M), float64 [1/d]
+    """
+    t = 1.0 / r
+    eps = (r - 1.0) / r
+    log_eps = np.log(eps)
+    log_1pt = np.log1p(t)
+    square = (eps * (1.0 + t)) ** 2
+    ds1_even = 2.0 * t / square
+    ds1_odd = (1.0 + t * t) / square
+    ds2_even = 1.0 / eps - 1.0 / (1.0 + t)
+    ds2_odd = 1.0 / eps + 1.0 / (1.0 + t)
+    # d/dt of psi_plus_k(t) = -(1-t)^k ln(1-t) and of psi_minus_k(t) = psi_plus_k(-t)
+    dpsi_plus = [eps ** (k - 1) * (k * log_eps + 1.0) for k in (1, 2, 3)]
+    dpsi_minus = [-((1.0 + t) ** (k - 1)) * (k * log_1pt + 1.0) for k in (1, 2, 3)]
+    even = [ds1_even, ds2_even, 2.0 * (dpsi_plus[0] + dpsi_minus[0])]
+    odd = [ds1_odd, ds2_odd, 2.0 * (dpsi_plus[0] - dpsi_minus[0])]
+    for k in (1, 2):
+        even.append(0.5 * (dpsi_plus[k] + dpsi_minus[k]))
+        odd.append(0.5 * (dpsi_plus[k] - dpsi_minus[k]))
+    return -(t * t) * np.array([even, odd])
+
+
+def derivatives(r: Any) -> dict[str, np.ndarray]:
+    """Derivatives ``dX/dr`` of the exact two-sphere functions of :func:`scalars`.
+
+    Parameters
+    ----------
+    r : array_like, any shape, float64 [d]
+        Centre distances, all > 1.
+
+    Returns
+    -------
+    dict of str -> ndarray, same shape as ``r``, float64 [1/d]
+        Keyed by :data:`NAMES`; near contact X^A_11 ~ 1/(4 xi) gives ``-1/(8 (r - 1)^2)``.
+
+    Examples
+    --------
+    >>> h = 1e-6
+    >>> numeric = (scalars(2.0 + h)["XA11"] - scalars(2.0 - h)["XA11"]) / (2 * h)
+    >>> bool(abs(derivatives(2.0)["XA11"] - numeric) < 1e-8)
+    True
+    """
+    r_arr = np.asarray(r, dtype=np.float64)
+    flat = r_arr.ravel()
+    if not np.all(np.isfinite(flat)) or np.any(flat <= 1.0):
+        raise ValueError("r must be finite centre distances > 1 (spheres of diameter 1)")
+    tab = table()
+    basis = singular_basis_derivative(flat)
+    t = 1.0 / flat
+    order = tab["order"]
+    powers = np.vander(t, order, increasing=True)  # t^0 .. t^(K-1), (M, K)
+    d_regular = (tab["d"][:, 1:] * np.arange(1, order + 1)) @ powers.T  # d/dt, (10, M)
+    out = {}
+    for i, name in enumerate(NAMES):
+        value = tab["h"][i] @ basis[PARITY[name]] - t * t * d_regular[i]
+        out[name] = value.reshape(r_arr.shape)
+    return out
+
+
 def pair_friction(r_vec: Any) -> np.ndarray:
     """Exact friction matrix of two equal spheres free in an unbounded fluid.
 
