@@ -1,4 +1,4 @@
-"""Lubrication correction (tiloop.lubrication and its kernel) and Multipole(lubrication=True)."""
+"""Lubrication correction (tiloop.lubrication and its kernel) and LubricatedMultipole."""
 
 from __future__ import annotations
 
@@ -7,10 +7,7 @@ import doctest
 import numpy as np
 import pytest
 
-multipole = pytest.importorskip(
-    "tiloop.multipole", reason="tiloop.multipole (the Multipole class) is not there yet"
-)
-from tiloop import lubrication, resistance  # noqa: E402
+from tiloop import lubrication, multipole, resistance
 
 ORDERS = (1, 2, 3, 4)
 
@@ -46,7 +43,7 @@ def random_cluster(n: int, rng: np.random.Generator, min_gap: float) -> np.ndarr
 
 
 def two_sphere_mobility(order: int, r: float, direction: np.ndarray) -> np.ndarray:
-    model = multipole.Multipole(order=order, lubrication=True)
+    model = lubrication.LubricatedMultipole(order=order)
     return model.mobility_6n(np.array([np.zeros(3), r * direction]))
 
 
@@ -72,7 +69,7 @@ def test_kernel_matches_numpy_reference(order, arch):
 def test_two_spheres_become_exact(order):
     """Multipole + correction of two spheres is the exact friction, any orientation."""
     rng = np.random.default_rng(order)
-    model = multipole.Multipole(order=order, lubrication=True)
+    model = lubrication.LubricatedMultipole(order=order)
     for r in (1.0001, 1.05, 1.5, 3.0):
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
@@ -90,7 +87,7 @@ def test_matches_hydrolib_lubricated_rows(shared_ref):
     """
     with np.load(shared_ref / "two_spheres.npz") as ref:
         r, positions, zeta, mu = ref["r"], ref["positions"], ref["zeta"], ref["mu"]
-    model = multipole.Multipole(order=2, lubrication=True)
+    model = lubrication.LubricatedMultipole(order=2)
     for i in np.flatnonzero(r <= 1.9):
         want_zeta = zeta[1, 1, i] / np.pi  # eta = 1 there; paper units have pi eta = 1
         want_mu = mu[1, 1, i] * np.pi
@@ -176,7 +173,7 @@ def check_mobility(mob: np.ndarray, record_property, label: str) -> float:
 def test_bonded_beads_at_tiny_gaps(gap, record_property):
     """A bent three-bead chain with both bonds at ``gap``, highest order: SPD, finite, no NaN."""
     pos = np.array([[0.0, 0.0, 0.0], [1.0 + gap, 0.0, 0.0], [1.0 + gap, 1.0 + gap, 0.0]])
-    model = multipole.Multipole(order=4, lubrication=True)
+    model = lubrication.LubricatedMultipole(order=4)
     mob = model.mobility_6n(pos)
     condition = check_mobility(mob, record_property, f"chain gap {gap:g}")
     assert condition < 10.0 / gap  # the squeeze mode: mobility ~ gap, condition ~ 1/gap
@@ -204,7 +201,7 @@ def icosahedral_cluster(gap: float) -> np.ndarray:
 def test_compact_cluster_with_many_near_contacts(order, record_property):
     """Centre sphere and an icosahedral shell at gap 1e-5 (12 near contacts)."""
     pos = icosahedral_cluster(1e-5)
-    model = multipole.Multipole(order=order, lubrication=True)
+    model = lubrication.LubricatedMultipole(order=order)
     mob = model.mobility_6n(pos)
     check_mobility(mob, record_property, f"icosahedral cluster gap 1e-5, L = {order}")
     # lubrication acts: under gravity the centre and each shell sphere hardly move apart or
@@ -220,7 +217,7 @@ def test_bonded_beads_at_the_highest_order(record_property):
     """The three-bead chain at gap 1e-8 with L = MAX_ORDER."""
     gap = 1e-8
     pos = np.array([[0.0, 0.0, 0.0], [1.0 + gap, 0.0, 0.0], [1.0 + gap, 1.0 + gap, 0.0]])
-    model = multipole.Multipole(order=multipole.MAX_ORDER, lubrication=True)
+    model = lubrication.LubricatedMultipole(order=multipole.MAX_ORDER)
     check_mobility(model.mobility_6n(pos), record_property, f"chain gap 1e-8, L = {model.order}")
 
 

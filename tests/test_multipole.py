@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -211,37 +210,57 @@ def test_order_and_options_are_validated():
     with pytest.raises(ValueError, match="order"):
         multipole.Multipole(2.0)
     with pytest.raises(ValueError, match="lubrication"):
-        multipole.Multipole(2, lubrication="yes")
+        tiloop.mobility("multipole", order=2, lubrication="yes")
     with pytest.raises(ValueError, match="overlap"):
         multipole.Multipole(1).matrix([[0, 0, 0], [0, 0, 0.99]])
     model = tiloop.mobility("multipole", order=3)
-    assert isinstance(model, multipole.Multipole)
+    assert type(model) is multipole.Multipole
     assert model.settings() == {"model": "multipole", "order": 3, "lubrication": False}
 
 
-def test_lubrication_without_module_is_a_clear_error(monkeypatch):
-    monkeypatch.setitem(sys.modules, "tiloop.lubrication", None)  # import now fails
-    monkeypatch.delattr(tiloop, "lubrication", raising=False)
-    with pytest.raises(ValueError, match="lubrication"):
-        multipole.Multipole(2, lubrication=True)
+def test_registry_builds_the_lubricated_model_on_top():
+    from tiloop.lubrication import LubricatedMultipole
+
+    model = tiloop.mobility("multipole", order=2, lubrication=True)
+    assert type(model) is LubricatedMultipole and isinstance(model, multipole.Multipole)
+    assert model.settings() == {"model": "multipole", "order": 2, "lubrication": True}
+    assert type(tiloop.mobility("multipole", order=2, lubrication=False)) is multipole.Multipole
 
 
-def test_lubrication_correction_is_added_to_friction(monkeypatch):
+class _Corrected(multipole.Multipole):
+    """The multipole method with a fixed positive definite friction correction."""
+
+    def __init__(self, order: int, correction: np.ndarray) -> None:
+        super().__init__(order)
+        self.correction = correction
+
+    def _friction_correction(self, r: np.ndarray) -> np.ndarray:
+        return self.correction
+
+
+def test_friction_correction_hook_is_added_to_friction():
     pos = random_cluster(3, seed=5)
-    fake = types.ModuleType("tiloop.lubrication")
     rng = np.random.default_rng(0)
     a = rng.normal(size=(18, 18))
     correction = 0.1 * a @ a.T
-    fake.friction_correction = lambda positions, order: correction
-    monkeypatch.setitem(sys.modules, "tiloop.lubrication", fake)
-    monkeypatch.setattr(tiloop, "lubrication", fake, raising=False)
-    plain, lubricated = multipole.Multipole(2), multipole.Multipole(2, lubrication=True)
+    plain, corrected = multipole.Multipole(2), _Corrected(2, correction)
     zeta = plain.friction(pos) + correction
-    np.testing.assert_allclose(lubricated.friction(pos), zeta, rtol=1e-13)
-    mu = lubricated.mobility_6n(pos)
+    np.testing.assert_allclose(corrected.friction(pos), zeta, rtol=1e-13)
+    mu = corrected.mobility_6n(pos)
     np.testing.assert_array_equal(mu, mu.T)
     np.testing.assert_allclose(mu @ zeta, np.eye(18), atol=1e-12)
-    np.testing.assert_allclose(lubricated.matrix(pos), mu[:9, :9], rtol=1e-14)
+    np.testing.assert_allclose(corrected.matrix(pos), mu[:9, :9], rtol=1e-14)
+
+
+def test_multipole_does_not_import_lubrication():
+    """The dependency is one way: the lubricated model builds on the multipole method."""
+    code = (
+        "import sys, numpy as np, tiloop.multipole as m\n"
+        "m.Multipole(2).matrix(np.array([[0.0, 0, 0], [0, 0, 2.0]]))\n"
+        "print('tiloop.lubrication' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split()[-1] == "False"  # last line: after Taichi's banner
 
 
 def test_hydro_does_not_import_multipole():

@@ -16,6 +16,9 @@ import numpy as np
 SELF_MOBILITY = 1.0 / 3.0
 """Translational mobility of an isolated bead, 1 / (3 pi eta d), in paper units."""
 
+RADIUS = 0.5
+"""Bead (sphere) radius ``a = d / 2`` [d]."""
+
 
 def as_positions(positions: Any, name: str = "positions") -> np.ndarray:
     """Return ``positions`` as a C-contiguous float64 array of shape (N, 3), or raise ValueError."""
@@ -191,6 +194,10 @@ _REGISTRY: dict[str, str] = {
 }
 MODELS = tuple(_REGISTRY)
 
+_LUBRICATED: dict[str, str] = {"multipole": "tiloop.lubrication:LubricatedMultipole"}
+"""Models that take ``lubrication``: with ``lubrication=True`` this subclass is built, which adds
+the pairwise lubrication correction on top of the model."""
+
 
 def mobility(model: str, **options: Any) -> Mobility:
     """Build a mobility model by name; its module is imported only now.
@@ -209,6 +216,13 @@ def mobility(model: str, **options: Any) -> Mobility:
     """
     if model not in _REGISTRY:
         raise ValueError(f"unknown mobility model {model!r}; allowed: {', '.join(MODELS)}")
-    module_name, class_name = _REGISTRY[model].split(":")
+    path = _REGISTRY[model]
+    if model in _LUBRICATED:
+        lubrication = options.pop("lubrication", False)
+        if not isinstance(lubrication, (bool, np.bool_)):
+            raise ValueError(f"lubrication must be True or False, got {lubrication!r}")
+        if lubrication:
+            path = _LUBRICATED[model]
+    module_name, class_name = path.split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
     return cls(**options)

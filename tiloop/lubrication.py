@@ -43,6 +43,7 @@ import numpy as np
 
 from tiloop import resistance
 from tiloop.hydro import as_positions
+from tiloop.multipole import MAX_ORDER, Multipole, check_separated
 
 PIECES = 16
 """Number of equal intervals of t = 1/r in [0, 1] of the multipole table."""
@@ -57,6 +58,41 @@ _DECAY_PROBE = 8.0
 """Centre distance [d] where the decay amplitude C_L of the correction is measured."""
 
 _FORMAT = "lubrication-multipole-table-v1"
+
+
+class LubricatedMultipole(Multipole):
+    """The multipole method of order ``L`` with the pairwise lubrication correction.
+
+    The friction is the N-sphere multipole friction plus :func:`friction_correction`; the
+    mobility is its inverse, computed without inverting a friction matrix explicitly
+    (:class:`tiloop.multipole.Multipole` does the linear algebra).
+
+    Parameters
+    ----------
+    order : int
+        Multipole order ``L``, ``1 <= L <= MAX_ORDER``.
+
+    Examples
+    --------
+    >>> model = LubricatedMultipole(order=2)
+    >>> model.settings()
+    {'model': 'multipole', 'order': 2, 'lubrication': True}
+    """
+
+    lubrication = True
+
+    def _friction_correction(self, r: np.ndarray) -> np.ndarray:
+        return friction_correction(r, self.order)
+
+    def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+        """The close pairs' lubrication term, :func:`velocity_jacobian`."""
+
+        def full_mobility(x: np.ndarray) -> np.ndarray:
+            mob = self.mobility_6n(x)
+            self._remember(x, mob[: 3 * len(x), : 3 * len(x)])
+            return mob
+
+        return velocity_jacobian(r, f, self.order, full_mobility)
 
 
 def cache_dir() -> Path:
@@ -84,8 +120,6 @@ def multipole_pair_scalars(order: int, r: np.ndarray) -> np.ndarray:
     ndarray, shape (10, M), float64, dimensionless
         In the order of :data:`tiloop.resistance.NAMES`, normalised like the exact functions.
     """
-    from tiloop.multipole import Multipole
-
     model = Multipole(order=order)
     out = np.empty((len(resistance.NAMES), len(r)))
     for k, dist in enumerate(np.asarray(r, dtype=np.float64)):
@@ -273,15 +307,7 @@ def friction_correction(positions: Any, order: int) -> np.ndarray:
     out = np.zeros((6 * n, 6 * n))
     if n < 2:
         return out
-    diff = r[:, None, :] - r[None, :, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    np.fill_diagonal(dist, np.inf)
-    i, j = np.unravel_index(np.argmin(dist), dist.shape)
-    if dist[i, j] <= 1.0:
-        raise ValueError(
-            f"positions: spheres {i} and {j} touch or overlap (distance {dist[i, j]:.6g} <= 1); "
-            "the lubrication correction needs a positive gap"
-        )
+    check_separated(r)
     table = multipole_table(order)
     series = resistance.table()
     kernel.fill(r, series["h"], series["d"], table["coeffs"], table["r_cut"], out)
@@ -486,8 +512,6 @@ def _clenshaw_rows(x: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
 
 
 def _check_order(order: Any) -> int:
-    from tiloop.multipole import MAX_ORDER
-
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
         raise TypeError(f"order must be an int, got {type(order).__name__}")
     if not 1 <= order <= MAX_ORDER:

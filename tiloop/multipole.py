@@ -1,4 +1,7 @@
-"""Multipole method of order L for N equal rigid spheres (no lubrication in this module).
+"""Multipole method of order L for N equal rigid spheres.
+
+The lubrication correction is built on top of this model, in :mod:`tiloop.lubrication`
+(:class:`~tiloop.lubrication.LubricatedMultipole`); this module knows nothing of it.
 
 The method of Cichocki, Felderhof, Hinsen, Wajnryb and Bławzdziewicz, J. Chem. Phys. 100, 3780
 (1994) truncates the induced force density on every sphere at force multipoles of order
@@ -17,12 +20,11 @@ others carry neither, so that
 
     friction  = (M^-1)_PP,     mobility  = M_PP - M_PQ M_QQ^-1 M_QP,
 
-with ``P`` the force and torque rows and ``Q`` the rest. (Equation numbers of the paper are not
-cited here: the paper was not at hand; the identities used are named where they are used.)
-The truncated equations depend only on the subspace ``V_L``, not on the basis: they reproduce
-the two-sphere HYDROLIB reference to its own precision, about 1e-11 (its coefficient files carry
-10 to 15 digits; see ``tests/test_multipole.py``), and so do clusters of six spheres in arbitrary
-orientation compared with a scratch build of HYDROLIB at L = 1 .. 4.
+with ``P`` the force and torque rows and ``Q`` the rest. The truncated equations depend only
+on the subspace ``V_L``, not on the basis: they reproduce the two-sphere HYDROLIB reference to
+its own precision, about 1e-11 (its coefficient files carry 10 to 15 digits; see
+``tests/test_multipole.py``), and so do clusters of six spheres in arbitrary orientation
+compared with a scratch build of HYDROLIB at L = 1 .. 4.
 
 How the blocks are computed, exactly (no quadrature of singular or near-singular integrals):
 
@@ -41,7 +43,7 @@ How the blocks are computed, exactly (no quadrature of singular or near-singular
   evaluated for all pairs in one Taichi kernel (:mod:`tiloop.kernels.multipole`).
 * The self block is known in closed form (:func:`self_block`).
 
-Units: paper units (MODEL.md), ``d = 1`` (sphere radius ``a = 1/2``), ``pi eta = 1``. A lone
+Units: paper units, bead diameter ``d = 1`` (sphere radius ``a = 1/2``), ``pi eta = 1``. A lone
 sphere has translational mobility 1/3 and rotational mobility 1; friction 3 and 1.
 """
 
@@ -51,19 +53,14 @@ import functools
 from dataclasses import dataclass
 from fractions import Fraction
 from math import comb, factorial, isqrt, sqrt
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
-import scipy.linalg as sla
 
-from tiloop.hydro import Mobility, as_positions
-from tiloop.scene import MAX_MULTIPOLE_ORDER
+from tiloop.hydro import RADIUS, Mobility, as_positions
 
-MAX_ORDER = MAX_MULTIPOLE_ORDER
-"""Largest multipole order ``L`` accepted (one value for scenes and the method)."""
-
-RADIUS = 0.5
-"""Sphere radius ``a`` [d]."""
+MAX_ORDER = 6
+"""Largest multipole order ``L`` accepted (scenes validate against this value)."""
 
 _OSEEN = 1.0 / 8.0
 """Prefactor ``1 / (8 pi eta)`` of the Oseen tensor with ``pi eta = 1``."""
@@ -460,15 +457,15 @@ def _sparse_table(
 
 
 class Multipole(Mobility):
-    """Multipole method of order ``L`` (Cichocki et al. 1994), optionally with lubrication.
+    """Multipole method of order ``L`` (Cichocki et al. 1994).
+
+    Subclasses may add a correction to the friction through :meth:`_friction_correction`
+    (the lubricated model, :class:`tiloop.lubrication.LubricatedMultipole`, does).
 
     Parameters
     ----------
     order : int
         Multipole order ``L``, ``1 <= L <= MAX_ORDER``; ``3 L (L + 2)`` unknowns per sphere.
-    lubrication : bool
-        Add the pairwise lubrication correction of :func:`tiloop.lubrication.friction_correction`
-        to the friction before inverting it.
 
     Examples
     --------
@@ -480,25 +477,23 @@ class Multipole(Mobility):
     """
 
     name = "multipole"
+    lubrication: ClassVar[bool] = False
+    """Whether the friction carries the pairwise lubrication correction (set by subclasses)."""
 
-    def __init__(self, order: int = 2, lubrication: bool = False) -> None:
+    def __init__(self, order: int = 2) -> None:
         super().__init__()
         if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
             raise ValueError(f"order must be an int from 1 to {MAX_ORDER}, got {order!r}")
         if not 1 <= order <= MAX_ORDER:
             raise ValueError(f"order must be an int from 1 to {MAX_ORDER}, got {order}")
-        if not isinstance(lubrication, (bool, np.bool_)):
-            raise ValueError(f"lubrication must be True or False, got {lubrication!r}")
         self.order = int(order)
-        self.lubrication = bool(lubrication)
-        self._correction = _lubrication_correction() if self.lubrication else None
 
     def settings(self) -> dict[str, Any]:
         """Options that define this model, for the trajectory metadata."""
         return {"model": self.name, "order": self.order, "lubrication": self.lubrication}
 
     def galerkin(self, positions: Any) -> np.ndarray:
-        """Galerkin matrix ``M`` of the multipole equations (no lubrication).
+        """Galerkin matrix ``M`` of the multipole equations (no correction).
 
         Parameters
         ----------
@@ -513,7 +508,7 @@ class Multipole(Mobility):
         from tiloop.kernels import multipole as kernel
 
         r = as_positions(positions)
-        _check_separated(r)
+        check_separated(r)
         return kernel.galerkin_matrix(r, tables(self.order))
 
     def friction(self, positions: Any) -> np.ndarray:
@@ -529,12 +524,15 @@ class Multipole(Mobility):
             Maps ``(U_1 .. U_N, W_1 .. W_N)`` to ``(F_1 .. F_N, T_1 .. T_N)``; a lone sphere has
             3 (translation) and 1 (rotation).
         """
+        import scipy.linalg as sla
+
         r = as_positions(positions)
-        l_pp = self._rigid_factor(r)
+        l_pp = self._schur_factor(r)
         l_inv = sla.solve_triangular(l_pp, np.eye(len(l_pp)), lower=True, check_finite=False)
         zeta = l_inv.T @ l_inv  # = (M^-1)_PP, the inverse of the Schur complement
-        if self._correction is not None:
-            zeta = zeta + self._correction(r, self.order)
+        correction = self._friction_correction(r)
+        if correction is not None:
+            zeta = zeta + correction
         return zeta
 
     def mobility_6n(self, positions: Any) -> np.ndarray:
@@ -554,18 +552,20 @@ class Multipole(Mobility):
     def _matrix(self, r: np.ndarray) -> np.ndarray:
         return self._mobility_rows(r, 3 * len(r))
 
-    def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
-        """The close pairs' lubrication term, :func:`tiloop.lubrication.velocity_jacobian`."""
-        if not self.lubrication:
-            return None
-        from tiloop import lubrication
+    def _friction_correction(self, r: np.ndarray) -> np.ndarray | None:
+        """Correction added to the multipole friction, or None (this class: none).
 
-        def full_mobility(x: np.ndarray) -> np.ndarray:
-            mob = self.mobility_6n(x)
-            self._remember(x, mob[: 3 * len(x), : 3 * len(x)])
-            return mob
+        Parameters
+        ----------
+        r : ndarray, shape (N, 3), float64 [d]
+            Validated positions, no two spheres touching.
 
-        return lubrication.velocity_jacobian(r, f, self.order, full_mobility)
+        Returns
+        -------
+        ndarray, shape (6N, 6N), float64 [pi eta d, pi eta d^2, pi eta d^3], or None
+            Symmetric positive semi-definite, in the index order of :meth:`friction`.
+        """
+        return None
 
     def _mobility_rows(self, r: np.ndarray, rows: int | None) -> np.ndarray:
         """Leading ``rows`` x ``rows`` block of the 6N mobility (all of it for None).
@@ -575,11 +575,13 @@ class Multipole(Mobility):
         ``mu = L_PP (I + L_PP^T dzeta L_PP)^-1 L_PP^T = X^T X`` with ``X = C^-1 L_PP^T`` and
         ``C C^T = I + L_PP^T dzeta L_PP``: no friction matrix is ever inverted explicitly.
         """
-        l_pp = self._rigid_factor(r)
-        if self._correction is None:
+        import scipy.linalg as sla
+
+        l_pp = self._schur_factor(r)
+        dzeta = self._friction_correction(r)
+        if dzeta is None:
             x = l_pp.T
         else:
-            dzeta = self._correction(r, self.order)
             b = l_pp.T @ dzeta @ l_pp
             b[np.diag_indices_from(b)] += 1.0
             c = sla.cholesky(b, lower=True, check_finite=False)
@@ -587,7 +589,7 @@ class Multipole(Mobility):
         x = x[:, :rows]
         return x.T @ x
 
-    def _rigid_factor(self, r: np.ndarray) -> np.ndarray:
+    def _schur_factor(self, r: np.ndarray) -> np.ndarray:
         """Lower-triangular ``L_PP`` with ``M_PP - M_PQ M_QQ^-1 M_QP = L_PP L_PP^T``.
 
         The kernel writes ``M`` with the higher multipoles ``Q`` first and the force and torque
@@ -596,9 +598,11 @@ class Multipole(Mobility):
         factors in place (no copy): ``M = U^T U``, and the Schur complement of the ``Q`` block
         is ``U_PP^T U_PP``.
         """
+        import scipy.linalg as sla
+
         from tiloop.kernels import multipole as kernel
 
-        _check_separated(r)
+        check_separated(r)
         tab = tables(self.order)
         m = kernel.galerkin_matrix(r, tab, _rigid_last(len(r), tab.size), lower_only=True)
         u, _ = sla.cho_factor(m.T, lower=False, overwrite_a=True, check_finite=False)
@@ -626,8 +630,15 @@ def _rigid_last(n: int, size: int) -> np.ndarray:
     return perm
 
 
-def _check_separated(r: np.ndarray) -> None:
-    """Raise ValueError when two spheres overlap: the expansions need ``|r_i - r_j| > d``."""
+def check_separated(r: np.ndarray) -> None:
+    """Raise ValueError unless every two spheres are apart, ``|r_i - r_j| > d``.
+
+    The multipole expansions and the lubrication correction both need a positive gap.
+
+    Parameters
+    ----------
+    r : ndarray, shape (N, 3), float64 [d]
+    """
     if len(r) < 2:
         return
     diff = r[:, None, :] - r[None, :, :]
@@ -636,24 +647,6 @@ def _check_separated(r: np.ndarray) -> None:
     i, j = np.unravel_index(np.argmin(dist), dist.shape)
     if dist[i, j] <= 2 * RADIUS:
         raise ValueError(
-            f"positions: spheres {i} and {j} overlap (distance {dist[i, j]:.6g} <= 1); "
-            "the multipole method needs non-overlapping spheres"
+            f"positions: spheres {i} and {j} touch or overlap (distance {dist[i, j]:.6g} <= 1); "
+            "the multipole method and its lubrication correction need a positive gap"
         )
-
-
-def _lubrication_correction():
-    """``tiloop.lubrication.friction_correction``, or a ValueError saying it is not available."""
-    try:
-        from tiloop import lubrication
-    except ImportError as err:
-        raise ValueError(
-            "lubrication=True needs the module tiloop.lubrication, which cannot be imported "
-            f"({err})"
-        ) from None
-    correction = getattr(lubrication, "friction_correction", None)
-    if correction is None:
-        raise ValueError(
-            "lubrication=True needs tiloop.lubrication.friction_correction, "
-            "which does not exist yet"
-        )
-    return correction

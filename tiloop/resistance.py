@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from tiloop.hydro import RADIUS
+
 NAMES = ("XA11", "XA12", "YA11", "YA12", "YB11", "YB12", "XC11", "XC12", "YC11", "YC12")
 """The ten scalar functions, in the order used by :func:`scalars` and the lubrication kernel."""
 
@@ -45,9 +47,6 @@ PARITY = {name: (0 if name in ("XA11", "YA11", "YB12", "XC11", "YC11") else 1) f
 """0 where the series has only even powers of t, 1 where only odd."""
 
 TABLE_PATH = Path(__file__).with_name("data") / "resistance_series.npz"
-
-RADIUS = 0.5
-"""Sphere radius a [d]."""
 
 
 @cache

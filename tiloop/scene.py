@@ -21,8 +21,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-MAX_MULTIPOLE_ORDER = 6
-"""Highest multipole order supported (:data:`tiloop.multipole.MAX_ORDER` is this value)."""
+from tiloop.multipole import MAX_ORDER as MAX_MULTIPOLE_ORDER
 
 
 class SceneError(ValueError):
