@@ -19,19 +19,27 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from math import comb
 from typing import Any
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK45, Radau
 
 from tiloop.observables import rotate_about_z
-from tiloop.system import System
+from tiloop.system import FrozenMobility, System
 
 METHODS = {"rk45": RK45, "dop853": DOP853, "bdf": BDF, "radau": Radau, "lsoda": LSODA}
+"""scipy's solvers, restarted at every block, the mobility evaluated at every right-hand side."""
 IMPLICIT = ("bdf", "radau", "lsoda")
-AUTO = "bdf"
+STEPWISE = "bdf-step"
+"""BDF with one mobility per step, one solver for the whole run (:class:`StepwiseBDF`)."""
+AUTO = STEPWISE
+CHOICES = ("auto", STEPWISE, *METHODS)
+"""What a scene's ``run.method`` may name."""
 
 FINISHED, FAILED = 0, -1
+INTERRUPTED = 1
+"""Status of a run that ``should_stop`` ended between two solver steps."""
 
 
 @dataclass
@@ -41,7 +49,7 @@ class RunResult:
     Attributes
     ----------
     status : int
-        0 finished, -1 failed (the message names time and cause).
+        0 finished, -1 failed (the message names time and cause), 1 interrupted.
     message : str
     t : float
         Time reached [tau_b].
@@ -86,6 +94,8 @@ class State:
     step: float | None
     frames: int
     counters: dict[str, Any]
+    solver: dict[str, np.ndarray] = field(default_factory=dict)
+    """The solver's own state (``StepwiseBDF.export``); empty for the restarted methods."""
 
 
 def _cross_z(z: np.ndarray) -> np.ndarray:
@@ -125,6 +135,14 @@ class MovingFrame:
         v = system.rhs(t, rel.ravel())  # = local(y) when Omega = 0: the solver reuses it
         if not np.all(np.isfinite(v)):
             return None
+        return cls.fit(system, t, y, v)
+
+    @classmethod
+    def fit(cls, system: System, t: float, y: np.ndarray, v: np.ndarray) -> MovingFrame:
+        """The frame of lab state ``y`` (3N,) [d] with lab velocities ``v`` (3N,) [d / tau_b]."""
+        n = system.n_beads
+        centre = y.reshape(n, 3).mean(axis=0)
+        rel = y.reshape(n, 3) - centre
         v = v.reshape(n, 3)
         mean_v = v.mean(axis=0)
         dv = v - mean_v
@@ -150,6 +168,22 @@ class MovingFrame:
             z = rotate_about_z(z.reshape(1, -1, 3), np.array([angle])).ravel()
         return z + self.axis + self.velocity * (t - self.t0)
 
+    def local_at(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Lab-frame state (3N,) [d] at time t -> frame state (the inverse of :meth:`lab`)."""
+        z = y - self.axis - self.velocity * (t - self.t0)
+        if self.omega:
+            angle = -np.degrees(self.omega * (t - self.t0))
+            z = rotate_about_z(z.reshape(1, -1, 3), np.array([angle])).ravel()
+        return z
+
+    def lab_velocity(self, t: float, z: np.ndarray, dz: np.ndarray) -> np.ndarray:
+        """Lab velocities (3N,) [d / tau_b] of frame state ``z`` moving at ``dz`` in the frame."""
+        v = dz + self.omega * _cross_z(z) if self.omega else dz
+        if self.omega:
+            angle = np.degrees(self.omega * (t - self.t0))
+            v = rotate_about_z(v.reshape(1, -1, 3), np.array([angle])).ravel()
+        return v + self.velocity
+
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         """Velocities in the frame, shape (3N,) [d / tau_b]."""
         v = self.system.rhs(t, z) - self.velocity
@@ -158,10 +192,7 @@ class MovingFrame:
     def jacobian(self, t: float, z: np.ndarray) -> np.ndarray:
         """``mu(z) . dF/dz - Omega [e_z x]``, shape (3N, 3N) [1 / tau_b]."""
         jac = self.system.jacobian(t, z)
-        if self.omega:
-            i = np.arange(0, len(z), 3)
-            jac[i, i + 1] += self.omega  # d(-Omega e_z x z)_x / dz_y = +Omega
-            jac[i + 1, i] -= self.omega
+        _add_turning(jac, self.omega)
         return jac
 
 
@@ -174,6 +205,7 @@ def run_segments(
     atol: float,
     block: int,
     on_block: Callable[[np.ndarray, np.ndarray, State], None],
+    should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Integrate from ``state`` through all output ``times`` not yet written.
 
@@ -184,14 +216,21 @@ def run_segments(
         ``state.frames`` frames (``times[:frames]``) are on disk, the last one at ``state.t``.
     times : ndarray, shape (F,), float64 [tau_b]
     method : str
-        A key of :data:`METHODS`.
+        :data:`STEPWISE` (one solver for the whole run) or a key of :data:`METHODS` (a new
+        solver per block, started from the last state and step size).
     rtol, atol : float
     block : int
         Frames per segment.
     on_block : callable
         ``on_block(times (B,), positions (B, N, 3), state)`` after each segment: writes the
         frames and the checkpoint.
+    should_stop : callable, optional
+        Asked after every solver step that did not end a segment; when it returns True the
+        frames of the unfinished segment are handed to ``on_block`` (state None: no checkpoint)
+        and the result is :data:`INTERRUPTED`, at the solver's time.
     """
+    if method == STEPWISE:
+        return _run_stepwise(system, state, times, rtol, atol, block, on_block, should_stop)
     solver_cls = METHODS[method]
     options: dict[str, Any] = {"rtol": rtol, "atol": atol}
     counters = dict(state.counters)
@@ -248,6 +287,16 @@ def run_segments(
             if len(due):
                 dense = solver.dense_output()
                 out.extend(frame.lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
+            if solver.status == "running" and should_stop is not None and should_stop():
+                counters.update(_solver_counts(solver, counters))
+                _write_partial(on_block, pending[: len(out)], out, n)
+                return RunResult(
+                    INTERRUPTED,
+                    f"stopped at t = {solver.t:.6g}",
+                    float(solver.t),
+                    frames + len(out),
+                    snapshot(),
+                )
         counters.update(_solver_counts(solver, counters))
         t, y = float(solver.t), frame.lab(solver.t, solver.y)
         step = float(getattr(solver, "h_abs", None) or solver.step_size or 0.0) or None
@@ -255,6 +304,94 @@ def run_segments(
         state = State(t, y, step, frames, snapshot())
         on_block(pending, np.asarray(out).reshape(-1, n, 3), state)
     return RunResult(FINISHED, "finished", t, frames, snapshot())
+
+
+def _run_stepwise(
+    system: System,
+    state: State,
+    times: np.ndarray,
+    rtol: float,
+    atol: float,
+    block: int,
+    on_block: Callable[[np.ndarray, np.ndarray, State | None], None],
+    should_stop: Callable[[], bool] | None = None,
+) -> RunResult:
+    """:func:`run_segments` with one :class:`StepwiseBDF` for the whole run.
+
+    At the end of every block the frame is re-fitted to the loop's motion at that time (its
+    velocities from the solver's history, no extra evaluation) and the solver's history is
+    moved into it; the checkpoint then holds the solver as it continues.
+    """
+    counters = dict(state.counters)
+    wall0 = time.perf_counter() - counters.get("wall_seconds", 0.0)
+    mob0 = system.mobility.evaluations - counters.get("mobility_evaluations", 0)
+    frames, n, t_end = state.frames, system.n_beads, float(times[-1])
+
+    def snapshot(solver: StepwiseBDF | None) -> dict[str, Any]:
+        if solver is not None:
+            counters["rhs_evaluations"] = int(solver.nfev)
+            counters["jacobian_evaluations"] = int(solver.njev)
+            counters["lu_decompositions"] = int(solver.nlu)
+        return {
+            **counters,
+            "wall_seconds": time.perf_counter() - wall0,
+            "mobility_evaluations": system.mobility.evaluations - mob0,
+            "method": STEPWISE,
+        }
+
+    if state.solver:
+        solver = StepwiseBDF.restore(system, state.solver, t_end, rtol, atol)
+    else:
+        frame = MovingFrame.at(system, state.t, state.y)
+        if frame is None:
+            cause = system.last_failure.cause if system.last_failure else "non-finite velocities"
+            message = f"cannot go on at t = {state.t:.6g}: {cause}"
+            return RunResult(FAILED, message, state.t, frames, snapshot(None))
+        first = None if state.step is None else min(state.step, t_end - state.t)
+        solver = StepwiseBDF(system, frame, state.t, frame.local(state.y), t_end, rtol, atol, first)
+    while frames < len(times):
+        last = min(frames + block, len(times)) - 1
+        pending = times[frames : last + 1]
+        out: list[np.ndarray] = []
+        while True:
+            due = pending[len(out) :]
+            due = due[due <= solver.t]
+            if len(due):  # a step may pass several frames, or blocks
+                dense = solver.dense_output()
+                lab = solver.frame.lab
+                out.extend(lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
+            if len(out) == len(pending):
+                break
+            with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
+                message = solver.step()
+            counters["steps"] = counters.get("steps", 0) + 1
+            if solver.status == "failed":
+                cause = system.last_failure
+                why = f"{cause.cause} (at t = {cause.time:.6g})" if cause else message
+                _write_partial(on_block, pending[: len(out)], out, n)
+                return RunResult(
+                    FAILED,
+                    f"integration stopped at t = {solver.t:.6g}: {why}; {message}",
+                    float(solver.t),
+                    frames + len(out),
+                    snapshot(solver),
+                )
+        frames = last + 1
+        if solver.status == "running":
+            _refit_frame(solver)
+        y = solver.frame.lab(solver.t, solver.y)
+        new_state = State(
+            float(solver.t), y, float(solver.h_abs), frames, snapshot(solver), solver.export()
+        )
+        on_block(pending, np.asarray(out).reshape(-1, n, 3), new_state)
+    return RunResult(FINISHED, "finished", float(solver.t), frames, snapshot(solver))
+
+
+def _refit_frame(solver: StepwiseBDF) -> None:
+    """Move ``solver`` into the frame that follows the loop's rigid motion now."""
+    frame, t, z = solver.frame, solver.t, solver.y
+    v = frame.lab_velocity(t, z, solver.derivative())
+    solver.move_frame(MovingFrame.fit(solver.system, t, frame.lab(t, z), v))
 
 
 def _solver_counts(solver: Any, before: dict[str, float]) -> dict[str, float]:
@@ -266,6 +403,163 @@ def _solver_counts(solver: Any, before: dict[str, float]) -> dict[str, float]:
 
 
 def _write_partial(on_block, times: np.ndarray, frames: list[np.ndarray], n: int) -> None:
-    """Keep the frames of a failed segment readable (no checkpoint: resume redoes the segment)."""
+    """Keep the frames of a failed or stopped segment readable (no checkpoint: resume redoes it)."""
     if frames:
         on_block(times, np.asarray(frames).reshape(-1, n, 3), None)
+
+
+def _binomial_transform(order: int) -> np.ndarray:
+    """``B[j, i] = (-1)^i C(j, i)``, shape (order + 1, order + 1): backward differences
+    ``nabla^i y_n`` -> values ``y_(n-j)``, and (being its own inverse) back."""
+    j = np.arange(order + 1)
+    binom = np.array([[comb(int(a), int(b)) for b in j] for a in j], dtype=np.float64)
+    return binom * (-1.0) ** j[None, :]
+
+
+class StepwiseBDF(BDF):
+    """scipy's BDF with the mobility evaluated once per step, in a moving frame, resumable.
+
+    Each step attempt at a new time ``t_new`` evaluates the mobility at the step's predictor
+    ``y_p`` (the first point scipy's Newton iteration visits) and keeps it, linearized
+    (:class:`tiloop.system.FrozenMobility`), for all the Newton iterations of that attempt and
+    for the Jacobian. The Newton iteration then solves its own equations exactly with that
+    Jacobian, the step's error estimate still measures the BDF truncation error, and the
+    mobility's change within a step enters at second order in ``|y - y_p|``. A rejected step
+    evaluates again at its new predictor. The solver lives for the whole run: its history
+    moves with the frame (:meth:`move_frame`) instead of being restarted, and
+    :meth:`export` / :meth:`restore` carry it through checkpoints bit for bit.
+
+    Parameters
+    ----------
+    system : System
+    frame : MovingFrame
+    t0 : float [tau_b]
+    z0 : ndarray, shape (3N,), float64 [d]
+        Frame state at ``t0``.
+    t_bound : float [tau_b]
+    rtol, atol : float
+    first_step : float, optional [tau_b]
+    """
+
+    def __init__(
+        self,
+        system: System,
+        frame: MovingFrame,
+        t0: float,
+        z0: np.ndarray,
+        t_bound: float,
+        rtol: float,
+        atol: float,
+        first_step: float | None = None,
+    ) -> None:
+        self.system = system
+        self.frame = frame
+        self._frozen_t: float | None = None
+        self._frozen: FrozenMobility | None = None
+        super().__init__(
+            self._rhs, t0, z0, t_bound, rtol=rtol, atol=atol, jac=self._jac, first_step=first_step
+        )
+
+    def _freeze(self, t: float, z: np.ndarray) -> FrozenMobility | None:
+        if t != self._frozen_t:
+            self._frozen_t, self._frozen = t, self.system.freeze(t, z)
+        return self._frozen
+
+    def _rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        frozen = self._freeze(t, z)
+        if frozen is None:
+            return np.full_like(z, np.nan)
+        v = self.system.frozen_rhs(t, z, frozen) - self.frame.velocity
+        return v - self.frame.omega * _cross_z(z) if self.frame.omega else v
+
+    def _jac(self, t: float, z: np.ndarray) -> np.ndarray:
+        frozen = self._freeze(t, z)
+        if frozen is None:
+            return np.zeros((len(z), len(z)))
+        jac = self.system.frozen_jacobian(t, z, frozen)
+        _add_turning(jac, self.frame.omega)
+        return jac
+
+    def derivative(self) -> np.ndarray:
+        """``dz/dt`` at the current time from the solver's history, shape (3N,) [d / tau_b]."""
+        h = self.h_abs * self.direction
+        i = np.arange(1, self.order + 1)
+        return np.dot(1.0 / i, self.D[1 : self.order + 1]) / h
+
+    def move_frame(self, new: MovingFrame) -> None:
+        """Express the solver's state and history in frame ``new`` (anchored at the current time).
+
+        The history of BDF is the solution at the equally spaced past times ``t - j h``: those
+        points are mapped to the lab and into the new frame, and differenced again; the
+        Jacobian is turned with the frames' relative rotation at ``t``.
+        """
+        old, order, t = self.frame, self.order, self.t
+        h = self.h_abs * self.direction
+        transform = _binomial_transform(order)
+        values = transform @ self.D[: order + 1]
+        moved = np.array(
+            [new.local_at(t - j * h, old.lab(t - j * h, v)) for j, v in enumerate(values)]
+        )
+        self.D[: order + 1] = transform @ moved
+        angle = old.omega * (t - old.t0) - new.omega * (t - new.t0)
+        turn = _block_rotation(angle, self.system.n_beads)
+        self.D[order + 1 : order + 3] = self.D[order + 1 : order + 3] @ turn.T
+        jac = turn @ self.J @ turn.T
+        _add_turning(jac, new.omega - old.omega)
+        self.J, self.LU = jac, None
+        self.y = self.D[0].copy()
+        self.frame = new
+        self._frozen_t = self._frozen = None
+
+    _SCALARS = ("t", "t_old", "order", "h_abs", "n_equal_steps", "nfev", "njev", "nlu")
+
+    def export(self) -> dict[str, np.ndarray]:
+        """Everything the next step depends on, as arrays (for a checkpoint)."""
+        f = self.frame
+        state = {name: np.asarray(getattr(self, name)) for name in self._SCALARS}
+        state.update(y=self.y, D=self.D, J=self.J)
+        if self.LU is not None:
+            state.update(lu=self.LU[0], piv=self.LU[1])
+        state.update(frame_t0=f.t0, frame_axis=f.axis, frame_velocity=f.velocity)
+        state.update(frame_omega=np.asarray(f.omega))
+        return {k: np.array(v, copy=True) for k, v in state.items()}
+
+    @classmethod
+    def restore(
+        cls, system: System, state: dict[str, np.ndarray], t_bound: float, rtol: float, atol: float
+    ) -> StepwiseBDF:
+        """The solver :meth:`export` saved, continuing to ``t_bound``."""
+        frame = MovingFrame(
+            system,
+            float(state["frame_t0"]),
+            np.array(state["frame_axis"]),
+            np.array(state["frame_velocity"]),
+            float(state["frame_omega"]),
+        )
+        y = np.array(state["y"], dtype=np.float64)
+        t = float(state["t"])
+        solver = cls(system, frame, t, y, t_bound, rtol, atol, float(state["h_abs"]))
+        solver.order = int(state["order"])
+        solver.n_equal_steps = int(state["n_equal_steps"])
+        solver.h_abs = float(state["h_abs"])
+        solver.t_old = float(state["t_old"])
+        for name in ("nfev", "njev", "nlu"):
+            setattr(solver, name, int(state[name]))
+        solver.D = np.array(state["D"], dtype=np.float64)
+        solver.J = np.array(state["J"], dtype=np.float64)
+        solver.LU = (np.array(state["lu"]), np.array(state["piv"])) if "lu" in state else None
+        return solver
+
+
+def _add_turning(jac: np.ndarray, omega: float) -> None:
+    """Add the Jacobian of ``-omega e_z x z`` to ``jac`` (3N, 3N) in place."""
+    if omega:
+        i = np.arange(0, len(jac), 3)
+        jac[i, i + 1] += omega
+        jac[i + 1, i] -= omega
+
+
+def _block_rotation(angle: float, n: int) -> np.ndarray:
+    """Rotation by ``angle`` [rad] about z of every bead, shape (3N, 3N)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.kron(np.eye(n), np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))

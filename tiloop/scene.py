@@ -136,7 +136,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "t_end": Key(float, check=_positive, rule="a positive time [tau_b]"),
         "output_every": Key(float, default=1.0, check=_positive, rule="a positive time [tau_b]"),
         "method": Key(
-            str, default="auto", choices=("auto", "rk45", "dop853", "bdf", "radau", "lsoda")
+            str,
+            default="auto",
+            choices=("auto", "bdf-step", "rk45", "dop853", "bdf", "radau", "lsoda"),
         ),
         "rtol": Key(float, default=1e-4, check=lambda x: 0 < x < 1, rule="a number in (0, 1)"),
         "atol": Key(float, default=1e-6, check=_positive, rule="a positive number [d]"),

@@ -26,6 +26,45 @@ class Failure:
     cause: str
 
 
+@dataclass(frozen=True)
+class FrozenMobility:
+    """The mobility of one configuration ``y_p``, linearized for the configurations near it.
+
+    Over one integration step the velocities are ``v(y) = mu(y_p) F(y) + C (y - y_p)`` with
+    ``C = (d mu / d r) . F`` at ``y_p`` (the mobility's configuration derivative contracted with
+    the forces; None where the model neglects it). The stiffness of the bonds is in ``F``, and
+    the mobility changes on the slow time scale of the shape: one mobility per step keeps the
+    order of the step (the error is of the size of ``|y - y_p|^2``).
+
+    Attributes
+    ----------
+    positions : ndarray, shape (3N,), float64 [d]
+        ``y_p``.
+    matrix : ndarray, shape (3N, 3N), float64 [1 / (pi eta d)]
+        ``mu(y_p)``.
+    derivative : ndarray, shape (3N, 3N), float64 [1 / tau_b], or None
+        ``C``.
+    """
+
+    positions: np.ndarray
+    matrix: np.ndarray
+    derivative: np.ndarray | None
+
+    def velocities(self, y: np.ndarray, forces: np.ndarray) -> np.ndarray:
+        """``mu_p F + C (y - y_p)`` for state ``y`` (3N,) [d] and forces (3N,) [G/N]."""
+        v = self.matrix @ forces
+        if self.derivative is not None:
+            v += self.derivative @ (y - self.positions)
+        return v
+
+    def jacobian(self, force_jacobian: np.ndarray) -> np.ndarray:
+        """``mu_p dF/dr + C`` for ``dF/dr`` of shape (3N, 3N) [G/(N d)]."""
+        jac = self.matrix @ force_jacobian
+        if self.derivative is not None:
+            jac += self.derivative
+        return jac
+
+
 @dataclass
 class System:
     """N beads, a list of forces and one mobility.
@@ -85,6 +124,54 @@ class System:
         try:
             return self.mobility.matrix(r) @ self.total_jacobian(r)
         except (ValueError, np.linalg.LinAlgError) as exc:
+            self.last_failure = Failure(float(t), str(exc))
+            return np.zeros((3 * self.n_beads, 3 * self.n_beads))
+
+    def freeze(self, t: float, y: np.ndarray) -> FrozenMobility | None:
+        """The mobility at ``y`` and its configuration derivative, for one integration step.
+
+        Parameters
+        ----------
+        t : float [tau_b]
+        y : ndarray, shape (3N,), float64 [d]
+
+        Returns
+        -------
+        FrozenMobility or None
+            None when the mobility is undefined at ``y`` (overlapping spheres, a state outside
+            the FENE range, NaN); :attr:`last_failure` then says why.
+        """
+        r = y.reshape(self.n_beads, 3)
+        try:
+            if not np.all(np.isfinite(r)):
+                raise FloatingPointError("non-finite bead position")
+            derivative = self.mobility.velocity_jacobian(r, self.total_forces(r))
+            mu = self.mobility.matrix(r)  # evaluated on the way when derivative is not None
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            self.last_failure = Failure(float(t), str(exc))
+            return None
+        return FrozenMobility(y.copy(), mu, derivative)
+
+    def frozen_rhs(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
+        """Velocities (3N,) [d / tau_b] with the mobility linearized about ``frozen``; NaN where
+        the forces are undefined."""
+        self.rhs_evaluations += 1
+        r = y.reshape(self.n_beads, 3)
+        try:
+            if not np.all(np.isfinite(r)):
+                raise FloatingPointError("non-finite bead position")
+            return frozen.velocities(y, self.total_forces(r).ravel())
+        except (ValueError, FloatingPointError) as exc:
+            self.last_failure = Failure(float(t), str(exc))
+            return np.full(3 * self.n_beads, np.nan)
+
+    def frozen_jacobian(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
+        """Jacobian (3N, 3N) [1 / tau_b] of :meth:`frozen_rhs`: ``mu_p dF/dr + C_p``."""
+        self.jacobian_evaluations += 1
+        r = y.reshape(self.n_beads, 3)
+        try:
+            return frozen.jacobian(self.total_jacobian(r))
+        except (ValueError, FloatingPointError) as exc:
             self.last_failure = Failure(float(t), str(exc))
             return np.zeros((3 * self.n_beads, 3 * self.n_beads))
 
