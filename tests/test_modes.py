@@ -1,8 +1,9 @@
-"""Mode classification on synthetic trajectories with known answers (issue 7).
+"""Mode classification on synthetic trajectories with known answers.
 
 Each trajectory is built from the paper's fitting forms (sections 3.2-3.5, appendix B) or from a
 rigid or prescribed shape moved in a known way; classify must recover the mode and the
-parameters within the tolerances stated in each test. Sampling is one frame per time unit.
+parameters within the tolerances stated in each test. Runs start where the paper's do (theta(0)
+= 16 or 80 degrees), never at 0. Sampling is one frame per time unit unless said.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from tiloop import fitting, modes
+from tiloop import fitting, modes, observables
 from tiloop.forces import bonds
 from tiloop.trajectory import Trajectory
 
@@ -42,13 +43,15 @@ def _rotation(theta_deg: np.ndarray, phi_deg: np.ndarray) -> np.ndarray:
     return rz @ ry
 
 
-def _circle_with_normal(theta_deg, phi_deg, com, bead_angle=None) -> np.ndarray:
-    """A rigid circle of N beads whose normal follows (theta, phi), centred at com (F, 3)."""
+def _circle_with_normal(theta_deg, phi_deg, com, bead_angle=None, flat=None) -> np.ndarray:
+    """A rigid loop of N beads (default a circle) whose normal follows (theta, phi), centred
+    at com (F, 3)."""
     frames = len(com)
-    s = S[None, :] + (np.zeros((frames, 1)) if bead_angle is None else bead_angle[:, None])
-    flat = np.stack([RADIUS * np.cos(s), RADIUS * np.sin(s), np.zeros((frames, N))], axis=-1)
+    if flat is None:
+        s = S[None, :] + (np.zeros((frames, 1)) if bead_angle is None else bead_angle[:, None])
+        flat = np.stack([RADIUS * np.cos(s), RADIUS * np.sin(s), np.zeros((frames, N))], axis=-1)
     rot = _rotation(np.broadcast_to(theta_deg, frames), np.broadcast_to(phi_deg, frames))
-    return np.einsum("fab,fnb->fna", rot, flat) + com[:, None, :]
+    return np.einsum("fab,fnb->fna", rot, np.broadcast_to(flat, (frames, N, 3))) + com[:, None]
 
 
 def _rotate_z(shape: np.ndarray, angle: np.ndarray) -> np.ndarray:
@@ -60,46 +63,86 @@ def _rotate_z(shape: np.ndarray, angle: np.ndarray) -> np.ndarray:
     return out
 
 
-def _check(result: dict, mode: str) -> dict:
-    assert result["mode"] == mode, result
-    json.dumps(result, allow_nan=False)
-    return result["parameters"]
+def _check(result: modes.ModeResult, mode: str) -> modes.Parameters:
+    assert result.mode == mode, (result.mode, result.reason, result.diagnostics)
+    json.dumps(modes.jsonable(result), allow_nan=False)
+    return result.parameters
 
 
-def test_tilted_mode_recovers_theta_f_t_char_and_velocity():
-    # section 3.2 form with the paper's B = 13501 numbers, drift (0.157, 0, -1.486)
+def _drift(t: np.ndarray, vx: float, vz: float) -> np.ndarray:
+    return np.stack([vx * t, np.zeros_like(t), -vz * t], axis=1)
+
+
+@pytest.mark.parametrize("theta_start", [16.0, 80.0])
+def test_tilted_mode_t_char_from_the_papers_log_fit(theta_start):
+    # section 3.2 with the paper's B = 13501 numbers, drift (0.157, 0, -1.486)
     t = np.arange(0.0, 6001.0)
-    theta = fitting.exp_approach(t, 53.37, 453.0)
-    com = np.stack([0.157 * t, np.zeros_like(t), -1.486 * t], axis=1)
-    result = modes.classify(_traj(t, _circle_with_normal(theta, 0.0, com)))
+    theta = fitting.approach(t, 53.37, 53.37 - theta_start, 453.0)
+    result = modes.classify(_traj(t, _circle_with_normal(theta, 0.0, _drift(t, 0.157, 1.486))))
     p = _check(result, "tilted")
-    assert p["theta_F"] == pytest.approx(53.37, abs=0.01)
-    assert p["t_char"] == pytest.approx(453.0, rel=1e-3)
-    assert p["v_CM_h"] == pytest.approx(0.157, abs=1e-4)
-    assert p["v_CM_z"] == pytest.approx(1.486, abs=1e-4)
-    assert result["diagnostics"]["symmetry_planes"] == 1
-    assert result["after"] == pytest.approx(3000.0)
+    assert p.theta_F == pytest.approx(53.37, abs=1e-3)
+    assert p.t_char == pytest.approx(453.0, rel=1e-3)
+    assert p.v_h == pytest.approx(0.157, abs=1e-4)
+    assert p.v_z == pytest.approx(1.486, abs=1e-4)
+    assert result.diagnostics["symmetry_planes"] == 1
+    assert result.window == (3000.0, 6000.0)
+    # theta within 0.5 degrees of theta_F from t_char ln(|53.37 - start| / 0.5) on
+    expected = 453.0 * math.log(abs(53.37 - theta_start) / 0.5)
+    assert result.reached_at == pytest.approx(expected, abs=1.0)
 
 
-def test_vertical_mode_has_theta_90_and_two_symmetry_planes():
+def test_vertical_mode_from_16_degrees_has_two_mirror_planes():
     t = np.arange(0.0, 5001.0)
-    theta = fitting.exp_approach(t, 90.0, 300.0)
-    com = np.stack([np.zeros_like(t), np.zeros_like(t), -1.633 * t], axis=1)
-    result = modes.classify(_traj(t, _circle_with_normal(theta, 30.0, com)))
+    theta = fitting.approach(t, 90.0, 90.0 - 16.0, 300.0)
+    result = modes.classify(_traj(t, _circle_with_normal(theta, 30.0, _drift(t, 0.0, 1.633))))
     p = _check(result, "vertical")
-    assert p["theta_F"] == 90.0
-    assert p["t_char"] == pytest.approx(300.0, rel=1e-3)
-    assert p["v_CM_z"] == pytest.approx(1.633, abs=1e-4)
-    assert p["v_CM_h"] == pytest.approx(0.0, abs=1e-6)
-    assert result["diagnostics"]["symmetry_planes"] == 2
+    assert p.theta_F == 90.0
+    assert p.t_char == pytest.approx(300.0, rel=1e-3)
+    assert p.v_z == pytest.approx(1.633, abs=1e-4)
+    assert p.v_h == pytest.approx(0.0, abs=1e-6)
+    assert result.diagnostics["symmetry_planes"] == 2
 
 
-def test_still_converging_tilt_is_transient():
+def test_slow_approach_is_tilted_with_an_unbiased_theta_f():
+    # t_char = 20000 over the paper's 88000: theta still moves 3.7 degrees in the window
+    t = np.arange(0.0, 88001.0, 10.0)
+    theta = fitting.approach(t, 53.37, 53.37 - 16.0, 20000.0)
+    com = _drift(t, 0.157, 1.486)
+    p = _check(modes.classify(_traj(t, _circle_with_normal(theta, 0.0, com))), "tilted")
+    assert p.theta_F == pytest.approx(53.37, abs=1e-3)
+    assert p.t_char == pytest.approx(20000.0, rel=1e-3)
+
+
+def test_still_converging_tilt_is_transient_with_estimates():
     t = np.arange(0.0, 6001.0)
-    theta = fitting.exp_approach(t, 53.37, 3000.0)
-    com = np.stack([0.157 * t, np.zeros_like(t), -1.486 * t], axis=1)
+    theta = fitting.approach(t, 53.37, 53.37 - 16.0, 3000.0)
+    com = _drift(t, 0.157, 1.486)
     result = modes.classify(_traj(t, _circle_with_normal(theta, 0.0, com)))
+    p = _check(result, "transient")
+    assert "approaching" in result.reason
+    assert p.theta_F == pytest.approx(53.37, abs=1e-3)
+    assert p.t_char == pytest.approx(3000.0, rel=1e-3)
+
+
+def test_vertical_plane_shape_without_left_right_symmetry_is_not_vertical():
+    # theta = 90 exactly, but the shape in its vertical plane is lopsided: one mirror plane
+    # (its own plane), not the two of the vertical mode; |90 - theta| alone would say vertical
+    t = np.arange(0.0, 2001.0)
+    egg = np.stack(
+        [RADIUS * np.cos(S), RADIUS * (np.sin(S) + 0.15 * np.sin(2 * S + 0.7)), np.zeros(N)], 1
+    )
+    positions = _circle_with_normal(90.0, 0.0, _drift(t, 0.0, 1.63), flat=egg)
+    assert observables.compute(t, positions)["theta"].min() > 89.99
+    result = modes.classify(_traj(t, positions))
     _check(result, "transient")
+    assert "mirror planes" in result.reason
+
+
+def test_horizontal_circle_is_not_vertical():
+    # planar with many vertical mirror planes, but none is its own plane
+    t = np.arange(0.0, 1001.0)
+    result = modes.classify(_traj(t, _circle_with_normal(0.0, 0.0, _drift(t, 0.0, 1.2))))
+    assert result.mode == "transient"
 
 
 def _frozen_shape() -> np.ndarray:
@@ -109,22 +152,45 @@ def _frozen_shape() -> np.ndarray:
     )
 
 
-def test_frozen_rotating_mode_recovers_period_and_velocity():
+def _spinning(t: np.ndarray, shape: np.ndarray, period: float) -> np.ndarray:
+    return _rotate_z(np.broadcast_to(shape, (len(t), N, 3)), 2 * math.pi / period * t)
+
+
+def test_frozen_rotating_mode_recovers_period_velocity_and_fixed_centre():
     t = np.arange(0.0, 3001.0)
-    omega = 2 * math.pi / 205.0
-    shape = _rotate_z(np.broadcast_to(_frozen_shape(), (len(t), N, 3)), omega * t)
+    shape = _spinning(t, _frozen_shape(), 205.0)
+    shape[..., 0] += 3.0
     shape[..., 2] -= 1.662 * t[:, None]
     p = _check(modes.classify(_traj(t, shape)), "frozen_rotating")
-    assert p["T_fr"] == pytest.approx(205.0, rel=1e-4)
-    assert p["v_z"] == pytest.approx(1.662, abs=1e-4)
-    assert p["theta"] == pytest.approx(90.0, abs=1.0)
+    assert p.T_fr == pytest.approx(205.0, rel=1e-4)
+    assert p.omega_fr == pytest.approx(2 * math.pi / 205.0, rel=1e-4)
+    assert p.v_z == pytest.approx(1.662, abs=1e-4)
+    assert p.theta_mean == pytest.approx(90.0, abs=1.0)
+    assert (p.x_c, p.y_c) == (pytest.approx(3.0, abs=1e-9), pytest.approx(0.0, abs=1e-9))
+
+
+def test_rigid_rotation_with_a_moving_centre_is_not_frozen_rotating():
+    t = np.arange(0.0, 3001.0)
+    shape = _spinning(t, _frozen_shape(), 205.0)
+    w = 2 * math.pi / 205.0
+    shape[..., 0] += 2.0 * np.cos(w * t)[:, None]
+    shape[..., 1] += 2.0 * np.sin(w * t)[:, None]
+    result = modes.classify(_traj(t, shape))
+    _check(result, "transient")
+    assert "centre of mass" in result.reason
+
+
+def test_rigid_rotation_of_an_inclined_shape_is_not_frozen_rotating():
+    t = np.arange(0.0, 3001.0)
+    inclined = _circle_with_normal(60.0, 0.0, np.zeros((1, 3)), flat=_frozen_shape()[:, [0, 2, 1]])
+    result = modes.classify(_traj(t, _spinning(t, inclined[0], 205.0)))
+    _check(result, "transient")
+    assert "not 90" in result.reason
 
 
 def test_frozen_rotating_with_too_few_turns_is_transient():
     t = np.arange(0.0, 201.0)
-    omega = 2 * math.pi / 205.0
-    shape = _rotate_z(np.broadcast_to(_frozen_shape(), (len(t), N, 3)), omega * t)
-    _check(modes.classify(_traj(t, shape)), "transient")
+    _check(modes.classify(_traj(t, _spinning(t, _frozen_shape(), 205.0))), "transient")
 
 
 def _rocking(t: np.ndarray, theta_2: float) -> np.ndarray:
@@ -146,14 +212,39 @@ def _rocking(t: np.ndarray, theta_2: float) -> np.ndarray:
 def test_rocking_mode_recovers_fitting_form_parameters():
     t = np.arange(0.0, 6001.0)
     p = _check(modes.classify(_traj(t, _rocking(t, 1.5))), "rocking")
-    assert p["omega_r"] == pytest.approx(2.12e-2, rel=1e-3)
-    assert p["T_r"] == pytest.approx(2 * math.pi / 2.12e-2, rel=1e-3)
-    assert p["theta_0"] == pytest.approx(53.0, abs=0.05)
-    assert p["theta_2"] == pytest.approx(1.5, rel=0.02)
-    assert p["phi_1"] == pytest.approx(6.0, rel=0.02)
-    assert p["v_x_c"] == pytest.approx(0.166, rel=0.01)
-    assert p["v_z_c"] == pytest.approx(1.505, rel=1e-3)
-    assert p["A_r_y"] == pytest.approx(1.781, rel=0.02)
+    assert p.omega_r == pytest.approx(2.12e-2, rel=1e-3)
+    assert p.T_r == pytest.approx(2 * math.pi / 2.12e-2, rel=1e-3)
+    assert p.theta_0 == pytest.approx(53.0, abs=0.05)
+    assert p.theta_2 == pytest.approx(1.5, rel=0.02)
+    assert p.phi_1 == pytest.approx(6.0, rel=0.02)
+    assert p.v_h == pytest.approx(0.166, rel=0.01)
+    assert p.v_z == pytest.approx(1.505, rel=1e-3)
+    assert p.A_r_y == pytest.approx(1.781, rel=0.02)
+    assert p.A_o == pytest.approx(1.5, rel=0.02)
+    # the deforming modes report the range of the centre-of-mass velocity
+    w = 2.12e-2
+    assert p.v_z_max == pytest.approx(1.505 + 2 * w * 0.079, rel=2e-3)
+    assert p.v_z_min == pytest.approx(1.505 - 2 * w * 0.079, rel=2e-3)
+    assert p.v_h_max > 0.166 > p.v_h_min >= 0
+
+
+def test_rocking_after_a_quasi_tilted_plateau():
+    # paper, figure 5 (B = 14174): a tilted plateau theta_t = 54.16 from t ~ 4000, then an
+    # oscillation growing as exp(lambda t) about the lower theta_0 = 53 until it saturates
+    t = np.arange(0.0, 60001.0, 2.0)
+    w, rate, onset = 2.12e-2, 1.0e-3, 22000.0
+    growth = 1.0 / (1.0 + np.exp(-rate * (t - onset)))  # logistic: exp(lambda t) while small
+    theta = fitting.approach(t, 54.16, 54.16 - 16.0, 453.0) - 1.16 * growth
+    theta += 1.5 * growth * np.sin(2 * w * t)
+    phi = 6.0 * growth * np.sin(w * t)
+    com = _drift(t, 0.166, 1.505)
+    result = modes.classify(_traj(t, _circle_with_normal(theta, phi, com)), after=40000.0)
+    p = _check(result, "rocking")
+    assert p.theta_t == pytest.approx(54.16, abs=0.01)
+    assert p.theta_0 == pytest.approx(53.0, abs=0.01)
+    assert p.growth_rate == pytest.approx(rate, rel=0.05)
+    assert onset < result.reached_at < 40000.0
+    assert result.window == (40000.0, 60000.0)
 
 
 def test_rocking_with_growing_amplitude_is_transient():
@@ -162,52 +253,79 @@ def test_rocking_with_growing_amplitude_is_transient():
     w = 2.12e-2
     theta = 53.0 + growing * np.sin(2 * w * t)
     phi = 4.0 * growing * np.sin(w * t)
-    com = np.stack([0.166 * t, np.zeros_like(t), -1.505 * t], axis=1)
-    _check(modes.classify(_traj(t, _circle_with_normal(theta, phi, com))), "transient")
+    result = modes.classify(_traj(t, _circle_with_normal(theta, phi, _drift(t, 0.166, 1.505))))
+    p = _check(result, "transient")
+    assert p.growth_rate == pytest.approx(1 / 2000.0, rel=0.02)
 
 
-def test_grtt_mode_recovers_gyration_rocking_and_tank_treading():
-    # section 3.3 forms with the B = 16362 frequencies; T_tt = 14352 (B = 15428)
+def test_growth_rate_of_a_destabilising_frozen_mode():
+    # section 4 (B = 12558): the theta oscillation about 90 grows as exp(4.28e-4 t)
+    t = np.arange(0.0, 20000.0)
+    theta = 90.0 - 0.02 * np.exp(4.28e-4 * t) * np.sin(2 * np.pi * t / 205.0)
+    rate, _, count = modes.oscillation_growth_rate(t, theta)
+    assert rate == pytest.approx(4.28e-4, rel=0.01)
+    assert count > 20
+    _, amplitude = modes.oscillation_amplitude(t, theta)
+    assert amplitude[0] == pytest.approx(0.02, rel=0.1)
+
+
+def _grtt(t: np.ndarray) -> np.ndarray:
     w_r, w_g, t_tt, a_g = 2.30e-2, 2.43e-3, 14352.0, 0.16 / 2.43e-3
-    t = np.arange(0.0, 12001.0)
     theta = 47.0 + 1.0 * np.sin(w_r * t + 0.2) + 2.0 * np.sin(2 * w_r * t + 0.5)
     phi = np.degrees(w_g * t) + 3.0 * np.sin(w_r * t + 0.7) + 1.0 * np.sin(2 * w_r * t)
     xy = fitting.grtt_centre_of_mass(t, 1.0, -2.0, a_g, 0.0, w_g, 1.5, 0.3, 0.9, w_r)
     com = np.stack([xy[: len(t)], xy[len(t) :], -1.489 * t + 0.1 * np.sin(w_r * t)], axis=1)
-    positions = _circle_with_normal(theta, phi, com, bead_angle=2 * math.pi * t / t_tt)
-    p = _check(modes.classify(_traj(t, positions)), "grtt")
-    assert p["omega_r"] == pytest.approx(w_r, rel=1e-3)
-    assert p["omega_g"] == pytest.approx(w_g, rel=0.01)
-    assert p["T_g"] == pytest.approx(2 * math.pi / w_g, rel=0.01)
-    assert p["A_g"] == pytest.approx(a_g, rel=0.01)
-    assert p["v_g"] == pytest.approx(0.16, rel=0.01)
-    assert p["theta_0"] == pytest.approx(47.0, abs=0.05)
-    assert p["v_z_c"] == pytest.approx(1.489, rel=1e-3)
-    assert p["T_tt"] == pytest.approx(t_tt, rel=0.02)
+    return _circle_with_normal(theta, phi, com, bead_angle=2 * math.pi * t / t_tt)
 
 
-def test_tank_treading_mode_recovers_rotation_and_bead_periods():
-    # section 3.5, B = 34843: T_rot = 52, T_tt = 96, centre of mass on a helix of radius 1
-    t = np.arange(0.0, 1201.0)
+def test_grtt_mode_recovers_gyration_rocking_and_tank_treading():
+    # section 3.3 forms with the B = 16362 frequencies; T_tt = 14352 (B = 15428)
+    t = np.arange(0.0, 12001.0)
+    p = _check(modes.classify(_traj(t, _grtt(t))), "grtt")
+    assert p.omega_r == pytest.approx(2.30e-2, rel=1e-3)
+    assert p.omega_g == pytest.approx(2.43e-3, rel=0.01)
+    assert p.T_g == pytest.approx(2 * math.pi / 2.43e-3, rel=0.01)
+    assert p.A_g == pytest.approx(0.16 / 2.43e-3, rel=0.01)
+    assert p.v_g == pytest.approx(0.16, rel=0.01)
+    assert p.theta_0 == pytest.approx(47.0, abs=0.05)
+    assert p.v_z == pytest.approx(1.489, rel=1e-3)
+    assert p.T_tt == pytest.approx(14352.0, rel=0.02)
+    assert p.v_h_max > p.v_h_min > 0
+
+
+def _tank_treading(t: np.ndarray, squash: float) -> np.ndarray:
+    """Section 3.5, B = 34843: the shape turns about z with T_rot = 52, the beads go round it
+    with T_tt = 96, the centre of mass on a helix of radius 1 with the shape's period."""
     s = S[None, :] + 2 * math.pi * t[:, None] / 96.0
-    shape = np.stack([RADIUS * np.cos(s), 0.8 * RADIUS * np.sin(s), 1.5 * np.cos(2 * s)], axis=-1)
+    shape = np.stack(
+        [RADIUS * np.cos(s), squash * RADIUS * np.sin(s), 1.5 * np.cos(2 * s)], axis=-1
+    )
     w_rot = 2 * math.pi / 52.0
     shape = _rotate_z(shape, w_rot * t)
     shape[..., 0] += np.cos(w_rot * t)[:, None]
     shape[..., 1] += np.sin(w_rot * t)[:, None]
     shape[..., 2] -= 1.7 * t[:, None]
-    p = _check(modes.classify(_traj(t, shape)), "tank_treading")
-    assert p["T_rot"] == pytest.approx(52.0, rel=1e-3)
-    assert p["T_tt"] == pytest.approx(96.0, rel=1e-3)
-    assert p["r_rot"] == pytest.approx(1.0, rel=0.01)
-    assert p["v_z"] == pytest.approx(1.7, abs=1e-3)
+    return shape
+
+
+@pytest.mark.parametrize("squash", [0.8, 1.0])
+def test_tank_treading_t_rot_is_the_shapes_rotation_not_a_beads(squash):
+    # squash = 1: a saddle on a circle, its horizontal projection round: only the shape's own
+    # azimuth shows T_rot; a labelled bead turns at 1/52 + 1/96 (period 33.7)
+    t = np.arange(0.0, 1201.0)
+    result = modes.classify(_traj(t, _tank_treading(t, squash)))
+    p = _check(result, "tank_treading")
+    assert p.T_rot == pytest.approx(52.0, rel=1e-3)
+    assert p.T_tt == pytest.approx(96.0, rel=1e-3)
+    assert p.r_rot == pytest.approx(1.0, rel=0.01)
+    assert p.v_z == pytest.approx(1.7, abs=1e-3)
+    assert 2 * math.pi / abs(result.diagnostics["helix_omega"]) == pytest.approx(52.0, rel=1e-3)
 
 
 def test_flapping_shape_with_two_symmetry_planes():
     # section 3.5, B = 40000: T_flap = 157, flat to strongly bent, two vertical mirror planes
     t = np.arange(0.0, 1501.0)
-    w = 2 * math.pi / 157.0
-    bend = 2.0 + 1.5 * np.sin(w * t)
+    bend = 2.0 + 1.5 * np.sin(2 * math.pi / 157.0 * t)
     shape = np.stack(
         [
             np.broadcast_to(RADIUS * np.cos(S), (len(t), N)),
@@ -218,8 +336,9 @@ def test_flapping_shape_with_two_symmetry_planes():
     )
     result = modes.classify(_traj(t, shape))
     p = _check(result, "flapping")
-    assert p["T_flap"] == pytest.approx(157.0, rel=1e-3)
-    assert result["diagnostics"]["symmetry_planes"] == 2
+    assert p.T_flap == pytest.approx(157.0, rel=1e-3)
+    assert result.diagnostics["symmetry_planes"] == 2
+    assert p.v_z_max >= p.v_z >= p.v_z_min
 
 
 def test_swinging_shape_with_one_symmetry_plane_and_drift():
@@ -237,15 +356,14 @@ def test_swinging_shape_with_one_symmetry_plane_and_drift():
         ],
         axis=-1,
     )
-    x_cm = 7.0 * np.sin(w * t + 0.2) + 2.0 / period * t
-    shape[..., 0] += x_cm[:, None]
+    shape[..., 0] += (7.0 * np.sin(w * t + 0.2) + 2.0 / period * t)[:, None]
     shape[..., 2] -= 1.6 * t[:, None]
     result = modes.classify(_traj(t, shape))
     p = _check(result, "swinging")
-    assert p["T_swing"] == pytest.approx(period, rel=1e-3)
-    assert p["x_amplitude"] == pytest.approx(7.0, rel=0.01)
-    assert p["drift_per_cycle"] == pytest.approx(2.0, abs=0.02)
-    assert result["diagnostics"]["symmetry_planes"] == 1
+    assert p.T_swing == pytest.approx(period, rel=1e-3)
+    assert p.A_swing == pytest.approx(7.0, rel=0.01)
+    assert p.drift_per_cycle == pytest.approx(2.0, abs=0.02)
+    assert result.diagnostics["symmetry_planes"] == 1
 
 
 def test_irregular_deformations_without_period():
@@ -269,22 +387,22 @@ def test_irregular_deformations_without_period():
 
 def test_after_and_json_serialisable_output():
     t = np.arange(0.0, 100.0)
-    com = np.zeros((len(t), 3))
-    result = modes.classify(_traj(t, _circle_with_normal(90.0, 0.0, com)), after=90.0)
-    assert result["mode"] == "transient"
-    assert result["after"] == 90.0
-    json.dumps(result, allow_nan=False)
+    result = modes.classify(_traj(t, _circle_with_normal(90.0, 0.0, np.zeros((100, 3)))), 90.0)
+    assert result.mode == "transient"
+    assert result.window == (90.0, 99.0)
+    out = json.loads(json.dumps(modes.jsonable(result), allow_nan=False))
+    assert set(out["parameters"]) == set(modes.PARAMETERS)
 
 
 def test_tilted_mode_survives_position_noise():
     rng = np.random.default_rng(3)
     t = np.arange(0.0, 6001.0)
-    theta = fitting.exp_approach(t, 53.37, 453.0)
-    com = np.stack([0.157 * t, np.zeros_like(t), -1.486 * t], axis=1)
-    positions = _circle_with_normal(theta, 0.0, com) + rng.normal(0, 0.005, (len(t), N, 3))
+    theta = fitting.approach(t, 53.37, 53.37 - 16.0, 453.0)
+    positions = _circle_with_normal(theta, 0.0, _drift(t, 0.157, 1.486))
+    positions += rng.normal(0, 0.005, (len(t), N, 3))
     p = _check(modes.classify(_traj(t, positions)), "tilted")
-    assert p["theta_F"] == pytest.approx(53.37, abs=0.02)
-    assert p["t_char"] == pytest.approx(453.0, rel=5e-3)
+    assert p.theta_F == pytest.approx(53.37, abs=0.02)
+    assert p.t_char == pytest.approx(453.0, rel=5e-3)
 
 
 def test_rocking_with_too_few_periods_is_transient():
@@ -292,15 +410,14 @@ def test_rocking_with_too_few_periods_is_transient():
     _check(modes.classify(_traj(t, _rocking(t, 1.5))), "transient")
 
 
-def test_tilting_over_from_a_non_planar_start_is_tilted_without_t_char():
-    # section 4: a loop starting at theta = 90 that tips over to the tilted mode; the paper's
-    # form theta_F (1 - exp(-t / t_char)) does not describe a fall of theta
+def test_tilting_over_from_a_vertical_start_fits_t_char_with_free_intercept():
+    # section 4: a loop standing at theta = 90 that tips over to the tilted mode
     t = np.arange(0.0, 6001.0)
-    theta = 53.0 + 37.0 * np.exp(-t / 400.0)
-    com = np.stack([0.17 * t, np.zeros_like(t), -1.52 * t], axis=1)
+    theta = fitting.approach(t, 53.0, -37.0, 400.0)
+    com = _drift(t, 0.17, 1.52)
     p = _check(modes.classify(_traj(t, _circle_with_normal(theta, 0.0, com))), "tilted")
-    assert p["theta_F"] == pytest.approx(53.0, abs=0.01)
-    assert p["t_char"] is None
+    assert p.theta_F == pytest.approx(53.0, abs=1e-3)
+    assert p.t_char == pytest.approx(400.0, rel=1e-3)
 
 
 def test_decaying_oscillation_about_a_tilt_is_transient():
@@ -308,5 +425,52 @@ def test_decaying_oscillation_about_a_tilt_is_transient():
     w = 2.12e-2
     theta = 53.0 + 1.0 * np.exp(-(t - 3000.0) / 800.0) * np.sin(2 * w * t)
     phi = 3.0 * np.exp(-(t - 3000.0) / 800.0) * np.sin(w * t)
-    com = np.stack([0.17 * t, np.zeros_like(t), -1.52 * t], axis=1)
+    com = _drift(t, 0.17, 1.52)
     _check(modes.classify(_traj(t, _circle_with_normal(theta, phi, com))), "transient")
+
+
+@pytest.fixture
+def undefined_normal(monkeypatch):
+    """observables.compute with the loop normal marked undefined (NaN theta and phi) on every
+    seventh frame, as for nearly equal small gyration eigenvalues."""
+    compute = observables.compute
+
+    def patched(times, positions, closed=True):
+        obs = dict(compute(times, positions, closed))
+        bad = np.arange(len(times)) % 7 == 3
+        for name in ("theta", "phi"):
+            obs[name] = np.where(bad, np.nan, obs[name])
+        obs["normal"] = np.where(bad[:, None], np.nan, obs["normal"])
+        return obs
+
+    monkeypatch.setattr(observables, "compute", patched)
+
+
+def test_frames_without_a_normal_take_no_part(undefined_normal):
+    t = np.arange(0.0, 6001.0)
+    theta = fitting.approach(t, 53.37, 53.37 - 80.0, 453.0)
+    com = _drift(t, 0.157, 1.486)
+    p = _check(modes.classify(_traj(t, _circle_with_normal(theta, 0.0, com))), "tilted")
+    assert p.theta_F == pytest.approx(53.37, abs=1e-3)
+    assert p.t_char == pytest.approx(453.0, rel=1e-3)
+    p = _check(modes.classify(_traj(t, _rocking(t, 1.5))), "rocking")
+    assert p.omega_r == pytest.approx(2.12e-2, rel=1e-3)
+    assert p.theta_2 == pytest.approx(1.5, rel=0.02)
+
+
+def test_every_parameter_is_documented():
+    names = [f for f in modes.Parameters.__dataclass_fields__]
+    assert names == list(modes.PARAMETERS)
+    assert all(len(doc) == 3 and all(doc) for doc in modes.PARAMETERS.values())
+    with pytest.raises(AttributeError, match="v_CM_z"):
+        modes.Parameters().set(v_CM_z=1.0)
+
+
+def test_orientation_ignores_bead_labels():
+    # a saddle turning about z while its beads move along it: the azimuth is the shape's
+    t = np.arange(0.0, 200.0)
+    shape = _tank_treading(t, 1.0)
+    relative = shape - shape.mean(axis=1, keepdims=True)
+    angle, strength = modes.orientation_about_z(relative)
+    assert strength > 0.5
+    np.testing.assert_allclose(angle - angle[0], 2 * math.pi / 52.0 * t, atol=1e-9)

@@ -27,13 +27,13 @@ def test_default_scene_is_the_papers_vertical_case():
 def test_rpy_reaches_the_vertical_mode(vertical_run):
     out, result = vertical_run
     report = analysis.analyze(out, after=10000.0)
-    s = report["summary"]
-    assert s["theta_final_deg"] > 89.0
-    assert abs(s["theta_mean_deg"] - 90.0) < 1.0
-    assert s["lateral_speed"] < 0.01
+    s = report.summary
+    assert s.theta_final > 89.0
+    assert abs(s.theta_mean - 90.0) < 1.0
+    assert s.v_h < 0.01
     # RPY (the cheap model) settles faster than the multipole + lubrication value 1.606 .. 1.635
-    assert 1.63 < s["settling_velocity"] < 1.70
-    assert report.get("mode", "vertical") == "vertical"
+    assert 1.63 < s.v_z < 1.70
+    assert report.mode.mode == "vertical"
 
 
 def test_run_budget(vertical_run):

@@ -277,7 +277,7 @@ def test_critical_fits_recover_known_b_crit():
 
 
 def test_oscillation_growth_rate_of_a_destabilising_frozen_mode():
-    from tiloop.phase import oscillation_growth_rate
+    from tiloop.modes import oscillation_growth_rate
 
     t = np.arange(0.0, 20000.0)
     theta = 90.0 - 0.02 * np.exp(4.28e-4 * t) * np.abs(np.sin(2 * np.pi * t / 205.0))

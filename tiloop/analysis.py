@@ -1,141 +1,328 @@
-"""``tiloop analyze``: observables of a trajectory, a short summary, and its dynamical mode."""
+"""``tiloop analyze``: observables of a trajectory, a summary and its dynamical mode.
+
+The summary and the mode use one window, ``t >= after`` (default the second half of the run,
+:func:`tiloop.modes.default_after`), and the report says which. It also flags non-bonded beads
+that overlap (centres closer than one bead diameter): a loop passing through itself.
+"""
 
 from __future__ import annotations
 
 import argparse
-import importlib.util
 import json
 import math
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tiloop import observables
-from tiloop.trajectory import Trajectory, read, write_observables
+from tiloop import fitting, modes, observables
+from tiloop.trajectory import Trajectory, TrajectoryError, read, write_observables
+
+MAX_LISTED_OVERLAPS = 5
+"""Overlapping bead pairs printed in the text report (all are in the JSON report)."""
 
 
-def window(times: np.ndarray, after: float | None) -> np.ndarray:
-    """Boolean mask of the frames analysed: ``t >= after``, default the last fifth of the run."""
-    if after is None:
-        after = times[0] + 0.8 * (times[-1] - times[0])
-    mask = times >= after
-    if mask.sum() < 2:
-        mask[-min(2, len(times)) :] = True
-    return mask
+@dataclass
+class Contact:
+    """Two non-bonded beads at their closest, or overlapping.
+
+    Attributes
+    ----------
+    time : float [tau_b]
+        First frame of the overlap (or the frame of the closest approach).
+    beads : tuple of int
+        The two beads, numbered from 0.
+    distance : float [d]
+        Smallest centre distance.
+    frames : int
+        Frames in which the two overlap (0 for a closest approach without overlap).
+    """
+
+    time: float
+    beads: tuple[int, int]
+    distance: float
+    frames: int = 0
 
 
-def summarize(traj: Trajectory, obs: dict[str, np.ndarray], after: float | None) -> dict[str, Any]:
-    """Scalar summary of a trajectory over the analysis window.
+def non_bonded_pairs(n_beads: int, closed: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Bead pairs (i < j) that share no bond.
 
     Returns
     -------
-    dict
-        Plain floats: time span, final theta/phi [deg], the centre-of-mass velocity averaged over
-        the window (``v_cm`` [d/tau_b], ``settling_velocity`` = -v_z, ``lateral_speed``), the
-        radius of gyration [d], the curvature range [1/d] in the last frame.
+    i, j : ndarray, shape (P,), int64
     """
+    i, j = np.triu_indices(n_beads, k=2)
+    keep = ~((i == 0) & (j == n_beads - 1)) if closed else np.ones(len(i), bool)
+    return i[keep], j[keep]
+
+
+def contacts(
+    times: np.ndarray, positions: np.ndarray, closed: bool, diameter: float = 1.0
+) -> tuple[list[Contact], Contact | None]:
+    """Overlapping non-bonded beads, and the closest non-bonded approach, over a trajectory.
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    positions : ndarray, shape (F, N, 3), float64 [d]
+    closed : bool
+    diameter : float [d], bead diameter: centres closer than this overlap
+
+    Returns
+    -------
+    overlaps : list of Contact
+        One per pair that overlaps in some frame, by the time the overlap starts.
+    closest : Contact or None
+        The closest pair of beads three or more bonds apart over the run (next-nearest
+        neighbours are always about two bond lengths apart), None if there is none.
+    """
+    n = positions.shape[1]
+    i, j = non_bonded_pairs(n, closed)
+    if len(i) == 0:
+        return [], None
+    separation = np.minimum(j - i, n - (j - i)) if closed else j - i
+    distant = separation >= 3
+    first = np.full(len(i), -1)
+    count = np.zeros(len(i), int)
+    smallest = np.full(len(i), np.inf)
+    closest = (math.inf, 0, 0)
+    for start in range(0, len(times), 2048):
+        block = positions[start : start + 2048]
+        distance = np.linalg.norm(block[:, i] - block[:, j], axis=2)
+        if distant.any():
+            far = np.where(distant, distance, np.inf)
+            frame, pair = divmod(int(np.argmin(far)), len(i))
+            if far[frame, pair] < closest[0]:
+                closest = (float(far[frame, pair]), start + frame, pair)
+        inside = distance < diameter
+        hit = inside.any(axis=0)
+        new = hit & (first < 0)
+        first[new] = start + np.argmax(inside[:, new], axis=0)
+        count += inside.sum(axis=0)
+        smallest = np.minimum(smallest, np.where(inside, distance, np.inf).min(axis=0))
+    overlaps = [
+        Contact(float(times[first[p]]), (int(i[p]), int(j[p])), float(smallest[p]), int(count[p]))
+        for p in np.nonzero(first >= 0)[0]
+    ]
+    overlaps.sort(key=lambda c: (c.time, c.distance))
+    d, frame, pair = closest
+    if not math.isfinite(d):
+        return overlaps, None
+    return overlaps, Contact(float(times[frame]), (int(i[pair]), int(j[pair])), d)
+
+
+def bond_lengths(positions: np.ndarray, closed: bool) -> np.ndarray:
+    """Bond lengths l_i of one frame: bond i joins beads i and i + 1 (bond N - 1 closes a loop).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3), float64 [d]
+
+    Returns
+    -------
+    ndarray, shape (N,) for a loop or (N - 1,), float64 [d]
+    """
+    following = np.roll(positions, -1, axis=0)
+    lengths = np.linalg.norm(following - positions, axis=1)
+    return lengths if closed else lengths[:-1]
+
+
+@dataclass
+class Summary:
+    """Scalar summary of a trajectory over the analysis window.
+
+    Attributes
+    ----------
+    frames : int
+    t_start, t_end : float [tau_b], the run
+    window : tuple of float [tau_b], first and last analysed time
+    theta_final, phi_final : float [degrees], last frame (NaN where the normal is undefined)
+    theta_mean : float [degrees], over the window's frames with a defined normal
+    v_z : float [d / tau_b], mean sedimentation velocity over the window (positive downwards)
+    v_h : float [d / tau_b], magnitude of the mean horizontal velocity over the window
+    radius_of_gyration : float [d], last frame
+    curvature_range, z_rel_range : tuple of float [1/d], [d], last frame
+    bond_lengths : list of float [d], last frame, bond i joins beads i and i + 1
+    closest : Contact or None, the closest non-bonded approach of the run
+    overlaps : list of Contact, non-bonded beads closer than one diameter
+    """
+
+    frames: int
+    t_start: float
+    t_end: float
+    window: tuple[float, float]
+    theta_final: float
+    phi_final: float
+    theta_mean: float
+    v_z: float
+    v_h: float
+    radius_of_gyration: float
+    curvature_range: tuple[float, float]
+    z_rel_range: tuple[float, float]
+    bond_lengths: list[float]
+    closest: Contact | None
+    overlaps: list[Contact] = field(default_factory=list)
+
+
+def summarize(traj: Trajectory, obs: dict[str, np.ndarray], after: float) -> Summary:
+    """Summary of a trajectory over the window ``t >= after`` (at least its last two frames)."""
     t = traj.times
-    mask = window(t, after)
-    span = t[mask][-1] - t[mask][0]
+    mask = t >= after
+    if mask.sum() < 2:
+        mask[-min(2, len(t)) :] = True
+    window = t[mask]
     com = obs["com"][mask]
-    v_cm = (com[-1] - com[0]) / span if span > 0 else np.full(3, np.nan)
-    gyr = obs["gyration"][-1]
+    velocity = [fitting.fit_trend(window, com[:, k]).values["v"] for k in range(3)]
+    theta = obs["theta"][mask]
     kappa = obs["curvature"][-1]
-    return {
-        "frames": len(t),
-        "t_start": float(t[0]),
-        "t_end": float(t[-1]),
-        "window": [float(t[mask][0]), float(t[mask][-1])],
-        "theta_final_deg": float(obs["theta"][-1]),
-        "phi_final_deg": float(obs["phi"][-1]),
-        "theta_mean_deg": float(obs["theta"][mask].mean()),
-        "v_cm": [float(v) for v in v_cm],
-        "settling_velocity": float(-v_cm[2]),
-        "lateral_speed": float(math.hypot(v_cm[0], v_cm[1])),
-        "radius_of_gyration": float(math.sqrt(np.trace(gyr))),
-        "curvature_range": [float(np.nanmin(kappa)), float(np.nanmax(kappa))],
-        "z_rel_range": [float(obs["z_rel"][-1].min()), float(obs["z_rel"][-1].max())],
-    }
+    overlaps, closest = contacts(t, traj.positions, traj.closed)
+    return Summary(
+        frames=len(t),
+        t_start=float(t[0]),
+        t_end=float(t[-1]),
+        window=(float(window[0]), float(window[-1])),
+        theta_final=float(obs["theta"][-1]),
+        phi_final=float(obs["phi"][-1]),
+        theta_mean=float(np.nanmean(theta)) if np.isfinite(theta).any() else math.nan,
+        v_z=-velocity[2],
+        v_h=math.hypot(velocity[0], velocity[1]),
+        radius_of_gyration=float(math.sqrt(np.trace(obs["gyration"][-1]))),
+        curvature_range=(float(np.nanmin(kappa)), float(np.nanmax(kappa))),
+        z_rel_range=(float(obs["z_rel"][-1].min()), float(obs["z_rel"][-1].max())),
+        bond_lengths=bond_lengths(traj.positions[-1], traj.closed).tolist(),
+        closest=closest,
+        overlaps=overlaps,
+    )
 
 
-def classify(traj: Trajectory, after: float | None) -> dict[str, Any] | None:
-    """The dynamical mode from :mod:`tiloop.modes`, or None where that module is absent."""
-    if importlib.util.find_spec("tiloop.modes") is None:
-        return None
-    from tiloop import modes
+@dataclass
+class Report:
+    """What ``tiloop analyze`` reports: the summary and the mode over one window, and the
+    per-frame series (time [tau_b], theta and phi [degrees], com [d], com_velocity
+    [d / tau_b]) when asked for."""
 
-    return modes.classify(traj, after=after)
+    file: str
+    title: str
+    status: str
+    after: float
+    summary: Summary
+    mode: modes.ModeResult
+    series: dict[str, Any] | None = None
 
 
-def analyze(path: str | Path, after: float | None = None) -> dict[str, Any]:
-    """Compute, store (under ``/observables``) and summarise the observables of a run."""
+def analyze(path: str | Path, after: float | None = None, series: bool = False) -> Report:
+    """Compute, store (under ``/observables``), summarise and classify the observables of a run.
+
+    Parameters
+    ----------
+    path : path-like, a trajectory written by ``tiloop run``
+    after : float, optional [tau_b]
+        Start of the window of both the summary and the mode; default the middle of the run.
+    series : bool
+        Include the per-frame series in the report.
+    """
     traj = read(path)
+    _check_window(path, traj.times, after)
     obs = observables.compute(traj.times, traj.positions, closed=traj.closed)
-    write_observables(path, traj.steps, traj.times, obs)
-    report: dict[str, Any] = {
-        "file": str(path),
-        "title": traj.title or "",
-        "status": traj.parameters.get("status", "unknown"),
-        "summary": summarize(traj, obs, after),
-        "series": {
-            "time": traj.times.tolist(),
-            "theta_deg": obs["theta"].tolist(),
-            "phi_deg": obs["phi"].tolist(),
-            "com": obs["com"].tolist(),
-            "com_velocity": obs["com_velocity"].tolist(),
-        },
-    }
-    mode = classify(traj, after)
-    if mode is not None:
-        report.update(mode)
+    try:
+        write_observables(path, traj.steps, traj.times, obs)
+    except TrajectoryError as exc:  # a run is still writing it: analyse what is there
+        print(f"tiloop analyze: {exc}", file=sys.stderr)
+    start = modes.default_after(traj.times) if after is None else float(after)
+    report = Report(
+        file=str(path),
+        title=traj.title or "",
+        status=str(traj.parameters.get("status", "unknown")),
+        after=start,
+        summary=summarize(traj, obs, start),
+        mode=modes.classify(traj, after=start),
+    )
+    if series:
+        report.series = {
+            "time": traj.times,
+            "theta_deg": obs["theta"],
+            "phi_deg": obs["phi"],
+            "com": obs["com"],
+            "com_velocity": obs["com_velocity"],
+        }
     return report
+
+
+def _check_window(path: str | Path, times: np.ndarray, after: float | None) -> None:
+    """TrajectoryError unless there are two frames and ``after`` leaves two in the window."""
+    if len(times) < 2:
+        raise TrajectoryError(f"{path}: has {len(times)} frame(s); analyze needs at least 2")
+    if after is not None and not (math.isfinite(after) and after < times[-2]):
+        raise TrajectoryError(
+            f"--after {after:g}: leaves fewer than 2 frames; the run spans "
+            f"t = {times[0]:g} .. {times[-1]:g}"
+        )
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("trajectory", help="trajectory HDF5 file written by tiloop run")
     parser.add_argument(
-        "--after", type=float, default=None, help="analyse t >= AFTER (default: last fifth)"
+        "--after",
+        type=float,
+        default=None,
+        help="analyse t >= AFTER, summary and mode alike (default: the second half of the run)",
     )
-    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument(
+        "--json", action="store_true", help="print summary, mode and parameters as JSON"
+    )
+    parser.add_argument(
+        "--series", action="store_true", help="with --json: include the per-frame series"
+    )
 
 
 def execute(args: argparse.Namespace) -> int:
-    report = analyze(args.trajectory, after=args.after)
+    report = analyze(args.trajectory, after=args.after, series=args.series)
     if args.json:
-        print(json.dumps(jsonable(report), allow_nan=False))
-        return 0
-    s = report["summary"]
-    lines = [
-        f"{report['file']}: {report['title']} [{report['status']}]",
-        f"  frames {s['frames']}, t = {s['t_start']:g} .. {s['t_end']:g}; "
-        f"window t = {s['window'][0]:g} .. {s['window'][1]:g}",
-        f"  theta = {s['theta_final_deg']:.3f} deg (window mean {s['theta_mean_deg']:.3f}), "
-        f"phi = {s['phi_final_deg']:.3f} deg",
-        f"  settling velocity {s['settling_velocity']:.5f}, lateral {s['lateral_speed']:.5f} "
-        "[d/tau_b]",
-        f"  radius of gyration {s['radius_of_gyration']:.4f} d, curvature "
-        f"{s['curvature_range'][0]:.4f} .. {s['curvature_range'][1]:.4f} 1/d",
-    ]
-    if "mode" in report:
-        params = ", ".join(f"{k} = {_fmt(v)}" for k, v in report.get("parameters", {}).items())
-        lines.append(f"  mode: {report['mode']}" + (f" ({params})" if params else ""))
-    print("\n".join(lines))
+        print(json.dumps(modes.jsonable(report), allow_nan=False))
+    else:
+        print(text(report, default_window=args.after is None))
     return 0
 
 
-def _fmt(value: Any) -> str:
-    return f"{value:.5g}" if isinstance(value, float) else str(value)
-
-
-def jsonable(value: Any) -> Any:
-    """Plain JSON values: numpy scalars and arrays unpacked, NaN and infinities as None."""
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple, np.ndarray)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+def text(report: Report, default_window: bool = True) -> str:
+    """The report as a few lines of text."""
+    s, m = report.summary, report.mode
+    how = "the second half of the run; --after T to change" if default_window else "--after"
+    lines = [
+        f"{report.file}: {report.title} [{report.status}]",
+        f"  frames {s.frames}, t = {s.t_start:g} .. {s.t_end:g}; "
+        f"window t = {s.window[0]:g} .. {s.window[1]:g} ({how})",
+        f"  theta = {s.theta_final:.3f} deg (window mean {s.theta_mean:.3f}), "
+        f"phi = {s.phi_final:.3f} deg",
+        f"  v_z {s.v_z:.5f}, v_h {s.v_h:.5f} [d/tau_b] (window means)",
+        f"  radius of gyration {s.radius_of_gyration:.4f} d, curvature "
+        f"{s.curvature_range[0]:.4f} .. {s.curvature_range[1]:.4f} 1/d",
+        f"  bond lengths l_i {min(s.bond_lengths):.5f} .. {max(s.bond_lengths):.5f} d "
+        f"(shortest bond {int(np.argmin(s.bond_lengths))}, "
+        f"longest {int(np.argmax(s.bond_lengths))})",
+    ]
+    if s.closest is not None:
+        a, b = s.closest.beads
+        lines.append(
+            f"  closest beads >= 3 bonds apart: {a} and {b}, {s.closest.distance:.4g} d "
+            f"at t = {s.closest.time:g}"
+        )
+    for c in s.overlaps[:MAX_LISTED_OVERLAPS]:
+        lines.append(
+            f"  WARNING: non-bonded beads {c.beads[0]} and {c.beads[1]} overlap from "
+            f"t = {c.time:g} (closest {c.distance:.4g} d, {c.frames} frames): "
+            "the loop may pass through itself"
+        )
+    if len(s.overlaps) > MAX_LISTED_OVERLAPS:
+        lines.append(f"  ... {len(s.overlaps) - MAX_LISTED_OVERLAPS} more overlapping pairs")
+    reached = f", reached at t = {m.reached_at:g}" if m.reached_at is not None else ""
+    why = f" ({m.reason})" if m.reason else ""
+    lines.append(f"  mode: {m.mode}{reached}{why}")
+    errors = m.uncertainties.defined()
+    for name, value in m.parameters.defined().items():
+        error = f" +- {errors[name]:.3g}" if name in errors else ""
+        unit = modes.PARAMETERS[name][1]
+        lines.append(f"    {name} = {value:.6g}{error} {unit}")
+    return "\n".join(lines)

@@ -7,7 +7,10 @@ roots of the diagonal of the fit covariance (scaled by the residual variance).
 
 Forms, by the paper's section:
 
-- :func:`exp_approach`: theta = theta_F (1 - exp(-t / t_char)), section 3.2 (vertical, tilted).
+- :func:`approach`: theta = theta_F - C exp(-t / t_char), the approach of section 3.2 (vertical,
+  tilted) from any start (C = theta_F - theta(0)); the paper's theta_F (1 - exp(-t / t_char)) is
+  C = theta_F. :func:`fit_approach` fits it to a window, :func:`fit_log_approach` finds t_char as
+  the paper does (its figure 3b): ``ln|(theta_F - theta) / theta_F|`` linear in t, free intercept.
 - :func:`fit_harmonics`: c + v t + sum_k A_k sin(k omega t + psi_k) with one frequency shared by
   several signals. With k = 2 for theta and k = 1 for phi it is the rocking form (section 3.3,
   "rocking angles"), with k = 1, 2 for both and a trend in phi the GRTT angles (section 3.3),
@@ -97,23 +100,6 @@ def dominant_frequency(times: np.ndarray, values: np.ndarray) -> tuple[float, fl
     return float(omega), float(fraction)
 
 
-def exp_approach(t: np.ndarray, theta_f: float, t_char: float) -> np.ndarray:
-    """theta(t) = theta_F (1 - exp(-t / t_char)), section 3.2 of the paper.
-
-    Parameters
-    ----------
-    t : ndarray, shape (F,), float64 [tau_b], time from the start of the run
-    theta_f : float [degrees]
-    t_char : float [tau_b]
-
-    Returns
-    -------
-    ndarray, shape (F,), float64 [degrees]
-    """
-    with np.errstate(over="ignore", invalid="ignore"):
-        return theta_f * (1.0 - np.exp(-t / t_char))
-
-
 @dataclass
 class FitResult:
     """Parameters, one-sigma uncertainties and goodness of a least-squares fit.
@@ -132,12 +118,52 @@ class FitResult:
     r2: list[float] = field(default_factory=list)
 
 
-def _r2(y: np.ndarray, model: np.ndarray) -> float:
+def r_squared(y: np.ndarray, model: np.ndarray) -> float:
+    """Coefficient of determination ``1 - sum (y - model)^2 / sum (y - mean y)^2``, the one
+    goodness-of-fit measure of tiloop (1 for a constant signal fitted exactly, else 0 there).
+
+    Parameters
+    ----------
+    y : ndarray, shape (F,), float64
+    model : ndarray, shape (F,), float64
+
+    Returns
+    -------
+    float, dimensionless
+    """
+    y = np.asarray(y, float)
     ss = float(np.sum((y - y.mean()) ** 2))
-    res = float(np.sum((y - model) ** 2))
+    res = float(np.sum((y - np.asarray(model, float)) ** 2))
     if ss == 0.0:
         return 1.0 if res == 0.0 else 0.0
     return 1.0 - res / ss
+
+
+def fit_trend(times: np.ndarray, y: np.ndarray) -> FitResult:
+    """Straight line ``y = c + v t`` in time counted from the first sample.
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    y : ndarray, shape (F,), float64
+
+    Returns
+    -------
+    FitResult
+        ``c`` and ``v`` [y / tau_b] with their uncertainties (NaN with fewer than 3 samples).
+    """
+    t = np.asarray(times, float) - times[0]
+    y = np.asarray(y, float)
+    if len(t) < 3:
+        slope = float((y[-1] - y[0]) / t[-1]) if len(t) == 2 and t[-1] > 0 else 0.0
+        return FitResult({"c": float(y[0]), "v": slope}, {"c": math.nan, "v": math.nan}, [0.0])
+    (slope, intercept), cov = np.polyfit(t, y, 1, cov=True)
+    sig = _sigmas(cov)
+    return FitResult(
+        {"c": float(intercept), "v": float(slope)},
+        {"c": float(sig[1]), "v": float(sig[0])},
+        [r_squared(y, slope * t + intercept)],
+    )
 
 
 def _sigmas(pcov: np.ndarray) -> np.ndarray:
@@ -146,46 +172,128 @@ def _sigmas(pcov: np.ndarray) -> np.ndarray:
     return np.sqrt(np.where(np.isfinite(diag) & (diag >= 0), diag, np.nan))
 
 
-def fit_exp_approach(
-    times: np.ndarray, theta: np.ndarray, theta_f: float | None = None
-) -> FitResult:
-    """Fit :func:`exp_approach` to theta over a whole run, time counted from its first frame.
+def approach(t: np.ndarray, theta_f: float, amplitude: float, t_char: float) -> np.ndarray:
+    """theta(t) = theta_F - C exp(-t / t_char): the exponential approach of section 3.2.
+
+    Parameters
+    ----------
+    t : ndarray, shape (F,), float64 [tau_b]
+    theta_f : float [degrees]
+    amplitude : float [degrees], C = theta_F - theta(0); the paper's form has C = theta_F
+    t_char : float [tau_b]
+
+    Returns
+    -------
+    ndarray, shape (F,), float64 [degrees]
+
+    Examples
+    --------
+    >>> float(approach(np.array([0.0]), 53.37, 53.37 - 16.0, 453.0)[0])
+    16.0
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        return theta_f - amplitude * np.exp(-np.asarray(t, float) / t_char)
+
+
+def fit_approach(times: np.ndarray, theta: np.ndarray) -> FitResult:
+    """Least-squares fit of :func:`approach` to a window, time counted from its first sample.
+
+    t_char is first chosen on a logarithmic grid from 1/50 to 200 times the window (theta_F
+    and C solved linearly at each point), then all three are fitted together. A constant theta
+    gives C = 0 and t_char = inf.
 
     Parameters
     ----------
     times : ndarray, shape (F,), float64 [tau_b]
     theta : ndarray, shape (F,), float64 [degrees]
-    theta_f : float, optional [degrees]
-        Fixed final angle (90 for the vertical mode); fitted when None.
 
     Returns
     -------
     FitResult
-        ``theta_F`` and ``t_char`` [tau_b] with their uncertainties.
+        ``theta_F`` [degrees], ``C`` [degrees] (at the first sample), ``t_char`` [tau_b],
+        ``rms`` [degrees] (root-mean-square residual); ``r2``.
     """
     t = np.asarray(times, float) - times[0]
     theta = np.asarray(theta, float)
-    final = float(np.mean(theta[-max(len(theta) // 10, 1) :]))
-    target = final if theta_f is None else theta_f
-    # start t_char at the time theta crosses 1 - 1/e of the way to its final value
-    crossed = np.nonzero(theta >= target * (1.0 - math.exp(-1.0)))[0]
-    t0 = max(
-        float(t[crossed[0]]) if len(crossed) else float(t[-1]), float(t[1] if len(t) > 1 else 1)
+    span = t[-1] if len(t) > 1 and t[-1] > 0 else 1.0
+    constant = float(theta.mean())
+    best = (float(np.sum((theta - constant) ** 2)), constant, 0.0, math.inf)
+    for tau in np.geomspace(span / 50, 200 * span, 60):
+        basis = np.stack([np.ones_like(t), -np.exp(-t / tau)], axis=1)
+        (theta_f, amplitude), *_ = np.linalg.lstsq(basis, theta, rcond=None)
+        cost = float(np.sum((theta - basis @ [theta_f, amplitude]) ** 2))
+        if cost < best[0]:
+            best = (cost, float(theta_f), float(amplitude), float(tau))
+    _, theta_f, amplitude, tau = best
+    errors = {"theta_F": math.nan, "C": math.nan, "t_char": math.nan}
+    if math.isfinite(tau) and len(t) > 3:
+        try:
+            popt, pcov = curve_fit(approach, t, theta, p0=[theta_f, amplitude, tau], maxfev=20000)
+            cost = float(np.sum((theta - approach(t, *popt)) ** 2))
+            if popt[2] > 0 and cost <= best[0]:
+                theta_f, amplitude, tau = map(float, popt)
+                sig = _sigmas(pcov)
+                errors = {"theta_F": float(sig[0]), "C": float(sig[1]), "t_char": float(sig[2])}
+        except (RuntimeError, ValueError):
+            pass
+    model = approach(t, theta_f, amplitude, tau) if math.isfinite(tau) else np.full_like(t, theta_f)
+    rms = float(np.sqrt(np.mean((theta - model) ** 2)))
+    return FitResult(
+        {"theta_F": theta_f, "C": amplitude, "t_char": tau, "rms": rms},
+        {**errors, "rms": math.nan},
+        [r_squared(theta, model)],
     )
-    if theta_f is None:
-        popt, pcov = curve_fit(exp_approach, t, theta, p0=[final, t0], maxfev=20000)
-        sig = _sigmas(pcov)
-        values = {"theta_F": float(popt[0]), "t_char": float(popt[1])}
-        errors = {"theta_F": float(sig[0]), "t_char": float(sig[1])}
-    else:
-        popt, pcov = curve_fit(
-            lambda tt, tc: exp_approach(tt, theta_f, tc), t, theta, p0=[t0], maxfev=20000
-        )
-        sig = _sigmas(pcov)
-        values = {"theta_F": float(theta_f), "t_char": float(popt[0])}
-        errors = {"theta_F": 0.0, "t_char": float(sig[0])}
-    model = exp_approach(t, values["theta_F"], values["t_char"])
-    return FitResult(values, errors, [_r2(theta, model)])
+
+
+def fit_log_approach(
+    times: np.ndarray, theta: np.ndarray, theta_f: float, floor: float
+) -> FitResult | None:
+    """t_char as the paper finds it (its figure 3b): ``ln|(theta_F - theta) / theta_F|`` is
+    ``a - t / t_char``.
+
+    The straight line (free intercept ``a``) is fitted over the approach: from the last frame
+    where the distance ``|theta_F - theta|`` exceeds half its largest value to the first frame
+    where it falls below ``floor`` (the noise).
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b], the whole run
+    theta : ndarray, shape (F,), float64 [degrees]
+    theta_f : float [degrees], nonzero
+    floor : float [degrees], smallest distance used
+
+    Returns
+    -------
+    FitResult or None
+        ``t_char`` [tau_b] and ``a`` (dimensionless), their uncertainties and ``r2`` of the
+        logarithm; None when fewer than 4 frames approach or the distance does not decrease.
+
+    Examples
+    --------
+    >>> t = np.arange(0.0, 3000.0)
+    >>> fit = fit_log_approach(t, approach(t, 53.37, 53.37 - 80.0, 453.0), 53.37, 1e-3)
+    >>> round(fit.values["t_char"], 6)
+    453.0
+    """
+    t = np.asarray(times, float)
+    distance = np.abs(theta_f - np.asarray(theta, float))
+    if len(t) < 4 or not distance.max() > floor:
+        return None
+    first = int(np.nonzero(distance >= 0.5 * distance.max())[0][-1])
+    below = np.nonzero(distance[first:] < floor)[0]
+    last = first + int(below[0]) if len(below) else len(t)
+    if last - first < 4:
+        return None
+    y = np.log(distance[first:last] / abs(theta_f))
+    line = fit_trend(t[first:last], y)
+    slope = line.values["v"]
+    if not slope < 0:
+        return None
+    return FitResult(
+        {"t_char": -1.0 / slope, "a": line.values["c"] - slope * t[first]},
+        {"t_char": line.errors["v"] / slope**2, "a": line.errors["c"]},
+        line.r2,
+    )
 
 
 @dataclass(frozen=True)
@@ -303,7 +411,7 @@ def fit_harmonics(times: np.ndarray, signals: list[Signal], omega0: float) -> Fi
             j += 2
         start += size
         fitted = _design(t, omega, s) @ coef
-        result.r2.append(_r2(s.values, fitted))
+        result.r2.append(r_squared(s.values, fitted))
     return result
 
 
@@ -396,7 +504,7 @@ def fit_grtt_centre_of_mass(
     return FitResult(
         dict(zip(names, map(float, popt), strict=True)),
         dict(zip(names, map(float, sig), strict=True)),
-        [_r2(ydata, model)],
+        [r_squared(ydata, model)],
     )
 
 
@@ -446,7 +554,7 @@ def fit_power_law(
     return FitResult(
         {"t0": t0, "B_crit": float(popt[1]), "p": float(popt[2])},
         {"t0": t0 * float(sig[0]), "B_crit": float(sig[1]), "p": float(sig[2])},
-        [_r2(logy, model(b, *popt))],
+        [r_squared(logy, model(b, *popt))],
     )
 
 
@@ -475,5 +583,5 @@ def fit_line(b: np.ndarray, y: np.ndarray) -> FitResult:
     return FitResult(
         {"slope": float(popt[0]), "B_crit": float(popt[1])},
         {"slope": float(sig[0]), "B_crit": float(sig[1])},
-        [_r2(y, popt[0] * (b - popt[1]))],
+        [r_squared(y, popt[0] * (b - popt[1]))],
     )

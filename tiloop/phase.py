@@ -10,8 +10,9 @@ fitted as the paper does:
 - t_char = t0 |B - B_crit|^-p on the vertical and on the tilted side (section 3.2);
 - the rocking amplitude theta_2 vanishing linearly at B_crit (section 3.3);
 - the gyration period T_g ~ |B - B_crit|^-chi diverging at B_crit (section 3.3, appendix C);
-- the growth rate lambda of the theta oscillation amplitude, linear in B, vanishing at B_crit
-  (section 4: A_o(t) ~ exp(lambda t)).
+- the growth rate lambda of the theta oscillation amplitude (``growth_rate`` of
+  :class:`tiloop.modes.Parameters`), linear in B, vanishing at B_crit (section 4:
+  A_o(t) ~ exp(lambda t)).
 """
 
 from __future__ import annotations
@@ -107,44 +108,8 @@ def runs_of(folder: Path) -> list[dict[str, Any]]:
     return sorted(runs, key=lambda r: (r["initial"], r["B"]))
 
 
-def oscillation_growth_rate(
-    times: Any, theta: Any, centre: float = 90.0, smallest: float = 0.01, largest: float = 10.0
-) -> tuple[float, float, int]:
-    """Exponential growth rate of the amplitude of theta oscillations about ``centre``.
-
-    Section 4 of the paper: when the frozen rotating mode destabilises, ``A_o(t) ~ exp(lambda t)``.
-    The local maxima of |theta - centre| between ``smallest`` and ``largest`` degrees, up to
-    the first that reaches ``largest``, are fitted by a straight line in their logarithm.
-
-    Parameters
-    ----------
-    times : array_like, shape (F,), float64 [tau_b]
-    theta : array_like, shape (F,), float64 [degrees]
-
-    Returns
-    -------
-    rate : float [1/tau_b], NaN with fewer than 4 maxima
-    error : float [1/tau_b]
-    count : int, maxima used
-    """
-    import numpy as np
-    from scipy.signal import find_peaks
-
-    deviation = np.abs(np.asarray(theta, float) - centre)
-    peaks, _ = find_peaks(deviation)
-    peaks = peaks[deviation[peaks] >= smallest]
-    grown = np.nonzero(deviation[peaks] >= largest)[0]
-    if len(grown):
-        peaks = peaks[: grown[0]]
-    if len(peaks) < 4:
-        return math.nan, math.nan, int(len(peaks))
-    t = np.asarray(times, float)[peaks]
-    (rate, _), cov = np.polyfit(t - t[0], np.log(deviation[peaks]), 1, cov=True)
-    return float(rate), float(math.sqrt(max(cov[0, 0], 0.0))), int(len(peaks))
-
-
 def _row(run: dict[str, Any], after: float | None) -> dict[str, Any]:
-    from tiloop import modes, observables
+    from tiloop import modes
     from tiloop.trajectory import TrajectoryError, read
 
     row: dict[str, Any] = {c: None for c in COLUMNS}
@@ -159,19 +124,15 @@ def _row(run: dict[str, Any], after: float | None) -> dict[str, Any]:
         row["mode"] = "missing"
         return row
     result = modes.classify(traj, after)
-    p = result["parameters"]
-    row["mode"] = result["mode"]
-    row["theta"] = p.get("theta_F", p.get("theta_0", p.get("theta", p.get("theta_mean"))))
+    p = result.parameters
+    row["mode"] = result.mode
+    row["theta"] = next((v for v in (p.theta_F, p.theta_0, p.theta_mean) if v is not None), None)
     for key in ("theta_2", "phi_1", "t_char", "T_g", "T_tt", "v_z"):
-        row[key] = p.get(key)
-    if row["v_z"] is None:
-        row["v_z"] = p.get("v_CM_z", p.get("v_z_c"))
-    if result["mode"] in MAIN_PERIOD:
-        row["period_name"] = MAIN_PERIOD[result["mode"]]
-        row["period"] = p.get(row["period_name"])
-    theta = observables.compute(traj.times, traj.positions, traj.closed)["theta"]
-    rate, _, _ = oscillation_growth_rate(traj.times, theta)
-    row["lambda"] = rate if math.isfinite(rate) and rate > 0 else None
+        row[key] = getattr(p, key)
+    if result.mode in MAIN_PERIOD:
+        row["period_name"] = MAIN_PERIOD[result.mode]
+        row["period"] = getattr(p, row["period_name"])
+    row["lambda"] = p.growth_rate
     row["classification"] = result
     return row
 
