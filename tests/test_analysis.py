@@ -1,0 +1,116 @@
+"""``tiloop analyze``: one window for summary and mode, the packaged default run, the JSON
+report, overlapping beads and the bond-length profile."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from tiloop import analysis
+from tiloop.cli import main
+from tiloop.trajectory import TrajectoryWriter
+
+N = 36
+RADIUS = 1.01 / (2 * math.sin(math.pi / N))
+S = 2 * math.pi * np.arange(N) / N
+
+
+def _write(path, times, positions):
+    writer = TrajectoryWriter(path, positions.shape[1], True, {"scene": 'title = "synthetic"'})
+    try:
+        writer.append(np.arange(len(times)), times, positions)
+    finally:
+        writer.close()
+    return path
+
+
+def _vertical_circles(times):
+    circle = np.stack([RADIUS * np.cos(S), np.zeros(N), RADIUS * np.sin(S)], axis=1)
+    out = np.broadcast_to(circle, (len(times), N, 3)).copy()
+    out[..., 2] -= 1.63 * times[:, None]
+    return out
+
+
+def test_packaged_default_run_is_vertical(tmp_path, monkeypatch, capsys):
+    """README: ``tiloop run`` then ``tiloop analyze default.h5`` reaches the vertical mode; the
+    printed window is the one the mode was classified on."""
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("TILOOP_PROGRESS", "0")
+    assert main(["run"]) == 0
+    capsys.readouterr()
+    assert main(["analyze", "default.h5"]) == 0
+    printed = capsys.readouterr().out
+    assert "mode: vertical" in printed
+    assert "window t = 6000 .. 12000" in printed
+    assert "theta_F = 90" in printed and "t_char = " in printed
+    assert main(["analyze", "default.h5", "--json"]) == 0
+    raw = capsys.readouterr().out
+    report = json.loads(raw)
+    assert report["series"] is None and len(raw) < 20_000
+    assert report["mode"]["mode"] == "vertical"
+    assert report["mode"]["window"] == report["summary"]["window"] == [6000.0, 12000.0]
+    assert report["mode"]["parameters"]["v_z"] == pytest.approx(report["summary"]["v_z"])
+    assert len(report["summary"]["bond_lengths"]) == N
+    assert report["summary"]["overlaps"] == []
+
+
+def test_after_moves_summary_and_mode_together(tmp_path, capsys):
+    times = np.arange(0.0, 201.0)
+    path = _write(tmp_path / "v.h5", times, _vertical_circles(times))
+    report = analysis.analyze(path, after=150.0)
+    assert report.summary.window == report.mode.window == (150.0, 200.0)
+    assert report.summary.v_z == pytest.approx(1.63, abs=1e-9)
+    assert main(["analyze", str(path), "--after", "150", "--json", "--series"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert len(out["series"]["theta_deg"]) == len(times)
+    assert out["after"] == 150.0
+
+
+def test_overlapping_beads_are_flagged_with_time_and_beads(tmp_path, capsys):
+    # the loop is squashed along x until beads 0 and 18 (at x = +-R) pass through each other
+    times = np.arange(0.0, 40.0)
+    squash = np.clip(np.abs(times - 20.0) / 20.0, 0.02, 1.0)
+    positions = np.stack(
+        [
+            RADIUS * np.cos(S)[None, :] * squash[:, None],
+            np.zeros((len(times), N)),
+            RADIUS * np.sin(S)[None, :] * np.ones((len(times), 1)),
+        ],
+        axis=-1,
+    )
+    overlaps, closest = analysis.contacts(times, positions, closed=True)
+    pairs = {c.beads: c for c in overlaps}
+    # x-distance 2 R squash < 1 from squash < 1 / (2 R) on
+    first = times[2 * RADIUS * squash < 1.0][0]
+    assert pairs[(0, 18)].time == first
+    assert pairs[(0, 18)].distance == pytest.approx(2 * RADIUS * 0.02)
+    assert pairs[(0, 18)].frames == int(np.sum(2 * RADIUS * squash < 1.0))
+    # the closest pair three bonds apart: beads 7 and 11, either side of the top
+    assert closest.beads == (7, 11) or closest.beads == (25, 29)
+    assert closest.distance == pytest.approx(2 * RADIUS * math.cos(S[7]) * 0.02)
+    assert all(abs(a - b) not in (1, N - 1) for a, b in pairs)  # bonded pairs never listed
+    _write(tmp_path / "x.h5", times, positions)
+    assert main(["analyze", str(tmp_path / "x.h5")]) == 0
+    printed = capsys.readouterr().out
+    assert "WARNING: non-bonded beads" in printed and f"t = {first:g}" in printed
+
+
+def test_a_loop_without_contacts_reports_none():
+    times = np.arange(0.0, 10.0)
+    overlaps, closest = analysis.contacts(times, _vertical_circles(times), closed=True)
+    assert overlaps == []
+    # beads three bonds apart on the circle: chord 2 R sin(3 pi / N)
+    assert closest.distance == pytest.approx(2 * RADIUS * math.sin(3 * math.pi / N))
+
+
+def test_bond_length_profile():
+    circle = np.stack([RADIUS * np.cos(S), RADIUS * np.sin(S), np.zeros(N)], axis=1)
+    circle[4] *= 1.01  # bead 4 pushed outwards: bonds 3 and 4 longer
+    lengths = analysis.bond_lengths(circle, closed=True)
+    assert lengths.shape == (N,)
+    assert set(np.argsort(lengths)[-2:]) == {3, 4}
+    np.testing.assert_allclose(np.delete(lengths, [3, 4]), 1.01, rtol=1e-12)
+    assert analysis.bond_lengths(circle, closed=False).shape == (N - 1,)
