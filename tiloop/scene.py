@@ -92,6 +92,28 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "frame": Key(
             int, default=-1, when=lambda s: s["shape"] == "file", when_rule='shape = "file"'
         ),
+        "rotate_deg": Key(
+            float,
+            default=0.0,
+            check=lambda x: -180.0 <= x <= 180.0,
+            rule="an angle in [-180, 180] degrees",
+            when=lambda s: s["shape"] == "file",
+            when_rule='shape = "file"',
+        ),
+        "perturbation": Key(
+            float,
+            default=0.0,
+            check=lambda x: 0.0 <= x < 0.1,
+            rule="a random displacement in [0, 0.1) [d]",
+        ),
+        "seed": Key(
+            int,
+            default=0,
+            check=lambda n: n >= 0,
+            rule="a non-negative integer",
+            when=lambda s: s["perturbation"] > 0,
+            when_rule="perturbation > 0",
+        ),
     },
     "effects": {
         "stretching": Key(str, default="fene", choices=("fene", "harmonic", "none")),
@@ -171,6 +193,9 @@ class Initial:
     tilt_deg: float | None = None
     file: Path | None = None
     frame: int | None = None
+    rotate_deg: float | None = None
+    perturbation: float = 0.0
+    seed: int | None = None
 
 
 @dataclass(frozen=True)
