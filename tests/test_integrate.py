@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from tiloop import scene as S
-from tiloop.integrate import MovingFrame
+from tiloop.integrate import MovingFrame, StepwiseBDF
 from tiloop.system import build, initial_positions
 
 SCENE = """
@@ -34,8 +34,8 @@ def integrate_in(frame: MovingFrame, y0: np.ndarray, t_end: float) -> np.ndarray
         frame.local(y0),
         method="BDF",
         jac=frame.jacobian,
-        rtol=1e-10,
-        atol=1e-12,
+        rtol=1e-11,
+        atol=1e-13,
     )
     assert sol.success
     return frame.lab(t_end, sol.y[:, -1])
@@ -92,3 +92,97 @@ def test_rigidly_turning_loop_gets_a_turning_frame(loop):
     assert frame.omega == pytest.approx(0.1)
     np.testing.assert_allclose(frame.axis.reshape(-1, 3)[0, :2], [1.0, 0.5], atol=1e-12)
     np.testing.assert_allclose(frame.rhs(0.0, frame.local(y0)), 0.0, atol=1e-12)
+
+
+def solve_stepwise(system, y0, t_end, rtol, atol=1e-10):
+    """Lab state at ``t_end`` from one StepwiseBDF, and the solver."""
+    frame = MovingFrame.at(system, 0.0, y0)
+    solver = StepwiseBDF(system, frame, 0.0, frame.local(y0), t_end, rtol, atol)
+    while solver.status == "running":
+        solver.step()
+    assert solver.status == "finished"
+    return solver.frame.lab(solver.t, solver.y), solver
+
+
+@pytest.fixture(scope="module")
+def reference(loop):
+    """The small loop at t = 20 from scipy's BDF with the exact right-hand side, rtol 1e-11."""
+    system, y0 = loop
+    return integrate_in(MovingFrame.at(system, 0.0, y0), y0, 20.0)
+
+
+def test_stepwise_bdf_converges_with_the_tolerance(loop, reference):
+    """One mobility per step keeps the method consistent: the error follows rtol."""
+    system, y0 = loop
+    errors = [
+        np.abs(solve_stepwise(system, y0, 20.0, tol)[0] - reference).max() for tol in (1e-5, 1e-7)
+    ]
+    assert errors[0] < 1e-3
+    assert errors[1] < errors[0] / 10
+
+
+def test_stepwise_bdf_evaluates_one_mobility_per_step_attempt(loop):
+    system, y0 = loop
+    frame = MovingFrame.at(system, 0.0, y0)
+    before = system.mobility.evaluations
+    solver = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-6, 1e-10)
+    steps = 0
+    while solver.status == "running":
+        solver.step()
+        steps += 1
+    evaluations = system.mobility.evaluations - before
+    assert solver.nfev > 1.5 * evaluations  # Newton iterations reuse the step's mobility
+    # the start, the initial step's probe, one per step and a few rejected attempts
+    assert evaluations <= 2 + 1.2 * steps
+
+
+def test_moving_the_frame_keeps_the_solution(loop):
+    """The history moved into another screw frame continues the same trajectory."""
+    system, y0 = loop
+    frame = MovingFrame.at(system, 0.0, y0)
+    runs = []
+    for move in (False, True):
+        solver = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-9, 1e-11)
+        while solver.t < 8.0:
+            solver.step()
+        if move:
+            other = MovingFrame(system, solver.t, frame.axis + 2.0, frame.velocity * 0.5, omega=0.0)
+            lab = solver.frame.lab(solver.t, solver.y)
+            solver.move_frame(other)
+            np.testing.assert_allclose(other.lab(solver.t, solver.y), lab, atol=1e-12)
+        while solver.status == "running":
+            solver.step()
+        runs.append(solver.frame.lab(solver.t, solver.y))
+    np.testing.assert_allclose(runs[1], runs[0], atol=1e-7)
+
+
+def test_moving_into_a_turning_frame_keeps_the_solution(loop, reference):
+    system, y0 = loop
+    frame = MovingFrame.at(system, 0.0, y0)
+    solver = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-9, 1e-11)
+    while solver.t < 8.0:
+        solver.step()
+    velocity = frame.velocity.copy()
+    velocity.reshape(-1, 3)[:, :2] = 0.0
+    solver.move_frame(MovingFrame(system, solver.t, frame.axis, velocity, omega=0.05))
+    while solver.status == "running":
+        solver.step()
+    np.testing.assert_allclose(solver.frame.lab(solver.t, solver.y), reference, atol=1e-6)
+
+
+def test_export_and_restore_continue_bit_for_bit(loop):
+    system, y0 = loop
+    frame = MovingFrame.at(system, 0.0, y0)
+    solver = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-6, 1e-8)
+    for _ in range(12):
+        solver.step()
+    state = solver.export()
+    twin = StepwiseBDF.restore(system, state, 20.0, 1e-6, 1e-8)
+    for _ in range(12):
+        solver.step()
+        twin.step()
+    assert twin.t == solver.t
+    np.testing.assert_array_equal(twin.y, solver.y)
+    np.testing.assert_array_equal(
+        twin.dense_output()(solver.t - 0.1), solver.dense_output()(solver.t - 0.1)
+    )
