@@ -474,3 +474,11 @@ def test_orientation_ignores_bead_labels():
     angle, strength = modes.orientation_about_z(relative)
     assert strength > 0.5
     np.testing.assert_allclose(angle - angle[0], 2 * math.pi / 52.0 * t, atol=1e-9)
+
+
+def test_readme_lists_every_parameter():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for name, (meaning, unit, symbol) in modes.PARAMETERS.items():
+        assert f"| `{name}` | {meaning} | {unit} | {symbol} |" in readme, name

@@ -68,7 +68,7 @@ flapping (theta folds at 90 degrees, the centre of mass zigzags)."""
 PARAMETERS: dict[str, tuple[str, str, str]] = {
     "theta_F": ("final polar angle of the loop normal (vertical: 90)", "deg", "θ_F"),
     "t_char": (
-        "time of the exponential approach of theta to theta_F: ln|(θ_F - θ)/θ_F| linear in t",
+        "time of the exponential approach of theta to theta_F (log of the distance linear in t)",
         "τ_b",
         "t_char",
     ),
@@ -84,15 +84,15 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "omega_r": ("angular frequency of the rocking oscillation", "rad/τ_b", "ω_r"),
     "T_r": ("rocking period 2 pi / omega_r", "τ_b", "T_r"),
     "omega_g": ("gyration rate about the vertical, signed (phi's drift)", "rad/τ_b", "ω_g"),
-    "T_g": ("gyration period 2 pi / |omega_g|", "τ_b", "T_g"),
+    "T_g": ("gyration period 2 pi / abs(omega_g)", "τ_b", "T_g"),
     "A_g": ("radius of the gyration of the centre of mass", "d", "A_g"),
-    "v_g": ("gyration velocity A_g |omega_g|", "d/τ_b", "v_g"),
+    "v_g": ("gyration velocity A_g abs(omega_g)", "d/τ_b", "v_g"),
     "A_r_x": ("rocking: centre-of-mass amplitude along the drift, at 2 omega_r", "d", "A_r,x"),
     "A_r_y": ("rocking: centre-of-mass amplitude across the drift, at omega_r", "d", "A_r,y"),
     "A_r_z": ("vertical centre-of-mass amplitude (rocking 2 omega_r, GRTT omega_r)", "d", "A_r,z"),
     "A_r_xy": ("GRTT: horizontal amplitude of the side bands omega_r -+ omega_g", "d", "A_r,xy"),
     "omega_fr": ("rotation rate of the frozen shape about the vertical, signed", "rad/τ_b", "ω_fr"),
-    "T_fr": ("frozen rotating period 2 pi / |omega_fr|", "τ_b", "T_fr"),
+    "T_fr": ("frozen rotating period 2 pi / abs(omega_fr)", "τ_b", "T_fr"),
     "omega_rot": ("rotation rate of the tank-treading shape about the vertical", "rad/τ_b", "-"),
     "T_rot": (
         "period of the tank-treading shape's rotation (and of the centre-of-mass helix)",
@@ -108,8 +108,16 @@ PARAMETERS: dict[str, tuple[str, str, str]] = {
     "plane_azimuth": ("azimuth of the normal of the vertical mirror plane", "deg", "-"),
     "omega_flap": ("angular frequency of the flapping", "rad/τ_b", "-"),
     "T_flap": ("flapping period", "τ_b", "T_flap"),
-    "x_c": ("horizontal centre-of-mass position at the start of the window", "d", "x_c"),
-    "y_c": ("horizontal centre-of-mass position at the start of the window", "d", "y_c"),
+    "x_c": (
+        "x of the centre of mass (frozen rotating: mean; vertical, tilted: at window start)",
+        "d",
+        "x_c",
+    ),
+    "y_c": (
+        "y of the centre of mass (frozen rotating: mean; vertical, tilted: at window start)",
+        "d",
+        "y_c",
+    ),
     "v_z": ("mean sedimentation velocity, positive downwards", "d/τ_b", "v_CM,z, v_z,c, v_z,fr"),
     "v_h": ("mean lateral (horizontal drift) velocity, magnitude", "d/τ_b", "v_CM,h, v_x,c"),
     "v_z_min": (
