@@ -18,8 +18,8 @@ from tiloop.kernels import backend
 
 backend.get()
 
-FENE, HARMONIC, SOFT = 0, 1, 2
-"""Laws of :func:`pair_terms`: FENE and harmonic bonds, soft repulsion."""
+FENE, HARMONIC, SOFT, CONTACT = 0, 1, 2, 3
+"""Laws of :func:`pair_terms`: FENE and harmonic bonds, soft repulsion, rough contact."""
 BEND_HARMONIC, BEND_KRATKY_POROD = 0, 1
 """Bending laws of :func:`angle_terms`."""
 
@@ -79,7 +79,9 @@ def pair_terms(
 
     FENE (p1, p2, p3 = k, l0, d): U = -k (l0-d)^2/2 ln(1 - ((l - l0)/(l0 - d))^2) (MODEL.md);
     HARMONIC (k, l0, -): U = k/2 (l - l0)^2; SOFT (strength, reach, -): U = strength
-    (1 - l/reach)^2 for l < reach, else 0.
+    (1 - l/reach)^2 for l < reach, else 0; CONTACT (F0, delta, d): with the gap h = l - d,
+    U = F0 (delta^2/h - 2 delta ln(delta/h) - h) for 0 < h < delta (force F0 (delta/h - 1)^2),
+    else 0, out of domain (status 1) for h <= 0.
     """
     for e in range(pairs.shape[0]):
         x = _pos(r, pairs[e, 1]) - _pos(r, pairs[e, 0])
@@ -104,11 +106,22 @@ def pair_terms(
             u_val = 0.5 * p1 * (length - p2) ** 2
             d1 = p1 * (length - p2)
             d2 = p1
-        elif length < p2:
-            gap = 1.0 - length / p2
-            u_val = p1 * gap * gap
-            d1 = -2.0 * p1 * gap / p2
-            d2 = 2.0 * p1 / (p2 * p2)
+        elif law == SOFT:
+            if length < p2:
+                gap = 1.0 - length / p2
+                u_val = p1 * gap * gap
+                d1 = -2.0 * p1 * gap / p2
+                d2 = 2.0 * p1 / (p2 * p2)
+        else:
+            h = length - p3
+            if h <= 0.0:
+                status[e] = 1
+                u_val = ti.math.inf
+            elif h < p2:
+                ratio = p2 / h
+                u_val = p1 * (p2 * ratio - 2.0 * p2 * ti.log(ratio) - h)
+                d1 = -p1 * (ratio - 1.0) ** 2
+                d2 = 2.0 * p1 * (ratio - 1.0) * ratio / h
         energy[e] = u_val
         _store_local(e, 0, grad, d1 * u)
         if want_hess:

@@ -322,6 +322,68 @@ class SoftRepulsion(Force):
         return energy, grad, hess
 
 
+class ContactOverlapError(ValueError):
+    """Two non-bonded beads touch or overlap under the contact model: never a state."""
+
+
+class Contact(Force):
+    """Contact of rough spheres, for non-bonded pairs whose surface gap ``h`` is below ``delta``.
+
+    Asperities of height ``delta`` keep the surfaces apart: the pair repels with
+    ``F0 (delta / h - 1)^2``, zero with zero slope at ``h = delta`` and divergent at contact,
+    from the energy ``U = F0 (delta^2 / h - 2 delta ln(delta / h) - h)``. Under lubrication a
+    pair pressed with a force ``P`` then settles at the gap ``delta / (1 + sqrt(P / F0))``
+    instead of closing exponentially. Not part of the paper's model (off by default).
+
+    Parameters
+    ----------
+    n_beads : int
+    closed : bool
+    strength : float
+        ``F0`` [G/N]: the force at ``h = delta / 2``.
+    reach : float
+        ``delta`` [d], the asperity height.
+
+    Examples
+    --------
+    >>> f = Contact(4, False, strength=1.0, reach=0.01)
+    >>> r = [[0.0, 0.0, 0.0], [1.01, 0.0, 0.0], [2.0, 1.0, 0.0], [0.0, 1.005, 0.0]]
+    >>> round(float(f.forces(r)[3, 1]), 12)  # beads 0 and 3 at h = delta / 2: F0 (2 - 1)^2
+    1.0
+    """
+
+    name = "contact"
+    local = _PAIR_LOCAL
+
+    def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
+        super().__init__(n_beads)
+        self.elements = non_bonded(n_beads, closed)
+        self.strength, self.reach = float(strength), float(reach)
+
+    def settings(self) -> dict[str, Any]:
+        return {"name": self.name, "strength": self.strength, "reach": self.reach}
+
+    def _terms(self, r: np.ndarray, want_hess: bool):
+        from tiloop.kernels import forces as kern
+
+        energy, grad, hess, status = self._pair_terms(
+            r, kern.CONTACT, (self.strength, self.reach, 1.0), want_hess
+        )
+        if status.any():
+            i, j = self.elements[int(np.flatnonzero(status)[0])]
+            dist = float(np.linalg.norm(r[j] - r[i]))
+            raise ContactOverlapError(
+                f"beads {i} and {j} touch or overlap (distance {dist:.6g} d <= 1)"
+            )
+        return energy, grad, hess
+
+    def _energy(self, r: np.ndarray) -> float:
+        try:
+            return super()._energy(r)
+        except ContactOverlapError:
+            return float("inf")
+
+
 class Gravity(Force):
     """Buoyancy-corrected gravity, ``-G/N e_z = (0, 0, -1)`` on every bead; ``U = sum_i z_i``."""
 

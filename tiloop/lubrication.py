@@ -315,7 +315,13 @@ def friction_correction(positions: Any, order: int) -> np.ndarray:
 
 
 CLOSE_GAP = 0.5
-"""Surface gap [d] below which a pair enters :func:`velocity_jacobian`."""
+"""Surface gap [d] below which a pair enters :func:`velocity_jacobian`.
+
+At this gap (L = 2) the largest derivative of the correction, 0.12, is 14 % of that of the
+exact two-sphere functions (0.86), most of which is the multipole part the term leaves out; at
+0.1 d it is 78 %, at 1 d 3 %. Bonded neighbours (gap below 0.02 d in the FENE range) are always
+in. In the folding loop of ``tests/test_contact.py`` taking every pair instead changes the
+error against a finite-difference Jacobian by less than 1e-4 of its largest entry."""
 
 _A_NORM = 3.0
 """6 pi eta a with pi eta = 1, a = 1/2; the B and C functions have norm 1."""

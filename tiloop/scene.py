@@ -136,6 +136,23 @@ SCHEMA: dict[str, dict[str, Key]] = {
             when=lambda s: s["repulsion"],
             when_rule="repulsion = true",
         ),
+        "contact": Key(bool, default=False),
+        "contact_strength": Key(
+            float,
+            default=1.0,
+            check=_positive,
+            rule="a positive force [G/N] (at half the range)",
+            when=lambda s: s["contact"],
+            when_rule="contact = true",
+        ),
+        "contact_range": Key(
+            float,
+            default=1e-3,
+            check=lambda x: 0.0 < x < 0.5,
+            rule="a surface gap in (0, 0.5) [d]",
+            when=lambda s: s["contact"],
+            when_rule="contact = true",
+        ),
     },
     "hydrodynamics": {
         "model": Key(str, default="rpy", choices=("free-draining", "rpy", "multipole")),
@@ -206,6 +223,9 @@ class Effects:
     repulsion: bool
     repulsion_strength: float | None = None
     repulsion_range: float | None = None
+    contact: bool = False
+    contact_strength: float | None = None
+    contact_range: float | None = None
 
 
 @dataclass(frozen=True)

@@ -201,6 +201,8 @@ def build(scene: Scene) -> System:
         forces.append(
             F.SoftRepulsion(n, closed, effects.repulsion_strength, effects.repulsion_range)
         )
+    if effects.contact:
+        forces.append(F.Contact(n, closed, effects.contact_strength, effects.contact_range))
     hydro = scene.hydrodynamics
     return System(n, closed, forces, mobility(hydro.model, **hydro.options()))
 
