@@ -1,10 +1,12 @@
-"""Movies (rerun .rrd), figures (PNG) and reference frames of tiloop.viz (issue 6)."""
+"""Movies (rerun .rrd), figures (PNG) and reference frames of tiloop.viz."""
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
 import struct
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +15,10 @@ from tiloop import observables
 from tiloop.cli import main
 from tiloop.trajectory import TrajectoryError, TrajectoryWriter, read
 from tiloop.viz import frames
+from tiloop.viz import recorder as R
 from tiloop.viz.recorder import RerunRecorder
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
 
 N_BEADS = 12
 N_FRAMES = 40
@@ -114,6 +119,13 @@ def test_unknown_frame_and_missing_phi_raise():
         frames.transform(positions, "corotating")
 
 
+def test_hold_angle_keeps_the_last_defined_azimuth():
+    phi = np.array([np.nan, np.nan, 5.0, np.nan, 7.0, np.nan])
+    np.testing.assert_array_equal(frames.hold_angle(phi), [5, 5, 5, 5, 7, 7])
+    np.testing.assert_array_equal(frames.hold_angle(phi, before=-3.0), [-3, -3, 5, 5, 7, 7])
+    np.testing.assert_array_equal(frames.hold_angle(np.full(3, np.nan)), [0, 0, 0])
+
+
 def test_bead_colors_distinct_with_black_first():
     colors = frames.bead_colors(36)
     assert colors.shape == (36, 3) and colors.dtype == np.uint8
@@ -158,6 +170,82 @@ def test_recorder_in_blocks_matches_whole_trajectory(tmp_path):
         np.testing.assert_allclose(recorder.series("phi"), whole["phi"], atol=1e-9)
         np.testing.assert_allclose(recorder.series("velocity"), whole["com_velocity"], atol=1e-9)
     verify_rrd(tmp_path / "many.rrd")
+
+
+def folded_gap(times: np.ndarray, positions: np.ndarray, gap: slice) -> np.ndarray:
+    """The rigid ring with the frames in ``gap`` replaced by a folded shape (no normal)."""
+    s = 2 * np.pi * np.arange(N_BEADS) / N_BEADS
+    fold = np.stack([2.0 * np.cos(s), np.sin(2 * s), np.cos(2 * s)], axis=1)
+    positions = positions.copy()
+    positions[gap] = fold + positions[gap].mean(axis=1, keepdims=True)
+    return positions
+
+
+def test_recorder_leaves_gaps_where_the_normal_is_undefined(tmp_path):
+    """Folded frames: theta and phi are NaN there in blocks as in the whole trajectory, the
+    normal's sign and phi continue across the gap, and the corotating shapes stay finite."""
+    times, positions = rigid_ring()
+    gap = slice(12, 19)
+    positions = folded_gap(times, positions, gap)
+    whole = observables.compute(times, positions)
+    assert np.isnan(whole["theta"][gap]).all()
+    recorder = CapturingRecorder(tmp_path / "gap.rrd", N_BEADS, True, frame="corotating")
+    for start, stop in ((0, 10), (10, 15), (15, 16), (16, N_FRAMES)):
+        recorder.append(times[start:stop], positions[start:stop])
+    recorder.close()
+    np.testing.assert_allclose(recorder.series("theta"), whole["theta"], atol=1e-9)
+    np.testing.assert_allclose(recorder.series("phi"), whole["phi"], atol=1e-9)
+    kept = whole["normal_defined"]
+    np.testing.assert_allclose(
+        np.radians(whole["phi"][kept] - whole["phi"][0]), OMEGA * times[kept]
+    )
+    turn = recorder.series("turn")
+    assert np.all(np.isfinite(turn)) and np.all(turn[gap] == turn[gap.start - 1])
+    verify_rrd(tmp_path / "gap.rrd")
+
+
+def test_time_unit_of_the_timeline():
+    assert R.time_unit(np.array([0.0, 2.0, 5.0])) == 1.0
+    assert R.time_unit(np.array([0.0, 0.5, 1.0])) == 0.1
+    assert R.time_unit(np.array([0.0, 1 / 3])) == 0.001
+    assert R.timeline_name(1.0) == "t [τ_b]" and R.timeline_name(0.01) == "t [0.01 τ_b]"
+
+
+def test_axis_range_has_a_least_span():
+    low, high = R.axis_range(-1.6 - 1e-13, -1.6 + 1e-13, 0.02)
+    assert high - low == pytest.approx(0.021) and 0.5 * (low + high) == pytest.approx(-1.6)
+    low, high = R.axis_range(0.0, 3.0, 0.02)
+    assert low < 0.0 and high > 3.0 and high - low == pytest.approx(3.15)
+
+
+def test_final_layout_covers_the_run_and_frames_every_bead(tmp_path):
+    times, positions = rigid_ring()
+    recorder = CapturingRecorder(tmp_path / "ring.rrd", N_BEADS, True, frame="lab")
+    recorder.append(times, positions)
+    recorder.close()
+    extent = recorder._extent
+    ranges = extent.ranges()
+    assert ranges["theta"] == R.THETA_RANGE
+    for key, values in (
+        ("phi", recorder.series("phi")),
+        ("v_cm_z", recorder.series("velocity")[:, 2]),
+    ):
+        low, high = ranges[key]
+        assert low < values.min() and values.max() < high
+    eye, target = extent.eye()
+    shown = np.concatenate([block["positions"] for block, _ in recorder.logged]).reshape(-1, 3)
+    to_beads = shown - eye
+    to_target = (target - eye) / np.linalg.norm(target - eye)
+    angle = np.degrees(np.arccos(to_beads @ to_target / np.linalg.norm(to_beads, axis=1)))
+    assert angle.max() < R.FIELD_OF_VIEW / 2
+    layout = R.default_blueprint("lab", "ring", 1.0, extent)
+    right = layout.root_container.contents[1].contents
+    assert len(right) == len(R.SERIES)
+    for view, (key, *_) in zip(right, R.SERIES, strict=True):
+        whole_run = view.properties["TimeAxis"].view_range.as_arrow_array()
+        assert whole_run.to_pylist() == [{"start": None, "end": None}]  # both ends infinite
+        axis = view.properties["ScalarAxis"].range.as_arrow_array().to_pylist()
+        np.testing.assert_allclose(axis, [ranges[key]])
 
 
 def test_recorder_open_fibre(tmp_path):
@@ -228,3 +316,24 @@ def test_plot_writes_readable_pngs(ring_file, tmp_path, capsys):
 def test_plot_bead_out_of_range_is_exit_2(ring_file, tmp_path, capsys):
     assert main(["plot", str(ring_file), "-o", str(tmp_path), "--beads", "0", "99"]) == 2
     assert "bead 99 out of range" in capsys.readouterr().err
+
+
+# --- the real viewer -------------------------------------------------------------------------
+
+
+def test_recording_in_the_web_viewer(tmp_path):
+    """Serve a recording with gaps in Rerun's web viewer and check a headless-Chromium shot."""
+    spec = importlib.util.spec_from_file_location("viewer_check", BENCH / "viewer_check.py")
+    viewer_check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(viewer_check)
+    try:
+        viewer_check.programs()
+    except viewer_check.Unavailable as reason:
+        pytest.skip(f"no real-viewer check here: {reason}")
+    times, positions = rigid_ring(200)
+    positions = folded_gap(times, positions, slice(80, 100))
+    with RerunRecorder(tmp_path / "ring.rrd", N_BEADS, True, title="rigid ring") as rec:
+        rec.append(times, positions)
+    pixels = viewer_check.screenshot(tmp_path / "ring.rrd", tmp_path / "ring.png", settle=3.0)
+    failed = [(n, m) for n, ok, m in viewer_check.check(pixels) if not ok]
+    assert not failed, failed

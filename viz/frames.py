@@ -11,9 +11,10 @@ Three frames (the paper's appendix A uses the last two):
     ``-phi(t)``, the unwrapped azimuth of the loop normal (MODEL.md, Observables). The horizontal
     projection of the normal then always points along +x: a frozen-rotating loop stands still,
     and a loop that tank-treads or gyrates shows only the motion relative to the rotating shape
-    (beads travelling along the loop). The azimuth is ill-defined when the loop is nearly
-    horizontal (theta close to 0); the ``phi`` oscillation of the rocking mode is removed by this
-    frame, its ``theta`` oscillation is not -- use ``com`` to see rocking in full.
+    (beads travelling along the loop). Where the azimuth is undefined (NaN: the loop nearly
+    horizontal or its normal ill-defined, see :mod:`tiloop.observables`) the frame keeps the
+    last defined angle (:func:`hold_angle`). The ``phi`` oscillation of the rocking mode is
+    removed by this frame, its ``theta`` oscillation is not -- use ``com`` to see rocking in full.
 """
 
 from __future__ import annotations
@@ -24,7 +25,15 @@ import numpy as np
 
 from tiloop.observables import rotate_about_z
 
-__all__ = ["FRAMES", "rotate_about_z", "to_com", "to_corotating", "transform", "bead_colors"]
+__all__ = [
+    "FRAMES",
+    "rotate_about_z",
+    "hold_angle",
+    "to_com",
+    "to_corotating",
+    "transform",
+    "bead_colors",
+]
 
 FRAMES = ("lab", "com", "corotating")
 """Names of the reference frames, as accepted by :func:`transform`."""
@@ -49,6 +58,34 @@ def to_com(positions: np.ndarray, com: np.ndarray | None = None) -> np.ndarray:
     return positions - np.asarray(com, dtype=np.float64)[:, None, :]
 
 
+def hold_angle(phi: np.ndarray, before: float | None = None) -> np.ndarray:
+    """The azimuth with each undefined (NaN) value replaced by the last defined one before it.
+
+    Parameters
+    ----------
+    phi : ndarray, shape (F,), float64 [degrees], NaN where undefined
+    before : float, optional
+        Angle [degrees] held before the first defined value (for a trajectory in blocks); by
+        default the first defined value, or 0 if there is none.
+
+    Returns
+    -------
+    ndarray, shape (F,), float64 [degrees], finite
+
+    Examples
+    --------
+    >>> hold_angle(np.array([np.nan, 10.0, np.nan, np.nan, 30.0])).tolist()
+    [10.0, 10.0, 10.0, 10.0, 30.0]
+    """
+    phi = np.asarray(phi, dtype=np.float64)
+    defined = np.isfinite(phi)
+    if before is None:
+        before = float(phi[defined][0]) if defined.any() else 0.0
+    # index of the last defined value at or before each frame (-1: none yet)
+    last = np.maximum.accumulate(np.where(defined, np.arange(len(phi)), -1))
+    return np.where(last >= 0, phi[np.maximum(last, 0)], before)
+
+
 def to_corotating(
     positions: np.ndarray, phi: np.ndarray, com: np.ndarray | None = None
 ) -> np.ndarray:
@@ -58,14 +95,15 @@ def to_corotating(
     ----------
     positions : ndarray, shape (F, N, 3), float64 [d]
     phi : ndarray, shape (F,), float64 [degrees]
-        Unwrapped azimuth of the loop normal (``observables.compute(...)["phi"]``).
+        Unwrapped azimuth of the loop normal (``observables.compute(...)["phi"]``); NaN values
+        are held at the last defined angle (:func:`hold_angle`).
     com : ndarray, shape (F, 3), float64 [d], optional
 
     Returns
     -------
     ndarray, shape (F, N, 3), float64 [d]; each frame is ``R_z(-phi) (r - r_CM)``.
     """
-    return rotate_about_z(to_com(positions, com), -np.asarray(phi, dtype=np.float64))
+    return rotate_about_z(to_com(positions, com), -hold_angle(phi))
 
 
 def transform(

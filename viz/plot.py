@@ -10,6 +10,8 @@ velocities [d/tau_b])::
     curvature.png    local curvature at two beads against t
     shapes.png       3D shapes at chosen times, centre of mass subtracted
 
+theta and phi have gaps where they are undefined (NaN, see :mod:`tiloop.observables`).
+
 Examples
 --------
 Shell::
@@ -143,6 +145,8 @@ def plot(
             ax.plot(t, obs[key], lw=1.2)
             ax.set(xlabel=T_LABEL, ylabel=label, title=f"{label.split(' ')[0]} of the loop normal")
             _time_axes(ax, obs[key])
+            if key == "theta":
+                ax.set(ylim=(0.0, 90.0), yticks=np.arange(0.0, 91.0, 15.0))
             written.append(_save(fig, outdir / f"{key}.png", dpi))
 
         fig = _figure(title, figsize=(6, 6))
@@ -249,8 +253,11 @@ def execute(args: argparse.Namespace) -> int:
     """Run ``tiloop plot``; prints the files written and returns the exit status."""
     from tiloop.trajectory import read
 
-    trajectory = read(args.trajectory)
     output = args.output or args.trajectory.with_name(args.trajectory.stem + "_figures")
+    if output.exists() and not output.is_dir():
+        print(f"tiloop plot: -o {output}: is a file; name a folder for the PNGs", file=sys.stderr)
+        return 2
+    trajectory = read(args.trajectory)
     try:
         paths = plot(trajectory, output, beads=args.beads, times=args.times, dpi=args.dpi)
     except ValueError as exc:

@@ -2,8 +2,8 @@
 
 The file opens in the rerun viewer (``rerun RUN.rrd``) with a default layout: the 3D loop (one
 colour per bead, bead 0 black, radius 0.35 d, closed backbone) next to time series of theta, phi,
-v_CM,z and v_CM,h. The timeline ``time`` is the simulated time, one viewer second per tau_b (see
-:mod:`tiloop.viz.recorder`). Nothing is spawned and nothing goes over the network.
+v_CM,z and v_CM,h over the whole run, on the timeline ``t [τ_b]`` (see :mod:`tiloop.viz.recorder`).
+Nothing is spawned and nothing goes over the network.
 
 The default frame is ``com``, as in the paper's movies: in the ``lab`` frame a loop sinks by about
 1.6 d per tau_b, so over a long run the viewer's automatic camera shows it as a dot.
@@ -116,6 +116,9 @@ def execute(args: argparse.Namespace) -> int:
         return 2
     if not output.parent.is_dir():
         print(f"tiloop render: {output.parent}: no such directory", file=sys.stderr)
+        return 2
+    if output.is_dir():
+        print(f"tiloop render: -o {output}: is a directory; name a .rrd file", file=sys.stderr)
         return 2
     start = time.perf_counter()
     trajectory = read(args.trajectory)
