@@ -1,14 +1,21 @@
 """Galerkin matrix of the multipole method: all sphere pairs in one kernel launch.
 
-The coefficient tables come from :func:`tiloop.multipole.tables`; this kernel evaluates, for
-every pair ``i < j`` with ``d = r_i - r_j``, the functions ``H_n^nu(d) = |d|^n P_n^nu(cos)
-e^(i nu phi) / |d|^(2 n + 1)`` (``nu >= 0``, Condon–Shortley phase) by the standard recurrences
-and sums the sparse table into the block ``(i, j)`` and its transpose ``(j, i)`` (or, for a
-lower Cholesky factorisation, only whichever entry lies in the lower triangle). The table is
-applied to ``LANES`` pairs at once so that each coefficient is read once per ``LANES`` pairs.
+The coefficient tables come from :func:`tiloop.multipole.tables`. For every pair ``i < j`` with
+``d = r_i - r_j`` the kernel evaluates the functions ``H_n^nu(d) = |d|^n P_n^nu(cos) e^(i nu
+phi) / |d|^(2 n + 1)`` (``nu >= 0``, Condon–Shortley phase) by the standard recurrences, then
+sums the sparse table: each table entry ``(a, b)``, ``a <= b``, gives the even and the odd part
+in ``d``, hence both ``B[a, b]`` and ``B[b, a]`` of the pair block. The block goes to ``(i, j)``
+and its transpose to ``(j, i)``, or, for a Cholesky factorisation, each value only to the
+upper triangle. The table is applied to ``LANES`` pairs at once, so that each coefficient is
+read once per ``LANES`` pairs.
+
+Where a basis density goes is a ``layout``: density ``alpha`` of sphere ``i`` is row and column
+``layout[alpha, 0] + i * layout[alpha, 1]`` (the identity is ``(alpha, K)``).
 
 No ``from __future__ import annotations`` here: Taichi reads the kernel annotations at run time.
 """
+
+import functools
 
 import numpy as np
 import taichi as ti
@@ -19,106 +26,142 @@ backend.get()
 
 arr1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 arr2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
-arr3 = ti.types.ndarray(dtype=ti.f64, ndim=3)
 iarr1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
+iarr2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 
 LANES = 8
 """Pairs evaluated together in the table sum (the table is read once per LANES pairs)."""
 
 
+def _slot(n: int, nu: int) -> int:
+    """Index of Re H_n^nu in the per-pair vector of harmonics (Im follows)."""
+    return 2 * (n * (n + 1) // 2 + nu)
+
+
 @ti.func
-def _slot(n: ti.i32, nu: ti.i32) -> ti.i32:
-    return n * (n + 1) // 2 + nu
+def _place(out: ti.template(), row: ti.i32, col: ti.i32, value: ti.f64, both: ti.template()):
+    if ti.static(both):
+        out[row, col] = value
+        out[col, row] = value
+    else:
+        out[ti.min(row, col), ti.max(row, col)] = value
 
 
 @ti.kernel
 def _fill(
     r: arr2,
-    perm: iarr1,
-    pair_i: iarr1,
-    pair_j: iarr1,
-    self_block: arr2,
-    ptr: iarr1,
-    term_func: iarr1,
-    coef: arr1,
-    func_slot: iarr1,
-    func_part: iarr1,
-    func_power: iarr1,
-    nmax: ti.i32,
-    harm: arr3,
+    pairs: iarr2,
+    layout: iarr2,
+    ints: iarr1,
+    floats: arr1,
     g: arr2,
-    both: ti.i32,
     out: arr2,
+    nmax: ti.template(),
+    both: ti.template(),
 ):
     n = r.shape[0]
-    size = self_block.shape[0]
-    npairs = pair_i.shape[0]  # padded to a multiple of LANES with copies of the last pair
+    size = layout.shape[0]
+    npairs = pairs.shape[0]  # padded to a multiple of LANES with copies of a real pair
     nreal = n * (n - 1) // 2
-    nfunc = func_slot.shape[0]
+    nfunc = g.shape[0]
+    nentries = size * (size + 1) // 2
+    # ints = [entry_a, entry_b, ptr, term_func, func_slot, func_part, func_power]
+    # floats = [self_block (row-major), coef]
+    ptr0 = 2 * nentries
+    term0 = ptr0 + 2 * nentries + 1
+    slot0 = term0 + ints[ptr0 + 2 * nentries]
+    part0 = slot0 + nfunc
+    power0 = part0 + nfunc
+    coef0 = size * size
     for i, a, b in ti.ndrange(n, size, size):
-        out[perm[i * size + a], perm[i * size + b]] = self_block[a, b]
+        row = layout[a, 0] + i * layout[a, 1]
+        col = layout[b, 0] + i * layout[b, 1]
+        out[row, col] = floats[a * size + b]
     # Per pair: Rb_n^nu = |d|^n P_n^nu e^(i nu phi), from Rb_nu^nu = -(2 nu - 1) (x + i y)
     # Rb_{nu-1}^{nu-1} upward in n, then H = Rb / |d|^(2n+1) and the table functions g.
     for p in range(npairs):
-        i = pair_i[p]
-        j = pair_j[p]
+        i = pairs[p, 0]
+        j = pairs[p, 1]
         x = r[i, 0] - r[j, 0]
         y = r[i, 1] - r[j, 1]
         z = r[i, 2] - r[j, 2]
         rr = x * x + y * y + z * z
+        harm = ti.Vector.zero(ti.f64, (nmax + 1) * (nmax + 2))  # (Re, Im) per slot
         re = 1.0
         im = 0.0
-        for nu in range(nmax + 1):
-            if nu > 0:
+        for nu in ti.static(range(nmax + 1)):
+            if ti.static(nu > 0):
                 f = -(2.0 * nu - 1.0)
                 re_new = f * (x * re - y * im)
                 im = f * (x * im + y * re)
                 re = re_new
-            harm[p, _slot(nu, nu), 0] = re
-            harm[p, _slot(nu, nu), 1] = im
-            if nu + 1 <= nmax:
-                harm[p, _slot(nu + 1, nu), 0] = (2.0 * nu + 1.0) * z * re
-                harm[p, _slot(nu + 1, nu), 1] = (2.0 * nu + 1.0) * z * im
-            for deg in range(nu + 2, nmax + 1):
+            harm[ti.static(_slot(nu, nu))] = re
+            harm[ti.static(_slot(nu, nu) + 1)] = im
+            if ti.static(nu + 1 <= nmax):
+                harm[ti.static(_slot(nu + 1, nu))] = (2.0 * nu + 1.0) * z * re
+                harm[ti.static(_slot(nu + 1, nu) + 1)] = (2.0 * nu + 1.0) * z * im
+            for deg in ti.static(range(nu + 2, nmax + 1)):
                 for c in ti.static(range(2)):
-                    harm[p, _slot(deg, nu), c] = (
-                        (2.0 * deg - 1.0) * z * harm[p, _slot(deg - 1, nu), c]
-                        - (deg + nu - 1.0) * rr * harm[p, _slot(deg - 2, nu), c]
+                    harm[ti.static(_slot(deg, nu) + c)] = (
+                        (2.0 * deg - 1.0) * z * harm[ti.static(_slot(deg - 1, nu) + c)]
+                        - (deg + nu - 1.0) * rr * harm[ti.static(_slot(deg - 2, nu) + c)]
                     ) / (deg - nu)
         scale = 1.0 / ti.sqrt(rr)  # |d|^-(2 deg + 1)
-        for deg in range(nmax + 1):
-            for nu in range(deg + 1):
+        for deg in ti.static(range(nmax + 1)):
+            for nu in ti.static(range(deg + 1)):
                 for c in ti.static(range(2)):
-                    harm[p, _slot(deg, nu), c] *= scale
+                    harm[ti.static(_slot(deg, nu) + c)] *= scale
             scale /= rr
         for f in range(nfunc):
-            h = harm[p, func_slot[f], func_part[f]]
-            if func_power[f] == 1:
+            h = harm[2 * ints[slot0 + f] + ints[part0 + f]]
+            if ints[power0 + f] == 1:
                 h *= rr
             g[f, p] = h
     # LANES pairs at a time: each table term is loaded once and applied to LANES pairs.
-    for chunk, a in ti.ndrange(npairs // LANES, size):
+    for chunk, e in ti.ndrange(npairs // LANES, nentries):
         p0 = chunk * LANES
-        for b in range(size):
-            e = a * size + b
-            value = ti.Vector([0.0] * LANES)
-            for t in range(ptr[e], ptr[e + 1]):
-                c = coef[t]
-                f = term_func[t]
-                for s in ti.static(range(LANES)):
-                    value[s] += c * g[f, p0 + s]
+        even = ti.Vector([0.0] * LANES)
+        odd = ti.Vector([0.0] * LANES)
+        for t in range(ints[ptr0 + 2 * e], ints[ptr0 + 2 * e + 1]):
+            c = floats[coef0 + t]
+            f = ints[term0 + t]
             for s in ti.static(range(LANES)):
-                p = p0 + s
-                if p < nreal:
-                    gi = perm[pair_i[p] * size + a]
-                    gj = perm[pair_j[p] * size + b]
-                    out[ti.max(gi, gj), ti.min(gi, gj)] = value[s]
-                    if both:
-                        out[ti.min(gi, gj), ti.max(gi, gj)] = value[s]
+                even[s] += c * g[f, p0 + s]
+        for t in range(ints[ptr0 + 2 * e + 1], ints[ptr0 + 2 * e + 2]):
+            c = floats[coef0 + t]
+            f = ints[term0 + t]
+            for s in ti.static(range(LANES)):
+                odd[s] += c * g[f, p0 + s]
+        a = ints[e]
+        b = ints[nentries + e]
+        for s in ti.static(range(LANES)):
+            p = p0 + s
+            if p < nreal:
+                i = pairs[p, 0]
+                j = pairs[p, 1]
+                _place(
+                    out,
+                    layout[a, 0] + i * layout[a, 1],
+                    layout[b, 0] + j * layout[b, 1],
+                    even[s] + odd[s],
+                    both,
+                )
+                if a != b:
+                    _place(
+                        out,
+                        layout[b, 0] + i * layout[b, 1],
+                        layout[a, 0] + j * layout[a, 1],
+                        even[s] - odd[s],
+                        both,
+                    )
 
 
 def galerkin_matrix(
-    r: np.ndarray, tables, perm: np.ndarray | None = None, lower_only: bool = False
+    r: np.ndarray,
+    tables,
+    layout: np.ndarray | None = None,
+    upper_only: bool = False,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Galerkin matrix of the single-layer operator on ``V_L`` for spheres at ``r``.
 
@@ -128,49 +171,78 @@ def galerkin_matrix(
         Sphere centres; pairs must not overlap (``|r_i - r_j| > 1``).
     tables : tiloop.multipole.Tables
         Coefficient tables of the order.
-    perm : ndarray, shape (N K,), int32, optional
-        Row/column of the output for basis density ``alpha`` of sphere ``i`` at ``perm[K i +
-        alpha]``; default the identity.
-    lower_only : bool
-        Fill only the lower triangle outside the diagonal blocks (enough for a lower Cholesky
-        factorisation); the strict upper triangle is then left uninitialised.
+    layout : ndarray, shape (K, 2), int32, optional
+        Row and column of basis density ``alpha`` of sphere ``i``: ``layout[alpha, 0] + i *
+        layout[alpha, 1]``; default the identity ``K i + alpha``.
+    upper_only : bool
+        Fill only the upper triangle outside the diagonal blocks (enough for a Cholesky
+        factorisation; as a Fortran-ordered array that is the lower triangle); the strict lower
+        triangle then holds whatever ``out`` held.
+    out : ndarray, shape (N K, N K), float64, C-contiguous, optional
+        Where to write (reused between calls to spare the allocation); a new array if None.
 
     Returns
     -------
     ndarray, shape (N K, N K), float64 [1 / (pi eta d)]
-        Symmetric (unless ``lower_only``).
+        ``out``; symmetric unless ``upper_only``.
     """
     r = np.ascontiguousarray(r, dtype=np.float64)
     n, size = len(r), tables.size
-    if perm is None:
-        perm = np.arange(n * size, dtype=np.int32)
-    pair_i, pair_j = _padded_pairs(n)
-    nslots = (tables.nmax + 1) * (tables.nmax + 2) // 2
-    harm = np.empty((len(pair_i), nslots, 2))
-    g = np.empty((len(tables.func_slot), len(pair_i)))
-    out = np.empty((n * size, n * size))
+    if layout is None:
+        layout = identity_layout(size)
+    if out is None:
+        out = np.empty((n * size, n * size))
+    ints, floats = _packed(tables)
+    pairs = _padded_pairs(n)
     _fill(
         r,
-        np.ascontiguousarray(perm, dtype=np.int32),
-        pair_i,
-        pair_j,
-        tables.self_block,
-        tables.ptr,
-        tables.term_func,
-        tables.coef,
-        tables.func_slot,
-        tables.func_part,
-        tables.func_power,
-        tables.nmax,
-        harm,
-        g,
-        0 if lower_only else 1,
+        pairs,
+        layout,
+        ints,
+        floats,
+        _scratch(len(tables.func_slot), len(pairs)),
         out,
+        tables.nmax,
+        not upper_only,
     )
     return out
 
 
-def _padded_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+@functools.cache
+def identity_layout(size: int) -> np.ndarray:
+    """The layout ``K i + alpha``, shape (K, 2), int32."""
+    layout = np.stack([np.arange(size), np.full(size, size)], axis=1).astype(np.int32)
+    layout.flags.writeable = False
+    return layout
+
+
+@functools.cache
+def _packed(tables) -> tuple[np.ndarray, np.ndarray]:
+    """The tables as one int32 and one float64 array (fewer kernel arguments, cheaper launch)."""
+    ints = np.concatenate(
+        [
+            tables.entry_a,
+            tables.entry_b,
+            tables.ptr,
+            tables.term_func,
+            tables.func_slot,
+            tables.func_part,
+            tables.func_power,
+        ]
+    ).astype(np.int32)
+    floats = np.concatenate([tables.self_block.ravel(), tables.coef])
+    ints.flags.writeable = floats.flags.writeable = False
+    return ints, floats
+
+
+@functools.lru_cache(maxsize=8)
+def _scratch(nfunc: int, npairs: int) -> np.ndarray:
+    """Table functions of every pair, shape (F, P), float64 (overwritten by every launch)."""
+    return np.empty((nfunc, npairs))
+
+
+@functools.lru_cache(maxsize=64)
+def _padded_pairs(n: int) -> np.ndarray:
     """Pairs ``i < j`` row by row, padded to a multiple of LANES (at least LANES).
 
     Padding repeats pair (0, 1) (or (0, 0) for a single sphere); the kernel computes but does
@@ -178,13 +250,12 @@ def _padded_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    pair_i, pair_j : ndarray, shape (P,), int32
+    ndarray, shape (P, 2), int32
     """
     pair_i, pair_j = np.triu_indices(n, 1)
     npad = max(LANES, -(-len(pair_i) // LANES) * LANES)
-    fill = (0, 1) if n > 1 else (0, 0)
-    pad_i = np.full(npad, fill[0], dtype=np.int32)
-    pad_j = np.full(npad, fill[1], dtype=np.int32)
-    pad_i[: len(pair_i)] = pair_i
-    pad_j[: len(pair_j)] = pair_j
-    return pad_i, pad_j
+    pairs = np.tile(np.array([0, 1] if n > 1 else [0, 0], dtype=np.int32), (npad, 1))
+    pairs[: len(pair_i), 0] = pair_i
+    pairs[: len(pair_i), 1] = pair_j
+    pairs.flags.writeable = False
+    return pairs

@@ -222,15 +222,20 @@ def basis_densities(normals: np.ndarray, order: int) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Tables:
     """Order-dependent coefficient tables of the Galerkin matrix (built once per order).
 
-    A pair block ``B(d)`` (test sphere i, source sphere j, ``d = r_i - r_j``) has the entries
-    ``B[e // K, e % K] = sum_{t = ptr[e]}^{ptr[e+1]-1} coef[t] * g[term_func[t]](d)``, with the
-    functions ``g[f] = (Re or Im, func_part[f]) H_n^nu(d) * |d|^(2 func_power[f])`` and
-    ``H_n^nu = |d|^n P_n^nu(cos theta) e^(i nu phi) / |d|^(2 n + 1)`` (``nu >= 0``,
-    Condon–Shortley phase), ``func_slot[f] = n (n + 1) / 2 + nu``.
+    A pair block ``B(d)`` (test sphere i, source sphere j, ``d = r_i - r_j``) is a sparse
+    linear combination of the functions ``g[f](d) = (Re or Im, func_part[f]) H_n^nu(d) *
+    |d|^(2 func_power[f])`` with ``H_n^nu = |d|^n P_n^nu(cos theta) e^(i nu phi) / |d|^(2 n + 1)``
+    (``nu >= 0``, Condon–Shortley phase), ``func_slot[f] = n (n + 1) / 2 + nu``. Each ``g[f]``
+    has the parity ``(-1)^n`` under ``d -> -d``, and the symmetry of ``M`` gives ``B(-d) =
+    B(d)^T``; so one list of terms serves the two entries ``(a, b)`` and ``(b, a)``: with
+    ``even = sum coef[t] g[term_func[t]]`` over ``t`` in ``[ptr[2 e], ptr[2 e + 1])`` (even n)
+    and ``odd`` the same over ``[ptr[2 e + 1], ptr[2 e + 2])`` (odd n), ``B[a, b] = even + odd``
+    and ``B[b, a] = even - odd`` for the entry ``e`` with ``(entry_a[e], entry_b[e]) = (a, b)``,
+    ``a <= b`` (on the diagonal the odd part vanishes).
 
     Attributes
     ----------
@@ -238,7 +243,9 @@ class Tables:
     size : int
         ``K = 3 L (L + 2)``, unknowns per sphere.
     self_block : ndarray, shape (K, K), float64 [1 / (pi eta d)]
-    ptr : ndarray, shape (K^2 + 1,), int32
+    entry_a, entry_b : ndarray, shape (K (K + 1) / 2,), int32
+        The entries ``a <= b`` of a block, ordered by ``a`` then ``b``.
+    ptr : ndarray, shape (K (K + 1) + 1,), int32
     term_func : ndarray, shape (T,), int32
     coef : ndarray, shape (T,), float64
     func_slot, func_part, func_power : ndarray, shape (F,), int32
@@ -249,6 +256,8 @@ class Tables:
     order: int
     size: int
     self_block: np.ndarray
+    entry_a: np.ndarray
+    entry_b: np.ndarray
     ptr: np.ndarray
     term_func: np.ndarray
     coef: np.ndarray
@@ -434,25 +443,45 @@ def _sparse_table(
                     real_terms.append((slot, part, power, mat.real, size_h))
     mags = np.array([np.abs(t[3]) * t[4] for t in real_terms])  # (T, K, K)
     keep = mags > _DROP * mags.max(axis=0, keepdims=True)
-    used = np.nonzero(keep.any(axis=(1, 2)))[0]
-    func_of_term = np.full(len(real_terms), -1)
-    func_of_term[used] = np.arange(len(used))
-    rows, cols, which = np.nonzero(keep.transpose(1, 2, 0))  # sorted by (row, col)
-    counts = np.bincount(rows * size + cols, minlength=size * size)
-    slots = np.array([real_terms[t][0] for t in used], dtype=np.int32)
-    nmax = (isqrt(8 * int(slots.max()) + 1) - 1) // 2 if len(slots) else 0
-    coef = np.array([real_terms[t][3] for t in used])[func_of_term[which], rows, cols]
+    del mags
+    slots = np.array([t[0] for t in real_terms])
+    odd = _degree(slots) % 2 == 1
+    # B(-d) = B(d)^T and g(-d) = (-1)^n g(d): the (b, a) coefficients are (-1)^n times the
+    # (a, b) ones, to rounding; average the two (either may have been dropped as zero).
+    coefs = np.array([t[3] for t in real_terms])  # (T, K, K)
+    coefs *= keep
+    coefs += np.where(odd, -1.0, 1.0)[:, None, None] * coefs.transpose(0, 2, 1)
+    counted = keep.astype(np.int8) + keep.transpose(0, 2, 1)
+    coefs /= np.maximum(counted, 1)
+    entry_a, entry_b = np.triu_indices(size)
+    present = counted[:, entry_a, entry_b] > 0  # (T, E)
+    present &= ~(odd[:, None] & (entry_a == entry_b)[None, :])  # the diagonal is even in d
+    used = np.nonzero(present.any(axis=1))[0]
+    entry, func = np.nonzero(present[used].T)  # func indexes ``used``
+    parity = odd[used][func].astype(int)
+    order_terms = np.lexsort((func, parity, entry))
+    entry, func, parity = entry[order_terms], func[order_terms], parity[order_terms]
+    counts = np.bincount(2 * entry + parity, minlength=2 * len(entry_a))
     return Tables(
         order=order,
         size=size,
         self_block=np.ascontiguousarray(block),
+        entry_a=entry_a.astype(np.int32),
+        entry_b=entry_b.astype(np.int32),
         ptr=np.concatenate([[0], np.cumsum(counts)]).astype(np.int32),
-        term_func=func_of_term[which].astype(np.int32),
-        coef=np.ascontiguousarray(coef, dtype=np.float64),
-        func_slot=slots,
+        term_func=func.astype(np.int32),
+        coef=np.ascontiguousarray(coefs[used[func], entry_a[entry], entry_b[entry]]),
+        func_slot=slots[used].astype(np.int32),
         func_part=np.array([real_terms[t][1] for t in used], dtype=np.int32),
         func_power=np.array([real_terms[t][2] for t in used], dtype=np.int32),
-        nmax=nmax,
+        nmax=int(_degree(slots[used]).max()),
+    )
+
+
+def _degree(slots: np.ndarray) -> np.ndarray:
+    """Harmonic degree ``n`` of flat slots ``n (n + 1) / 2 + nu``, shape like ``slots``, int."""
+    return np.array([(isqrt(8 * int(s) + 1) - 1) // 2 for s in np.ravel(slots)], dtype=int).reshape(
+        np.shape(slots)
     )
 
 
@@ -487,6 +516,7 @@ class Multipole(Mobility):
         if not 1 <= order <= MAX_ORDER:
             raise ValueError(f"order must be an int from 1 to {MAX_ORDER}, got {order}")
         self.order = int(order)
+        self._buffer: np.ndarray | None = None  # the Galerkin matrix, factored in place
 
     def settings(self) -> dict[str, Any]:
         """Options that define this model, for the trajectory metadata."""
@@ -570,64 +600,86 @@ class Multipole(Mobility):
     def _mobility_rows(self, r: np.ndarray, rows: int | None) -> np.ndarray:
         """Leading ``rows`` x ``rows`` block of the 6N mobility (all of it for None).
 
-        Without lubrication the mobility is the Schur complement ``L_PP L_PP^T``. With it, the
-        friction is ``zeta_L + dzeta`` with ``zeta_L = L_PP^-T L_PP^-1``, hence
+        Without a correction the mobility is the Schur complement ``L_PP L_PP^T``. With one,
+        the friction is ``zeta_M + dzeta`` with ``zeta_M = L_PP^-T L_PP^-1``, hence
         ``mu = L_PP (I + L_PP^T dzeta L_PP)^-1 L_PP^T = X^T X`` with ``X = C^-1 L_PP^T`` and
-        ``C C^T = I + L_PP^T dzeta L_PP``: no friction matrix is ever inverted explicitly.
+        ``C C^T = I + L_PP^T dzeta L_PP``: no friction matrix is ever inverted explicitly, and
+        only the ``rows`` columns of ``X`` are solved for.
         """
-        import scipy.linalg as sla
+        from scipy.linalg import blas, lapack
 
-        l_pp = self._schur_factor(r)
+        l_pp = self._schur_factor(r)  # Fortran-ordered lower triangle
         dzeta = self._friction_correction(r)
         if dzeta is None:
-            x = l_pp.T
+            x = l_pp.T[:, :rows]
         else:
-            b = l_pp.T @ dzeta @ l_pp
+            # dzeta is symmetric: its C-ordered buffer read as Fortran-ordered is dzeta too
+            b = blas.dtrmm(1.0, l_pp, dzeta.T, side=1, lower=1)
+            b = blas.dtrmm(1.0, l_pp, b, lower=1, trans_a=1, overwrite_b=1)
             b[np.diag_indices_from(b)] += 1.0
-            c = sla.cholesky(b, lower=True, check_finite=False)
-            x = sla.solve_triangular(c, l_pp.T, lower=True, check_finite=False)
-        x = x[:, :rows]
+            c, info = lapack.dpotrf(b, lower=1, overwrite_a=1, clean=0)
+            _check_factor(info, "I + L^T dzeta L")
+            x = blas.dtrsm(1.0, c, np.asfortranarray(l_pp.T[:, :rows]), lower=1, overwrite_b=1)
         return x.T @ x
 
     def _schur_factor(self, r: np.ndarray) -> np.ndarray:
         """Lower-triangular ``L_PP`` with ``M_PP - M_PQ M_QQ^-1 M_QP = L_PP L_PP^T``.
 
         The kernel writes ``M`` with the higher multipoles ``Q`` first and the force and torque
-        rows ``P`` last, in the order (F_1 .. F_N, T_1 .. T_N), filling the lower triangle of
-        a C-ordered array. Its transpose is the Fortran-ordered upper triangle, which LAPACK
-        factors in place (no copy): ``M = U^T U``, and the Schur complement of the ``Q`` block
-        is ``U_PP^T U_PP``.
+        rows ``P`` last, in the order (F_1 .. F_N, T_1 .. T_N), into the upper triangle of a
+        C-ordered buffer kept between calls. Read in Fortran order that is the lower triangle,
+        which LAPACK factors in place: ``M = L L^T``, and the trailing ``P`` block of ``L`` is
+        ``L_PP``.
+
+        Returns
+        -------
+        ndarray, shape (6N, 6N), float64, Fortran-ordered, zero above the diagonal
         """
-        import scipy.linalg as sla
+        from scipy.linalg import lapack
 
         from tiloop.kernels import multipole as kernel
 
         check_separated(r)
         tab = tables(self.order)
-        m = kernel.galerkin_matrix(r, tab, _rigid_last(len(r), tab.size), lower_only=True)
-        u, _ = sla.cho_factor(m.T, lower=False, overwrite_a=True, check_finite=False)
-        p = 6 * len(r)
-        return np.triu(u[-p:, -p:]).T
+        n = len(r)
+        if self._buffer is None or len(self._buffer) != n * tab.size:
+            self._buffer = np.empty((n * tab.size, n * tab.size))
+        m = kernel.galerkin_matrix(
+            r, tab, _rigid_last(n, tab.size), upper_only=True, out=self._buffer
+        )
+        factor, info = lapack.dpotrf(m.T, lower=1, overwrite_a=1, clean=0)
+        _check_factor(info, "the Galerkin matrix")
+        p = 6 * n
+        return np.triu(factor.T[-p:, -p:]).T
+
+
+def _check_factor(info: int, what: str) -> None:
+    """Raise LinAlgError when LAPACK's Cholesky reports ``info != 0``."""
+    if info > 0:
+        raise np.linalg.LinAlgError(f"{what} is not positive definite (leading minor {info})")
+    if info < 0:
+        raise ValueError(f"Cholesky of {what}: illegal argument {-info}")
 
 
 @functools.cache
 def _rigid_last(n: int, size: int) -> np.ndarray:
-    """Permutation putting the higher multipoles first and (F_1..F_N, T_1..T_N) last.
+    """Layout putting the higher multipoles first and (F_1..F_N, T_1..T_N) last.
 
     Returns
     -------
-    ndarray, shape (N K,), int32
-        New index of basis density ``alpha`` of sphere ``i`` at ``[K i + alpha]``.
+    ndarray, shape (K, 2), int32
+        Basis density ``alpha`` of sphere ``i`` goes to row and column ``[alpha, 0] + i
+        [alpha, 1]`` (see :func:`tiloop.kernels.multipole.galerkin_matrix`).
     """
-    local = np.arange(size)
-    higher = (size * np.arange(n)[:, None] + local[6:]).ravel()
-    force = (size * np.arange(n)[:, None] + local[:3]).ravel()
-    torque = (size * np.arange(n)[:, None] + local[3:6]).ravel()
-    order = np.concatenate([higher, force, torque])
-    perm = np.empty(n * size, dtype=np.int32)
-    perm[order] = np.arange(n * size, dtype=np.int32)
-    perm.flags.writeable = False
-    return perm
+    higher = size - 6
+    layout = np.empty((size, 2), dtype=np.int32)
+    layout[6:, 0] = np.arange(higher)
+    layout[6:, 1] = higher
+    layout[:3, 0] = n * higher + np.arange(3)
+    layout[3:6, 0] = n * higher + 3 * n + np.arange(3)
+    layout[:6, 1] = 3
+    layout.flags.writeable = False
+    return layout
 
 
 def check_separated(r: np.ndarray) -> None:
