@@ -225,9 +225,9 @@ def run_segments(
         ``on_block(times (B,), positions (B, N, 3), state)`` after each segment: writes the
         frames and the checkpoint.
     should_stop : callable, optional
-        Asked after every solver step that did not end a segment; when it returns True the
-        frames of the unfinished segment are handed to ``on_block`` (state None: no checkpoint)
-        and the result is :data:`INTERRUPTED`, at the solver's time.
+        Asked before every solver step; when it returns True the frames of the unfinished
+        segment are handed to ``on_block`` (state None: no checkpoint) and the result is
+        :data:`INTERRUPTED`, at the solver's time.
     """
     if method == STEPWISE:
         return _run_stepwise(system, state, times, rtol, atol, block, on_block, should_stop)
@@ -267,6 +267,16 @@ def run_segments(
             options["jac"] = frame.jacobian
         solver = solver_cls(frame.rhs, t, frame.local(y), t_bound, first_step=first, **options)
         while solver.status == "running":
+            if should_stop is not None and should_stop():
+                counters.update(_solver_counts(solver, counters))
+                _write_partial(on_block, pending[: len(out)], out, n)
+                return RunResult(
+                    INTERRUPTED,
+                    f"stopped at t = {solver.t:.6g}",
+                    float(solver.t),
+                    frames + len(out),
+                    snapshot(),
+                )
             with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
                 message = solver.step()
             counters["steps"] = counters.get("steps", 0) + 1
@@ -287,16 +297,6 @@ def run_segments(
             if len(due):
                 dense = solver.dense_output()
                 out.extend(frame.lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
-            if solver.status == "running" and should_stop is not None and should_stop():
-                counters.update(_solver_counts(solver, counters))
-                _write_partial(on_block, pending[: len(out)], out, n)
-                return RunResult(
-                    INTERRUPTED,
-                    f"stopped at t = {solver.t:.6g}",
-                    float(solver.t),
-                    frames + len(out),
-                    snapshot(),
-                )
         counters.update(_solver_counts(solver, counters))
         t, y = float(solver.t), frame.lab(solver.t, solver.y)
         step = float(getattr(solver, "h_abs", None) or solver.step_size or 0.0) or None
@@ -362,6 +362,15 @@ def _run_stepwise(
                 out.extend(lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
             if len(out) == len(pending):
                 break
+            if should_stop is not None and should_stop():
+                _write_partial(on_block, pending[: len(out)], out, n)
+                return RunResult(
+                    INTERRUPTED,
+                    f"stopped at t = {solver.t:.6g}",
+                    float(solver.t),
+                    frames + len(out),
+                    snapshot(solver),
+                )
             with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
                 message = solver.step()
             counters["steps"] = counters.get("steps", 0) + 1
