@@ -32,6 +32,8 @@ iarr2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 LANES = 8
 """Pairs evaluated together in the table sum (the table is read once per LANES pairs)."""
 
+lanes_arr2 = ti.types.ndarray(dtype=ti.types.vector(LANES, ti.f64), ndim=2)
+
 
 def _slot(n: int, nu: int) -> int:
     """Index of Re H_n^nu in the per-pair vector of harmonics (Im follows)."""
@@ -54,7 +56,7 @@ def _fill(
     layout: iarr2,
     ints: iarr1,
     floats: arr1,
-    g: arr2,
+    g: lanes_arr2,
     out: arr2,
     nmax: ti.template(),
     both: ti.template(),
@@ -76,7 +78,8 @@ def _fill(
     for i, a, b in ti.ndrange(n, size, size):
         row = layout[a, 0] + i * layout[a, 1]
         col = layout[b, 0] + i * layout[b, 1]
-        out[row, col] = floats[a * size + b]
+        if ti.static(both) or row <= col:
+            out[row, col] = floats[a * size + b]
     # Per pair: Rb_n^nu = |d|^n P_n^nu e^(i nu phi), from Rb_nu^nu = -(2 nu - 1) (x + i y)
     # Rb_{nu-1}^{nu-1} upward in n, then H = Rb / |d|^(2n+1) and the table functions g.
     for p in range(npairs):
@@ -116,44 +119,44 @@ def _fill(
             h = harm[2 * ints[slot0 + f] + ints[part0 + f]]
             if ints[power0 + f] == 1:
                 h *= rr
-            g[f, p] = h
-    # LANES pairs at a time: each table term is loaded once and applied to LANES pairs.
-    for chunk, e in ti.ndrange(npairs // LANES, nentries):
+            g[f, p // LANES][p % LANES] = h
+    # LANES pairs at a time: each table term is loaded once and applied to LANES pairs. The
+    # padding lanes repeat a real pair and write its values again (harmless).
+    for chunk, a in ti.ndrange(npairs // LANES if nreal > 0 else 0, size):
         p0 = chunk * LANES
-        even = ti.Vector([0.0] * LANES)
-        odd = ti.Vector([0.0] * LANES)
-        for t in range(ints[ptr0 + 2 * e], ints[ptr0 + 2 * e + 1]):
-            c = floats[coef0 + t]
-            f = ints[term0 + t]
+        pi = ti.Vector([pairs[p0 + s, 0] for s in ti.static(range(LANES))])
+        pj = ti.Vector([pairs[p0 + s, 1] for s in ti.static(range(LANES))])
+        row_a = layout[a, 0] + pi * layout[a, 1]
+        col_a = layout[a, 0] + pj * layout[a, 1]
+        first = a * size - a * (a - 1) // 2
+        for e in range(first, first + size - a):
+            b = ints[nentries + e]
+            even = ti.Vector([0.0] * LANES)
+            odd = ti.Vector([0.0] * LANES)
+            # The term loops test a condition that never holds (f < 0): with a trip count LLVM
+            # cannot compute, it vectorizes across the LANES pairs instead of gathering across
+            # terms, which is several times faster.
+            t = ints[ptr0 + 2 * e]
+            hi = ints[ptr0 + 2 * e + 1]
+            while t < hi:
+                f = ints[term0 + t]
+                if f < 0:
+                    break
+                even += floats[coef0 + t] * g[f, chunk]
+                t += 1
+            hi = ints[ptr0 + 2 * e + 2]
+            while t < hi:
+                f = ints[term0 + t]
+                if f < 0:
+                    break
+                odd += floats[coef0 + t] * g[f, chunk]
+                t += 1
+            col_b = layout[b, 0] + pj * layout[b, 1]
+            row_b = layout[b, 0] + pi * layout[b, 1]
             for s in ti.static(range(LANES)):
-                even[s] += c * g[f, p0 + s]
-        for t in range(ints[ptr0 + 2 * e + 1], ints[ptr0 + 2 * e + 2]):
-            c = floats[coef0 + t]
-            f = ints[term0 + t]
-            for s in ti.static(range(LANES)):
-                odd[s] += c * g[f, p0 + s]
-        a = ints[e]
-        b = ints[nentries + e]
-        for s in ti.static(range(LANES)):
-            p = p0 + s
-            if p < nreal:
-                i = pairs[p, 0]
-                j = pairs[p, 1]
-                _place(
-                    out,
-                    layout[a, 0] + i * layout[a, 1],
-                    layout[b, 0] + j * layout[b, 1],
-                    even[s] + odd[s],
-                    both,
-                )
+                _place(out, row_a[s], col_b[s], even[s] + odd[s], both)
                 if a != b:
-                    _place(
-                        out,
-                        layout[b, 0] + i * layout[b, 1],
-                        layout[a, 0] + j * layout[a, 1],
-                        even[s] - odd[s],
-                        both,
-                    )
+                    _place(out, row_b[s], col_a[s], even[s] - odd[s], both)
 
 
 def galerkin_matrix(
@@ -237,8 +240,9 @@ def _packed(tables) -> tuple[np.ndarray, np.ndarray]:
 
 @functools.lru_cache(maxsize=8)
 def _scratch(nfunc: int, npairs: int) -> np.ndarray:
-    """Table functions of every pair, shape (F, P), float64 (overwritten by every launch)."""
-    return np.empty((nfunc, npairs))
+    """Table functions of every pair, shape (F, P / LANES, LANES), float64 (overwritten by every
+    launch)."""
+    return np.empty((nfunc, npairs // LANES, LANES))
 
 
 @functools.lru_cache(maxsize=64)
