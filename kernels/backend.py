@@ -69,16 +69,40 @@ def request(arch: str | None) -> None:
     _requested = arch
 
 
+def _env_count(variable: str) -> int | None:
+    """A positive integer from the environment, None when unset; BackendError if malformed."""
+    env = os.environ.get(variable, "").strip()
+    if not env:
+        return None
+    if not env.isdigit() or int(env) < 1:
+        raise BackendError(f"{variable}={env!r}: must be a positive integer (a thread count)")
+    return int(env)
+
+
+def _env_arch() -> str | None:
+    choice = os.environ.get("TILOOP_ARCH") or None
+    if choice is not None and choice not in ARCHES:
+        raise BackendError(f"TILOOP_ARCH must be one of {ARCHES}, got {choice!r}")
+    return choice
+
+
+def check_environment() -> None:
+    """Validate the variables read here (``TILOOP_ARCH``, ``TILOOP_THREADS``,
+    ``TILOOP_BLAS_THREADS``) before anything is built; BackendError names the bad one."""
+    _env_arch()
+    _cpu_threads()
+    _blas_threads()
+
+
 def _cpu_threads() -> int:
-    env = os.environ.get("TILOOP_THREADS")
-    if env:
-        return max(1, int(env))
+    count = _env_count("TILOOP_THREADS")
+    if count is not None:
+        return count
     return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
 
 
 def _blas_threads() -> int:
-    env = os.environ.get("TILOOP_BLAS_THREADS")
-    return max(1, int(env)) if env else 1
+    return _env_count("TILOOP_BLAS_THREADS") or 1
 
 
 def _cuda_driver_present() -> bool:
@@ -106,9 +130,7 @@ def _init() -> Backend:
     os.environ.setdefault("TI_LOG_LEVEL", "warn")
     import taichi as ti
 
-    choice = _requested or os.environ.get("TILOOP_ARCH") or "auto"
-    if choice not in ARCHES:
-        raise BackendError(f"TILOOP_ARCH must be one of {ARCHES}, got {choice!r}")
+    choice = _requested or _env_arch() or "auto"
     threads = _cpu_threads()
     arch = None
     if choice == "cuda" or (choice == "auto" and _cuda_driver_present()):

@@ -2,8 +2,9 @@
 
 Each command lives in its own module, imported only when that command runs, which exposes
 ``configure(parser)`` (add the command's arguments) and ``execute(args) -> int`` (exit status).
-Bad input -- a scene error, a missing or foreign file -- prints one line on stderr and exits
-with status 2, never a traceback.
+Bad input -- a scene error, a missing or foreign file, a bad path or environment variable --
+prints one line on stderr and exits with status 2, never a traceback. A full disk or an I/O
+error while writing prints one line (what failed, what is kept) and exits with status 1.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 EXIT_USAGE = 2
+EXIT_STORAGE = 1
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -52,8 +54,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tiloop`` console script; returns the exit status."""
     from tiloop.kernels.backend import BackendError
-    from tiloop.scene import SceneError
-    from tiloop.trajectory import TrajectoryError
+    from tiloop.trajectory import StorageError
 
     args = _parser().parse_args(argv)
     if getattr(args, "_missing", False):
@@ -62,17 +63,26 @@ def main(argv: list[str] | None = None) -> int:
     from tiloop.kernels import backend
 
     try:
+        backend.check_environment()
         backend.request(args.arch)
         return int(importlib.import_module(args._module).execute(args) or 0)
-    except (SceneError, TrajectoryError, BackendError) as exc:
+    except StorageError as exc:
         print(f"tiloop {args.command}: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return EXIT_STORAGE
     except BrokenPipeError:  # output piped into head and the like
         sys.stderr.close()
         return 0
+    except (ValueError, BackendError, OSError) as exc:  # SceneError, TrajectoryError, bad paths
+        print(f"tiloop {args.command}: {_one_line(exc)}", file=sys.stderr)
+        return EXIT_USAGE
     except KeyboardInterrupt:
         print(f"tiloop {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return text or type(exc).__name__
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import abc
 import importlib
+import inspect
 from typing import Any, ClassVar
 
 import numpy as np
@@ -225,4 +226,11 @@ def mobility(model: str, **options: Any) -> Mobility:
             path = _LUBRICATED[model]
     module_name, class_name = path.split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
+    takes = [k for k in inspect.signature(cls).parameters if k != "self"]
+    if model in _LUBRICATED:
+        takes.append("lubrication")
+    for key in options:
+        if key not in takes:
+            allowed = ", ".join(takes) if takes else "none"
+            raise ValueError(f"mobility {model!r} has no option {key!r} (options: {allowed})")
     return cls(**options)

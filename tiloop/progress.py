@@ -2,6 +2,8 @@
 
 The bar is drawn only when its stream is a terminal and ``TILOOP_PROGRESS`` is not ``0``; it is
 redrawn at most ten times a second, so calling :meth:`Progress.update` in a tight loop is cheap.
+With ``lines=True`` a stream that is not a terminal (a log file, a batch job's output) gets one
+plain line per update instead, so that logs show life; callers then update once per block.
 
 Examples
 --------
@@ -11,6 +13,11 @@ Examples
 False
 >>> bar.update(50.0, extra="t = 50.0")
 >>> bar.close()
+>>> log = io.StringIO()
+>>> bar = Progress(100.0, "run", stream=log, lines=True)
+>>> bar.update(50.0, extra="t = 50, 64 frames")
+>>> log.getvalue().split(" | ")[0]
+'run:  50.0% t = 50, 64 frames'
 """
 
 from __future__ import annotations
@@ -49,6 +56,9 @@ class Progress:
         Least wall time between two redraws [s].
     width : int
         Number of characters of the bar itself.
+    lines : bool
+        When the stream is not a terminal, write one line per :meth:`update` (not rate
+        limited) instead of nothing; ``$TILOOP_PROGRESS = "0"`` still turns it off.
     """
 
     def __init__(
@@ -60,14 +70,17 @@ class Progress:
         enabled: bool | None = None,
         min_interval: float = 0.1,
         width: int = 24,
+        lines: bool = False,
     ) -> None:
         self.total = float(total)
         self.label = label
         self.stream = sys.stderr if stream is None else stream
+        is_tty = getattr(self.stream, "isatty", lambda: False)()
+        switched_on = os.environ.get(ENV_SWITCH, "1") != "0"
         if enabled is None:
-            is_tty = getattr(self.stream, "isatty", lambda: False)()
-            enabled = is_tty and os.environ.get(ENV_SWITCH, "1") != "0"
+            enabled = is_tty and switched_on
         self.enabled = enabled
+        self.lines = lines and not is_tty and switched_on and not enabled
         self.min_interval = min_interval
         self.width = width
         self.done = 0.0
@@ -78,17 +91,23 @@ class Progress:
         self._line_length = 0
         self._closed = False
 
-    def line(self) -> str:
-        """The text of the bar for the current state (without carriage return)."""
+    def line(self, bar: bool = True) -> str:
+        """The text of the bar for the current state (without carriage return).
+
+        Parameters
+        ----------
+        bar : bool
+            Include the bar of ``#`` and ``-`` (not in the lines written to a log).
+        """
         fraction = min(1.0, max(0.0, self.done / self.total)) if self.total > 0 else 1.0
         filled = int(round(fraction * self.width))
-        bar = "#" * filled + "-" * (self.width - filled)
+        graphic = f" [{'#' * filled + '-' * (self.width - filled)}]" if bar else ":"
         elapsed = time.monotonic() - self._start
         eta = elapsed * (1.0 - fraction) / fraction if fraction > 0 else float("nan")
         eta_text = _clock(eta) if eta == eta else "?"
         extra = f" {self.extra}" if self.extra else ""
         return (
-            f"{self.label} [{bar}] {100.0 * fraction:5.1f}%{extra} "
+            f"{self.label}{graphic} {100.0 * fraction:5.1f}%{extra} "
             f"| wall {_clock(elapsed)}, left {eta_text}"
         )
 
@@ -104,12 +123,19 @@ class Progress:
         """
         self.done = float(done)
         self.extra = extra
+        if self.lines and not self._closed:
+            self._write_line()
         if not self.enabled or self._closed:
             return
         now = time.monotonic()
         if now - self._last_draw >= self.min_interval:
             self._draw()
             self._last_draw = now
+
+    def _write_line(self) -> None:
+        self.stream.write(self.line(bar=False) + "\n")
+        self.stream.flush()
+        self.draws += 1
 
     def _draw(self) -> None:
         text = self.line()

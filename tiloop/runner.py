@@ -1,4 +1,13 @@
-"""``tiloop run``: scene file -> system -> integrator -> HDF5 trajectory (+ optional .rrd)."""
+"""``tiloop run``: scene file -> system -> integrator -> HDF5 trajectory (+ optional .rrd).
+
+Nothing is lost by accident. Before anything is built or Taichi starts, the environment, the
+output paths and the number of frames are checked, and a trajectory that exists is replaced only
+with ``overwrite`` (``--overwrite``). SIGINT and SIGTERM end a run after the current solver step:
+the frames so far stay, the file is marked ``interrupted`` and the command that continues it is
+printed. A full disk or an I/O error ends it with one line, keeping the last complete block and
+its checkpoint. A finished run keeps its final checkpoint inside the trajectory (``RUN.h5.ckpt``
+is deleted), enough to recognise it and to continue it.
+"""
 
 from __future__ import annotations
 
@@ -6,21 +15,48 @@ import argparse
 import json
 import os
 import platform
+import shlex
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tiloop import integrate
 from tiloop import scene as scenes
-from tiloop.integrate import FINISHED, RunResult, State, frame_times, resolve_method, run_segments
+from tiloop.integrate import (
+    FINISHED,
+    METHODS,
+    STEPWISE,
+    RunResult,
+    State,
+    frame_times,
+    resolve_method,
+    run_segments,
+)
 from tiloop.trajectory import (
+    StorageError,
     TrajectoryError,
     TrajectoryWriter,
     checkpoint_path,
+    discard_checkpoint,
     load_checkpoint,
     save_checkpoint,
 )
+
+MAX_FRAMES = 10**8
+"""Most frames a run may write (``t_end / output_every``); more is a scene error."""
+
+EXIT_INTERRUPTED = 128 + signal.SIGINT
+"""Exit status of an interrupted ``tiloop run`` (SIGINT or SIGTERM), as a shell reports Ctrl-C."""
+
+DENSE_MATRICES = 8
+"""(3N, 3N) float64 matrices a run holds at once (mobility, Jacobians, LU factors, work)."""
+
+STATUS = {FINISHED: "finished", integrate.FAILED: "failed", integrate.INTERRUPTED: "interrupted"}
+"""``/parameters`` status of a run that ended with each :class:`RunResult` status."""
 
 
 def default_output(scene_path: Path) -> Path:
@@ -58,6 +94,8 @@ def run(
     arch: str | None = None,
     progress: bool = False,
     rrd: str | os.PathLike | None = None,
+    *,
+    overwrite: bool = False,
 ) -> RunResult:
     """Run a scene and write its trajectory.
 
@@ -72,39 +110,43 @@ def run(
         uninterrupted run); a finished run is left as it is.
     arch : {"cpu", "cuda", "auto"}, optional
     progress : bool
-        Progress bar on stderr (only if it is a terminal).
+        Progress on stderr: a bar on a terminal, else one line per block.
     rrd : path-like, optional
         Also record the loop shapes as a rerun ``.rrd`` file.
+    overwrite : bool
+        Replace ``output_path`` if it exists (else that is an error).
 
     Returns
     -------
     RunResult
+        Status :data:`~tiloop.integrate.INTERRUPTED` after SIGINT or SIGTERM; its message
+        says where the run stopped and how to continue it.
 
     Raises
     ------
-    SceneError, TrajectoryError
-        Bad scene, or nothing to resume.
+    SceneError, TrajectoryError, BackendError
+        Bad scene, output path or environment; an existing trajectory; nothing to resume.
+    StorageError
+        Writing the trajectory or checkpoint failed (the message says what is kept).
     """
     from tiloop.kernels import backend
 
+    backend.check_environment()
     path = Path(scene_path) if scene_path is not None else scenes.default_scene_path()
     scene = scenes.load(path)
     output = Path(output_path) if output_path is not None else default_output(path)
+    _check_output(output, "-o")
+    if rrd is not None:
+        _check_output(Path(rrd), "--rrd")
+        if Path(rrd).resolve() == output.resolve():
+            raise TrajectoryError(f"--rrd {rrd}: is the trajectory file itself")
+    _check_size(scene)
+    ckpt = _prior_checkpoint(output, scene, resume, overwrite)
     backend.request(arch)
-
-    if resume and checkpoint_path(output).is_file():
-        ckpt = load_checkpoint(output)
-        if json.loads(str(ckpt["scene"])) != scene.resolved():
-            raise TrajectoryError(f"{output}: was made from a different scene; cannot resume")
-        if bool(ckpt["finished"]):
-            stats = json.loads(str(ckpt["counters"]))
-            return RunResult(
-                FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats
-            )
-    elif resume:
-        raise TrajectoryError(f"{checkpoint_path(output)}: no checkpoint to resume from")
-    else:
-        ckpt = None
+    if ckpt is not None and bool(ckpt["finished"]):
+        stats = json.loads(str(ckpt["counters"]))
+        return RunResult(FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats)
+    again = resume_command(path, output, arch)
 
     from tiloop.system import build, initial_positions
 
@@ -119,13 +161,14 @@ def run(
         "arch": info.arch,
         "precision": info.precision,
         "threads": {"taichi": info.threads, "blas": info.blas_threads},
-        "solver": f"scipy.integrate.{method.upper() if method != 'dop853' else 'DOP853'}",
+        "solver": solver_name(method),
         "status": "running",
     }
     if ckpt is None:
         y0 = initial_positions(scene).ravel()
         state = State(0.0, y0, None, 1, {})
         writer = TrajectoryWriter(output, scene.fibre.beads, scene.fibre.closed, parameters)
+        discard_checkpoint(output)  # one of the run this file held before
         writer.append([0], [0.0], y0.reshape(1, -1, 3))
         _checkpoint(output, scene, state, finished=False)
     else:
@@ -135,17 +178,16 @@ def run(
             float(ckpt["step"]) if float(ckpt["step"]) > 0 else None,
             int(ckpt["frames"]),
             json.loads(str(ckpt["counters"])),
+            {k.removeprefix(SOLVER): v for k, v in ckpt.items() if k.startswith(SOLVER)},
         )
         writer = TrajectoryWriter(
             output, scene.fibre.beads, scene.fibre.closed, parameters, resume_frames=state.frames
         )
 
     recorder = None
-    if rrd is not None:
-        from tiloop.viz.recorder import RerunRecorder
-
-        recorder = RerunRecorder(rrd, scene.fibre.beads, scene.fibre.closed)
     bar = _progress(progress, scene.run.t_end)
+    stop = _StopOnSignal()
+    kept = [state]  # the state of the last checkpoint
 
     def on_block(block_times: np.ndarray, positions: np.ndarray, new_state: State | None) -> None:
         first_frame = writer.frames
@@ -154,33 +196,70 @@ def run(
         if recorder is not None:
             recorder.append(block_times, positions)
         if new_state is not None:
-            writer.set_parameters({"run_statistics": new_state.counters})
             _checkpoint(output, scene, new_state, finished=False)
+            kept[0] = new_state
             if bar is not None:
-                bar.update(new_state.t, f"{new_state.counters.get('mobility_evaluations', 0)} mob")
+                mobility = new_state.counters.get("mobility_evaluations", 0)
+                bar.update(
+                    new_state.t,
+                    f"t = {new_state.t:.6g}, {new_state.frames} frames, "
+                    f"{mobility} mobility evaluations",
+                )
 
     try:
-        result = run_segments(
-            system, state, times, method, scene.run.rtol, scene.run.atol, scene.run.block, on_block
-        )
-        status = "finished" if result.success else "failed"
-        writer.set_parameters(
-            {"run_statistics": result.statistics, "status": status, "message": result.message}
-        )
-        if result.success:
-            _checkpoint(
-                output,
-                scene,
-                State(result.t, np.zeros(0), None, result.frames, result.statistics),
-                finished=True,
+        with stop:
+            if rrd is not None:
+                from tiloop.viz.recorder import RerunRecorder
+
+                recorder = RerunRecorder(rrd, scene.fibre.beads, scene.fibre.closed)
+            result = run_segments(
+                system,
+                state,
+                times,
+                method,
+                scene.run.rtol,
+                scene.run.atol,
+                scene.run.block,
+                on_block,
+                should_stop=stop,
             )
+            if result.status == integrate.INTERRUPTED:
+                result.message = _stopped_message(stop.received, result, kept[0], writer, again)
+            final = {
+                "run_statistics": result.statistics,
+                "status": STATUS.get(result.status, "failed"),
+                "message": result.message,
+            }
+            finished = None
+            if result.success:
+                finished = load_checkpoint(output)  # the last block's: the final state
+                finished["finished"] = np.asarray(True)
+            writer.close(final, finished)
+        if result.success:
+            discard_checkpoint(output)
+    except StorageError as exc:
+        _close_quietly(writer)  # no final status: an ordinary write on a full disk breaks files
+        raise StorageError(
+            f"{exc}; kept: {writer.frames} frames and the checkpoint at t = {kept[0].t:.6g}; "
+            f"free space, then continue with: {again}"
+        ) from None
+    except BaseException as exc:
+        status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
+        _close_quietly(writer, {"status": status, "message": f"{type(exc).__name__}: {exc}"})
+        raise
     finally:
-        writer.close()
         if recorder is not None:
             recorder.close()
         if bar is not None:
             bar.close()
     return result
+
+
+def solver_name(method: str) -> str:
+    """The class that integrates a run of ``method``."""
+    if method == STEPWISE:
+        return "tiloop.integrate.StepwiseBDF (scipy.integrate.BDF)"
+    return f"scipy.integrate.{METHODS[method].__name__}"
 
 
 def _checkpoint(output: Path, scene: scenes.Scene, state: State, finished: bool) -> None:
@@ -193,20 +272,169 @@ def _checkpoint(output: Path, scene: scenes.Scene, state: State, finished: bool)
         counters=json.dumps(state.counters),
         scene=json.dumps(scene.resolved()),
         finished=finished,
+        **{SOLVER + k: v for k, v in state.solver.items()},
     )
 
 
+SOLVER = "solver_"
+"""Prefix of the integrator's own state in a checkpoint."""
+
+
 def _progress(enabled: bool, total: float):
-    """A progress bar over simulated time (drawn only on a terminal), or None."""
+    """Progress over simulated time (a bar on a terminal, else a line per block), or None."""
     from tiloop.progress import Progress
 
-    return Progress(total, "run") if enabled else None
+    return Progress(total, "run", lines=True) if enabled else None
+
+
+def _close_quietly(writer: TrajectoryWriter, parameters: dict[str, Any] | None = None) -> None:
+    """Close ``writer`` on the way out of an error, which must not be replaced by another."""
+    try:
+        writer.close(parameters)
+    except StorageError:
+        pass
+
+
+def resume_command(scene_path: Path, output: Path, arch: str | None = None) -> str:
+    """The shell command that continues the run of ``scene_path`` in ``output``."""
+    words = ["tiloop"] + (["--arch", arch] if arch else [])
+    words += ["run", str(scene_path), "-o", str(output), "--resume"]
+    return shlex.join(words)
+
+
+def _stopped_message(
+    signum: int | None, result: RunResult, kept: State, writer: TrajectoryWriter, again: str
+) -> str:
+    name = signal.Signals(signum).name if signum else "a request"
+    return (
+        f"interrupted by {name} at t = {result.t:.6g}; {writer.frames} frames on disk, "
+        f"checkpoint at t = {kept.t:.6g}; continue with: {again}"
+    )
+
+
+def _check_output(path: Path, flag: str) -> None:
+    """A file that can be written: not a directory, in a directory that exists and is writable."""
+    if path.is_dir():
+        raise TrajectoryError(f"{flag} {path}: is a directory; name a file")
+    if path.exists() and not path.is_file():
+        raise TrajectoryError(f"{flag} {path}: is not a regular file")
+    folder = path.parent
+    if not folder.is_dir():
+        raise TrajectoryError(f"{flag} {path}: no such directory {folder}")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise TrajectoryError(f"{flag} {path}: directory {folder} is not writable")
+
+
+def _check_size(scene: scenes.Scene) -> None:
+    """Refuse a run that no memory holds: too many frames, or too many beads for the dense
+    (3N, 3N) matrices of the mobility and the implicit solver (SceneError naming the key)."""
+    run = scene.run
+    count = run.t_end / run.output_every
+    if count > MAX_FRAMES:
+        raise scenes.SceneError(
+            f"run.output_every = {run.output_every:g}: t_end / output_every = {count:.3g} frames, "
+            f"more than {MAX_FRAMES:.0e}; raise run.output_every or lower run.t_end"
+        )
+    n = scene.fibre.beads
+    need = DENSE_MATRICES * (3 * n) ** 2 * 8
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if need > memory:
+        raise scenes.SceneError(
+            f"fibre.beads = {n}: its {3 * n} x {3 * n} matrices need {need / 1e9:.3g} GB, "
+            f"this machine has {memory / 1e9:.3g} GB"
+        )
+
+
+def _same_scene(ckpt: dict[str, np.ndarray], scene: scenes.Scene) -> bool:
+    try:
+        return json.loads(str(ckpt["scene"])) == scene.resolved()
+    except (KeyError, ValueError):
+        return False
+
+
+def _prior_checkpoint(
+    output: Path, scene: scenes.Scene, resume: bool, overwrite: bool
+) -> dict[str, np.ndarray] | None:
+    """The checkpoint the run continues from (None: a new run), after the safety checks.
+
+    Raises
+    ------
+    TrajectoryError
+        Nothing to resume, a different scene, or a trajectory in the way of a new run.
+    """
+    if resume and overwrite:
+        raise TrajectoryError("--resume and --overwrite: choose one")
+    if resume:
+        if not output.is_file():
+            if checkpoint_path(output).is_file():
+                raise TrajectoryError(
+                    f"{output}: missing, so its checkpoint {checkpoint_path(output).name} cannot "
+                    "be resumed; run without --resume to start again"
+                )
+            raise TrajectoryError(f"{output}: no such trajectory, no checkpoint to resume from")
+        ckpt = load_checkpoint(output)
+        if not _same_scene(ckpt, scene):
+            raise TrajectoryError(f"{output}: was made from a different scene; cannot resume")
+        return ckpt
+    if output.exists() and not overwrite:
+        try:
+            ckpt = load_checkpoint(output)
+        except TrajectoryError:
+            ckpt = None
+        if ckpt is not None and _same_scene(ckpt, scene) and bool(ckpt.get("finished", False)):
+            hint = "holds a finished run of this scene; pass --overwrite to run it again"
+        elif ckpt is not None and _same_scene(ckpt, scene):
+            hint = (
+                "holds an interrupted run of this scene: continue it with --resume, "
+                "or pass --overwrite to start again"
+            )
+        else:
+            hint = "exists; pass --overwrite to replace it, or choose another -o"
+        raise TrajectoryError(f"{output}: {hint}")
+    return None
+
+
+class _StopOnSignal:
+    """SIGINT and SIGTERM ask the run to stop after the current solver step.
+
+    Called, it says whether a signal came (the integrator asks once per step). A second signal
+    stops at once (KeyboardInterrupt). The handlers are installed only in the main thread
+    (Python allows no other; a Dask worker runs tasks in threads) and restored on exit.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.received: int | None = None
+        self._saved: dict[int, Any] = {}
+
+    def __call__(self) -> bool:
+        return self.received is not None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.received is not None:
+            raise KeyboardInterrupt
+        self.received = signum
+
+    def __enter__(self) -> _StopOnSignal:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._saved[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        for sig, handler in self._saved.items():
+            signal.signal(sig, handler)
+        self._saved.clear()
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", nargs="?", help="scene TOML file (default: the packaged scene)")
     parser.add_argument("-o", "--output", help="trajectory HDF5 file (default: <scene>.h5)")
     parser.add_argument("--resume", action="store_true", help="continue a run from its checkpoint")
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace the trajectory file if it exists"
+    )
     parser.add_argument("--rrd", help="also record the loop shapes as a rerun .rrd file")
 
 
@@ -214,7 +442,18 @@ def execute(args: argparse.Namespace) -> int:
     path = Path(args.scene) if args.scene else scenes.default_scene_path()
     output = Path(args.output) if args.output else default_output(path)
     print(f"tiloop run: {path} -> {output}", file=sys.stderr)
-    result = run(path, output, resume=args.resume, arch=args.arch, progress=True, rrd=args.rrd)
+    result = run(
+        path,
+        output,
+        resume=args.resume,
+        arch=args.arch,
+        progress=True,
+        rrd=args.rrd,
+        overwrite=args.overwrite,
+    )
+    if result.status == integrate.INTERRUPTED:
+        print(f"tiloop run: {result.message}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     stats = result.statistics
     per_time = stats.get("mobility_evaluations", 0) / max(result.t, 1e-300)
     print(

@@ -45,6 +45,9 @@ DEFAULT_RUNNER = "tiloop.runner:run"
 THREAD_VARIABLES = ("TILOOP_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 """Environment variables set to 1 in every worker, before it imports numpy or Taichi."""
 
+SCHEDULER_TIMEOUT = 10.0
+"""Seconds to wait for a Dask scheduler before ``--scheduler`` is reported unreachable."""
+
 MANIFEST = "sweep.json"
 TOP_KEYS = ("title", "scene", "B", "initial", "set")
 RANGE_KEYS = ("start", "stop", "num", "spacing")
@@ -392,10 +395,19 @@ def run_task(task: Task) -> dict[str, Any]:
         ``name``, ``B``, ``status`` (0 finished, < 0 failed), ``message``, ``resumed``,
         ``wall_seconds``.
     """
+    from tiloop.integrate import INTERRUPTED
+    from tiloop.trajectory import TrajectoryError, load_checkpoint
+
     for variable in THREAD_VARIABLES:
         os.environ[variable] = "1"
     output = Path(task.output)
-    resumed = output.is_file() and Path(f"{output}.ckpt").is_file()
+    resumed = output.is_file()
+    if resumed:
+        try:
+            load_checkpoint(output)  # the file's or, for a finished run, the one inside it
+        except TrajectoryError:
+            resumed = False
+            output.unlink()  # killed before its first checkpoint: start it again
     start = time.perf_counter()
     try:
         result = _resolve(task.runner)(task.scene, task.output, resume=resumed)
@@ -410,7 +422,8 @@ def run_task(task: Task) -> dict[str, Any]:
         "resumed": resumed,
         "wall_seconds": time.perf_counter() - start,
     }
-    _done_path(task).write_text(json.dumps(outcome) + "\n")
+    if status != INTERRUPTED:  # an interrupted run is resumed when the sweep runs again
+        _done_path(task).write_text(json.dumps(outcome) + "\n")
     return outcome
 
 
@@ -467,7 +480,12 @@ def _dask(pending: list[Task], scheduler: str) -> Iterator[dict[str, Any]]:
         raise _scene_error(
             f'--scheduler {scheduler}: needs Dask (pip install "dask[distributed]")'
         ) from None
-    with Client(scheduler) as client:
+    try:
+        client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, ValueError, TypeError) as exc:  # unreachable, refused, malformed address
+        reason = " ".join(str(exc).split()) or type(exc).__name__
+        raise _scene_error(f"--scheduler {scheduler}: cannot connect ({reason})") from None
+    with client:
         futures = client.map(
             run_task, pending, pure=False, key=[f"tiloop-{t.name}" for t in pending]
         )
@@ -512,6 +530,8 @@ def run_sweep(
     """
     sweep = load(path)
     folder = Path(out) if out is not None else sweep.source.with_suffix("")
+    if folder.exists() and not folder.is_dir():
+        raise _scene_error(f"--out {folder}: is a file; name a folder")
     all_tasks = prepare(sweep, folder, runner)
     outcomes: dict[str, dict[str, Any]] = {}
     pending = []

@@ -1,4 +1,5 @@
-"""Trajectories in HDF5 with the H5MD layout, written in blocks and resumable after a kill.
+"""Trajectories in HDF5 with the H5MD layout, written in blocks, readable while they are written
+and resumable after a kill.
 
 Layout (H5MD 1.1)::
 
@@ -6,19 +7,36 @@ Layout (H5MD 1.1)::
     /particles/fibre/box       attrs dimension = 3, boundary = ["none"] * 3
     /particles/fibre/position/{step (F,), time (F,) [tau_b], value (F, N, 3) [d]}
     /connectivity/bonds        (M, 2) int32, attr particles_group = "/particles/fibre"
-    /parameters                attrs scene (TOML text), settings, versions, run_statistics (JSON)
+    /parameters                attrs scene (TOML text), settings, versions, run_statistics (JSON),
+                               status ("running", "finished", "failed", "interrupted"), message
     /observables/<name>/{step, time, value}      written by ``tiloop analyze``
+    /checkpoint                the final state of a finished run (see below)
 
-A checkpoint (``RUN.h5.ckpt``, an ``.npz`` written to a temporary file and renamed over the old
-one) holds the integrator state at the end of the last complete block, so that ``--resume``
-restarts from exactly that state and discards frames written after it.
+While a run appends frames the file is in HDF5's single-writer/multiple-reader mode (SWMR): any
+number of readers (:func:`read`, ``tiloop analyze``, ``render``, ``plot``) may open it, without
+locks, and see every complete block. The writer holds an exclusive ``flock`` on the file, so a
+second run cannot write it at the same time; the run's status and statistics are stored when it
+ends, outside SWMR mode.
+
+A checkpoint holds the integrator state at the end of the last complete block, so that
+``--resume`` restarts from exactly that state and discards frames written after it. During a run
+it is ``RUN.h5.ckpt``, an ``.npz`` written to a temporary file and renamed over the old one (a
+kill or a full disk never leaves half a checkpoint). When the run finishes, the final checkpoint
+is stored in the trajectory itself (``/checkpoint``: arrays as datasets, strings as attributes)
+and ``RUN.h5.ckpt`` is deleted; :func:`load_checkpoint` reads either, so a finished run can be
+recognised, and continued from its exact final state, with nothing but its ``.h5``.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
+import shutil
+import time
+import zipfile
 from dataclasses import dataclass, field
+from errno import EAGAIN
 from pathlib import Path
 from typing import Any
 
@@ -90,48 +108,171 @@ def _json_attrs(group: h5py.Group) -> dict[str, Any]:
     return out
 
 
+def _reason(exc: BaseException) -> str:
+    """The cause of an OS or HDF5 error in a few words, e.g. ``No space left on device``."""
+    errno = getattr(exc, "errno", None)
+    found = re.search(r"errno = (\d+)", str(exc))
+    if errno is None and found:
+        errno = int(found.group(1))
+    if errno == EAGAIN:
+        return "locked by a process that is writing it"
+    if errno:
+        return os.strerror(errno)
+    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    if "signature not found" in text:
+        return "not an HDF5 file"
+    if "already open for" in text or "not already open for SWMR" in text:
+        return "open for writing elsewhere, or its writer was killed before it closed the file"
+    return text.removeprefix("Unable to synchronously ")
+
+
+def _busy(exc: OSError) -> bool:
+    """True for the errors of a file that another process has open for writing just now."""
+    return isinstance(exc, BlockingIOError) or "already open for" in str(exc)
+
+
+def _open_for_reading(path: Path) -> h5py.File:
+    """Open a trajectory read-only, also while a run appends to it (SWMR), without locks.
+
+    A file that another process holds open for ordinary (non-SWMR) writing is retried for up to
+    :data:`READ_WAIT` seconds: a run stores its final status that way, for milliseconds.
+    """
+    if path.is_dir():
+        raise TrajectoryError(f"{path}: is a directory, not a trajectory file")
+    if not path.is_file():
+        raise TrajectoryError(f"{path}: no such file")
+    deadline = time.monotonic() + READ_WAIT
+    while True:
+        try:
+            return h5py.File(path, "r", swmr=True, locking=False)
+        except OSError:
+            pass  # not written in SWMR mode: an older file, or one open for ordinary writing
+        try:
+            return h5py.File(path, "r", locking=False)
+        except OSError as exc:
+            if not _busy(exc) or time.monotonic() > deadline:
+                raise TrajectoryError(
+                    f"{path}: not a readable HDF5 file ({_reason(exc)})"
+                ) from None
+        time.sleep(0.05)
+
+
+READ_WAIT = 2.0
+"""Seconds a reader waits for a file that is open for ordinary writing elsewhere."""
+
+
 def read(path: str | os.PathLike, frame: int | None = None) -> Trajectory:
     """Read a trajectory (all frames, or only frame ``frame``, negative counting from the end).
+
+    A file that a run is still writing, or that a killed run or a full disk left behind, reads
+    as its complete frames.
 
     Raises
     ------
     TrajectoryError
-        If the file is missing, not HDF5 or has no ``/particles/fibre/position``.
+        If the file is missing or a directory, not HDF5, or lacks a dataset of
+        ``/particles/fibre/position``.
     """
     path = Path(path)
-    if not path.is_file():
-        raise TrajectoryError(f"{path}: no such file")
-    try:
-        f = h5py.File(path, "r", locking=False)  # readable while a run is writing it
-    except OSError as exc:
-        raise TrajectoryError(f"{path}: not a readable HDF5 file ({exc})") from None
-    with f:
-        if POSITION not in f:
-            raise TrajectoryError(f"{path}: not a tiloop trajectory (no /{POSITION})")
-        pos = f[POSITION]
-        n_frames = pos["value"].shape[0]
-        if frame is None:
-            sel = slice(None)
-        else:
-            if not -n_frames <= frame < n_frames:
-                raise TrajectoryError(f"{path}: frame {frame} out of range (0..{n_frames - 1})")
-            k = frame % n_frames
-            sel = slice(k, k + 1)
-        bonds = f["connectivity/bonds"][()] if "connectivity/bonds" in f else np.empty((0, 2))
-        parameters = _json_attrs(f["parameters"]) if "parameters" in f else {}
-        n_beads = pos["value"].shape[1]
-        return Trajectory(
-            times=pos["time"][sel].astype(np.float64),
-            steps=pos["step"][sel].astype(np.int64),
-            positions=pos["value"][sel].astype(np.float64),
-            bonds=bonds.astype(np.int32),
-            closed=len(bonds) == n_beads and n_beads > 2,
-            parameters=parameters,
-        )
+    deadline = time.monotonic() + READ_WAIT
+    while True:
+        with _open_for_reading(path) as f:
+            try:
+                return _read(f, path, frame)
+            except (OSError, KeyError) as exc:
+                # a run that is storing its final status: the file changes under a SWMR reader
+                if time.monotonic() > deadline:
+                    raise TrajectoryError(f"{path}: cannot read ({_reason(exc)})") from None
+        time.sleep(0.05)
+
+
+def _read(f: h5py.File, path: Path, frame: int | None) -> Trajectory:
+    for name in ("step", "time", "value"):
+        if not isinstance(f.get(f"{POSITION}/{name}"), h5py.Dataset):
+            raise TrajectoryError(f"{path}: not a tiloop trajectory (no /{POSITION}/{name})")
+    pos = f[POSITION]
+    shape = pos["value"].shape
+    if len(shape) != 3 or shape[2] != 3 or pos["step"].ndim != 1 or pos["time"].ndim != 1:
+        raise TrajectoryError(f"{path}: /{POSITION} has the wrong shape ({shape}, not (F, N, 3))")
+    # the writer extends value, then time, then step, flushing each: step counts complete frames
+    n_frames = min(pos["step"].shape[0], pos["time"].shape[0], shape[0])
+    if frame is None:
+        sel = slice(0, n_frames)
+    else:
+        if not -n_frames <= frame < n_frames:
+            raise TrajectoryError(f"{path}: frame {frame} out of range (0..{n_frames - 1})")
+        k = frame % n_frames
+        sel = slice(k, k + 1)
+    bonds = f["connectivity/bonds"][()] if "connectivity/bonds" in f else np.empty((0, 2))
+    parameters = _json_attrs(f["parameters"]) if "parameters" in f else {}
+    n_beads = shape[1]
+    return Trajectory(
+        times=pos["time"][sel].astype(np.float64),
+        steps=pos["step"][sel].astype(np.int64),
+        positions=pos["value"][sel].astype(np.float64),
+        bonds=bonds.astype(np.int32),
+        closed=len(bonds) == n_beads and n_beads > 2,
+        parameters=parameters,
+    )
+
+
+class StorageError(OSError):
+    """Writing a trajectory or its checkpoint failed (a full disk, an I/O error)."""
+
+
+WRITE_OPTIONS: dict[str, Any] = {"libver": ("v110", "latest"), "locking": False, "rdcc_nbytes": 0}
+"""How the writer opens files: the 1.10 format (needed for SWMR; readable by HDF5 >= 1.10), no
+HDF5 locks (the writer holds its own), and no chunk cache, so that a full disk fails the write of
+the block at hand instead of a later flush (where HDF5 cannot recover and may crash)."""
+
+FINISH_MARGIN = 256 * 1024
+"""Free bytes, beyond twice the payload, required before the final status is written."""
+
+FINISH_WAIT = 10.0
+"""Seconds a finishing run waits for a reader that holds the file open for writing."""
+
+
+class _Lock:
+    """An exclusive ``flock`` on a trajectory held by its writer (none where flock is missing)."""
+
+    def __init__(self, path: Path, create: bool) -> None:
+        self.path = path
+        self.created = create and not path.exists()
+        self._fd: int | None = None
+        self._acquire(create)
+
+    def _acquire(self, create: bool) -> None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX
+            return
+        flags = os.O_RDWR | (os.O_CREAT if create else 0)
+        try:
+            fd = os.open(self.path, flags, 0o644)
+        except OSError as exc:
+            raise StorageError(f"{self.path}: cannot open for writing ({_reason(exc)})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise TrajectoryError(f"{self.path}: is being written by another process") from None
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+    def renew(self) -> None:
+        """Lock the file now at ``path`` (after it was replaced by a rewritten one)."""
+        self.release()
+        self._acquire(create=False)
 
 
 class TrajectoryWriter:
     """Append frames in blocks to an H5MD file; create it or reopen it for a resumed run.
+
+    The file is in SWMR mode until :meth:`close`, so readers may open it at any time.
 
     Parameters
     ----------
@@ -141,8 +282,16 @@ class TrajectoryWriter:
     parameters : dict
         Stored as attributes of ``/parameters``; strings as they are, others as JSON.
     resume_frames : int or None
-        None creates a new file (overwriting). An int reopens an existing file and truncates it
-        to that many frames (those covered by the last checkpoint).
+        None creates a new file (replacing one that exists). An int reopens an existing file
+        and truncates it to that many frames (those covered by the last checkpoint); a file
+        whose writer was killed before it closed it is first rewritten with those frames.
+
+    Raises
+    ------
+    TrajectoryError
+        When another process is writing the file, or it cannot be resumed.
+    StorageError
+        When the file cannot be written.
 
     Examples
     --------
@@ -150,9 +299,10 @@ class TrajectoryWriter:
     >>> p = pathlib.Path(tempfile.mkdtemp()) / "t.h5"
     >>> w = TrajectoryWriter(p, n_beads=3, closed=True, parameters={"scene": "title = 'x'"})
     >>> w.append([0, 1], [0.0, 1.0], np.zeros((2, 3, 3)))
-    >>> w.close()
-    >>> read(p).positions.shape
-    (2, 3, 3)
+    >>> w.close(parameters={"status": "finished"})
+    >>> t = read(p)
+    >>> t.positions.shape, t.parameters["status"]
+    ((2, 3, 3), 'finished')
     """
 
     def __init__(
@@ -165,28 +315,88 @@ class TrajectoryWriter:
     ) -> None:
         self.path = Path(path)
         self.n_beads = n_beads
-        if resume_frames is None:
-            self._file = h5py.File(self.path, "w")
-            self._create(closed, parameters)
-        else:
-            try:
-                self._file = h5py.File(self.path, "a")
-            except OSError as exc:
-                raise TrajectoryError(f"{self.path}: cannot reopen for resume ({exc})") from None
-            pos = self._file[POSITION]
-            if pos["value"].shape[1] != n_beads:
-                raise TrajectoryError(
-                    f"{self.path}: has {pos['value'].shape[1]} beads, the scene {n_beads}"
-                )
-            if pos["value"].shape[0] < resume_frames:
-                raise TrajectoryError(
-                    f"{self.path}: has {pos['value'].shape[0]} frames, checkpoint needs "
-                    f"{resume_frames}"
-                )
-            for name in ("step", "time", "value"):
-                pos[name].resize(resume_frames, axis=0)
-            self.set_parameters(parameters)
+        self._file: h5py.File | None = None
+        self._lock = _Lock(self.path, create=resume_frames is None)
+        try:
+            if resume_frames is None:
+                self._file = h5py.File(self.path, "w", **WRITE_OPTIONS)
+                self._create(closed, parameters)
+            else:
+                self._file = self._reopen(resume_frames, parameters)
+            self._file.swmr_mode = True
+        except BaseException as exc:
+            self._abandon()
+            if isinstance(exc, OSError) and not isinstance(exc, StorageError):
+                raise StorageError(f"{self.path}: cannot write ({_reason(exc)})") from None
+            raise
         self._pos = self._file[POSITION]
+        self._frames = self._pos["step"].shape[0]
+
+    def _abandon(self) -> None:
+        if self._file is not None and self._file.id.valid:
+            try:
+                self._file.close()
+            except OSError:
+                pass
+        self._file = None
+        if self._lock.created:
+            self.path.unlink(missing_ok=True)
+        self._lock.release()
+
+    def _reopen(self, frames: int, parameters: dict[str, Any]) -> h5py.File:
+        """Open the file of a resumed run, truncated to ``frames``, ready for SWMR mode."""
+        try:
+            f = h5py.File(self.path, "a", **WRITE_OPTIONS)
+        except OSError:
+            f = None  # a killed writer left it flagged as open: rewrite it below
+        if f is not None:
+            if f.swmr_mode is False and f.id.get_create_plist().get_version()[0] >= 3:
+                self._truncate(f, frames)
+                _set_attrs(f["parameters"], parameters)
+                return f
+            f.close()  # an older file format, without SWMR
+        self._rewrite(frames)
+        f = h5py.File(self.path, "a", **WRITE_OPTIONS)
+        self._truncate(f, frames)
+        _set_attrs(f["parameters"], parameters)
+        return f
+
+    def _truncate(self, f: h5py.File, frames: int) -> None:
+        pos = f[POSITION]
+        if pos["value"].shape[1] != self.n_beads:
+            raise TrajectoryError(
+                f"{self.path}: has {pos['value'].shape[1]} beads, the scene {self.n_beads}"
+            )
+        have = min(pos[name].shape[0] for name in ("step", "time", "value"))
+        if have < frames:
+            raise TrajectoryError(f"{self.path}: has {have} frames, checkpoint needs {frames}")
+        for name in ("step", "time", "value"):
+            pos[name].resize(frames, axis=0)
+
+    def _rewrite(self, frames: int) -> None:
+        """Copy the first ``frames`` frames and the metadata into a fresh file, renamed over."""
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        try:
+            with _open_for_reading(self.path) as src, h5py.File(tmp, "w", **WRITE_OPTIONS) as dst:
+                for name in ("h5md", "connectivity", "parameters"):
+                    if name in src:
+                        src.copy(src[name], dst, name=name)
+                src.copy(src["particles/fibre/box"], dst.require_group("particles/fibre"))
+                self._create_position(dst)
+                for name in ("step", "time", "value"):
+                    have = src[f"{POSITION}/{name}"]
+                    if have.shape[0] < frames:
+                        raise TrajectoryError(
+                            f"{self.path}: has {have.shape[0]} frames, checkpoint needs {frames}"
+                        )
+                    dst[f"{POSITION}/{name}"].resize(frames, axis=0)
+                    dst[f"{POSITION}/{name}"][:] = have[:frames]
+            os.replace(tmp, self.path)
+        except OSError as exc:
+            raise StorageError(f"{self.path}: cannot rewrite for resume ({_reason(exc)})") from None
+        finally:
+            tmp.unlink(missing_ok=True)
+        self._lock.renew()
 
     def _create(self, closed: bool, parameters: dict[str, Any]) -> None:
         from tiloop import __version__
@@ -202,7 +412,13 @@ class TrajectoryWriter:
         box = fibre.create_group("box")
         box.attrs["dimension"] = 3
         box.attrs["boundary"] = np.array([b"none"] * 3)
-        pos = fibre.create_group("position")
+        self._create_position(f)
+        bonds = f.create_dataset("connectivity/bonds", data=fibre_bonds(self.n_beads, closed))
+        bonds.attrs["particles_group"] = "/particles/fibre"
+        _set_attrs(f.create_group("parameters"), parameters)
+
+    def _create_position(self, f: h5py.File) -> None:
+        pos = f.create_group(POSITION)
         chunk = 256
         pos.create_dataset("step", (0,), maxshape=(None,), dtype=np.int64, chunks=(chunk,))
         pos.create_dataset("time", (0,), maxshape=(None,), dtype=np.float64, chunks=(chunk,))
@@ -215,80 +431,206 @@ class TrajectoryWriter:
         )
         pos["time"].attrs["unit"] = "tau_b"
         pos["value"].attrs["unit"] = "d"
-        bonds = f.create_dataset("connectivity/bonds", data=fibre_bonds(self.n_beads, closed))
-        bonds.attrs["particles_group"] = "/particles/fibre"
-        f.create_group("parameters")
-        self.set_parameters(parameters)
 
     @property
     def frames(self) -> int:
-        """Number of frames on disk."""
-        return self._pos["value"].shape[0]
-
-    def set_parameters(self, parameters: dict[str, Any]) -> None:
-        """Store or update attributes of ``/parameters`` (strings verbatim, others as JSON)."""
-        group = self._file["parameters"]
-        for key, value in parameters.items():
-            group.attrs[key] = value if isinstance(value, str) else json.dumps(value)
+        """Number of complete frames on disk (also after :meth:`close`)."""
+        return self._frames
 
     def append(self, steps: Any, times: Any, positions: Any) -> None:
         """Append a block of frames and flush it to disk.
+
+        ``value``, ``time`` and ``step`` are extended in this order, each flushed, so that a
+        reader (or a full disk) never sees a step without its positions.
 
         Parameters
         ----------
         steps : array_like, shape (B,), int
         times : array_like, shape (B,), float64 [tau_b]
         positions : array_like, shape (B, N, 3), float64 [d]
+
+        Raises
+        ------
+        StorageError
+            When the disk is full or the write fails; the frames before this block stay.
         """
         positions = np.asarray(positions, dtype=np.float64)
         count = positions.shape[0]
         if count == 0:
             return
         start = self.frames
-        for name, data in (("step", steps), ("time", times), ("value", positions)):
-            self._pos[name].resize(start + count, axis=0)
-            self._pos[name][start:] = data
-        self._file.flush()
+        try:
+            for name, data in (("value", positions), ("time", times), ("step", steps)):
+                self._pos[name].resize(start + count, axis=0)
+                self._pos[name][start:] = data
+                self._file.flush()
+        except OSError as exc:
+            raise StorageError(f"{self.path}: writing frames failed ({_reason(exc)})") from None
+        self._frames = start + count
 
-    def close(self) -> None:
-        if self._file.id.valid:
-            self._file.flush()
-            self._file.close()
+    def close(
+        self, parameters: dict[str, Any] | None = None, checkpoint: dict[str, Any] | None = None
+    ) -> None:
+        """Close the file, then store final ``parameters`` and a finished run's ``checkpoint``.
+
+        Those are written after SWMR mode ends (attributes and groups cannot change during
+        it); a reader that holds the file open for writing at that moment is waited for up to
+        :data:`FINISH_WAIT` seconds. Idempotent.
+
+        Raises
+        ------
+        StorageError
+            When the final write fails (the frames written stay).
+        """
+        if self._file is None:
+            return
+        f, self._file = self._file, None
+        try:
+            try:
+                f.close()
+            except OSError as exc:
+                raise StorageError(f"{self.path}: closing failed ({_reason(exc)})") from None
+            if parameters or checkpoint is not None:
+                self._finish(parameters or {}, checkpoint)
+        finally:
+            self._lock.release()
+
+    def _finish(self, parameters: dict[str, Any], checkpoint: dict[str, Any] | None) -> None:
+        # An ordinary write that fails leaves the file flagged as open, unreadable: first make
+        # sure that it fits, with room to spare for HDF5's own metadata.
+        payload = sum(np.asarray(v).nbytes for v in (checkpoint or {}).values())
+        payload += sum(len(str(v)) for v in parameters.values())
+        free = shutil.disk_usage(self.path.parent).free
+        if free < 2 * payload + FINISH_MARGIN:
+            raise StorageError(
+                f"{self.path}: cannot store the run's final status ({free} bytes free)"
+            )
+        deadline = time.monotonic() + FINISH_WAIT
+        while True:
+            try:
+                f = h5py.File(self.path, "a", **WRITE_OPTIONS)
+                break
+            except OSError as exc:
+                if not _busy(exc) or time.monotonic() > deadline:
+                    raise StorageError(
+                        f"{self.path}: cannot store the run's final status ({_reason(exc)})"
+                    ) from None
+            time.sleep(0.05)
+        try:
+            with f:
+                _set_attrs(f["parameters"], parameters)
+                if checkpoint is not None:
+                    _embed_checkpoint(f, checkpoint)
+        except OSError as exc:
+            raise StorageError(
+                f"{self.path}: storing the run's final status failed ({_reason(exc)})"
+            ) from None
+
+
+def _set_attrs(group: h5py.Group, parameters: dict[str, Any]) -> None:
+    """Store attributes (strings verbatim, others as JSON)."""
+    for key, value in parameters.items():
+        group.attrs[key] = value if isinstance(value, str) else json.dumps(value)
 
 
 def write_observables(path: str | os.PathLike, steps, times, values: dict[str, np.ndarray]) -> None:
-    """Store observables under ``/observables/<name>/{step, time, value}`` (replacing old ones)."""
-    with h5py.File(path, "a") as f:
-        if "observables" in f:
-            del f["observables"]
-        group = f.create_group("observables")
-        for name, value in values.items():
-            sub = group.create_group(name)
-            sub.create_dataset("step", data=np.asarray(steps))
-            sub.create_dataset("time", data=np.asarray(times))
-            sub.create_dataset("value", data=np.asarray(value))
+    """Store observables under ``/observables/<name>/{step, time, value}`` (replacing old ones).
+
+    Raises
+    ------
+    TrajectoryError
+        When the file cannot be written now (a run is writing it, or was killed while it did).
+    """
+    try:
+        with h5py.File(path, "a") as f:
+            if "observables" in f:
+                del f["observables"]
+            group = f.create_group("observables")
+            for name, value in values.items():
+                sub = group.create_group(name)
+                sub.create_dataset("step", data=np.asarray(steps))
+                sub.create_dataset("time", data=np.asarray(times))
+                sub.create_dataset("value", data=np.asarray(value))
+    except OSError as exc:
+        raise TrajectoryError(f"{path}: cannot store observables ({_reason(exc)})") from None
 
 
 def checkpoint_path(path: str | os.PathLike) -> Path:
-    """Where the checkpoint of trajectory ``path`` lives: ``<path>.ckpt``."""
+    """Where the checkpoint of a running trajectory ``path`` lives: ``<path>.ckpt``."""
     return Path(f"{os.fspath(path)}.ckpt")
 
 
 def save_checkpoint(path: str | os.PathLike, **state: Any) -> None:
-    """Atomically write the checkpoint of trajectory ``path`` (temp file, fsync, rename)."""
+    """Atomically write the checkpoint of trajectory ``path`` (temp file, fsync, rename).
+
+    Values are numbers, strings or numeric arrays.
+
+    Raises
+    ------
+    StorageError
+        When it cannot be written; the previous checkpoint is then intact and no temporary
+        file is left.
+    """
     target = checkpoint_path(path)
     tmp = target.with_name(target.name + ".tmp")
-    with open(tmp, "wb") as fh:
-        np.savez(fh, **{k: np.asarray(v) for k, v in state.items()})
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, target)
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **{k: np.asarray(v) for k, v in state.items()})
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, target)
+    except OSError as exc:
+        raise StorageError(f"{target}: writing the checkpoint failed ({_reason(exc)})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def discard_checkpoint(path: str | os.PathLike) -> None:
+    """Delete the checkpoint file of trajectory ``path`` (if any)."""
+    checkpoint_path(path).unlink(missing_ok=True)
+
+
+def _embed_checkpoint(f: h5py.File, state: dict[str, Any]) -> None:
+    if "checkpoint" in f:
+        del f["checkpoint"]
+    group = f.create_group("checkpoint")
+    for key, value in state.items():
+        value = np.asarray(value)
+        if value.dtype.kind in "US":
+            group.attrs[key] = str(value)
+        else:
+            group.create_dataset(key, data=value)
+
+
+def _embedded_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
+    try:
+        with _open_for_reading(Path(path)) as f:
+            group = f.get("checkpoint")
+            if not isinstance(group, h5py.Group):
+                return None
+            state = {key: np.asarray(group[key][()]) for key in group}
+            state.update({key: np.asarray(str(value)) for key, value in group.attrs.items()})
+            return state
+    except (TrajectoryError, OSError, KeyError):
+        return None
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """Read the checkpoint of trajectory ``path``; TrajectoryError if there is none."""
+    """The checkpoint of trajectory ``path``: ``<path>.ckpt``, else the one stored in the file.
+
+    Raises
+    ------
+    TrajectoryError
+        If there is none, or it cannot be read.
+    """
     target = checkpoint_path(path)
-    if not target.is_file():
+    if target.is_file():
+        try:
+            with np.load(target) as data:
+                return {k: data[k] for k in data.files}
+        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+            raise TrajectoryError(f"{target}: not a readable checkpoint ({exc})") from None
+    embedded = _embedded_checkpoint(path)
+    if embedded is None:
         raise TrajectoryError(f"{target}: no checkpoint to resume from")
-    with np.load(target) as data:
-        return {k: data[k] for k in data.files}
+    return embedded
