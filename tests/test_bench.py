@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 
+import numpy as np
 import pytest
 
 from tiloop import bench
@@ -32,3 +33,22 @@ def test_ladder_lists_every_multipole_rung():
 def test_scaling_fits_an_exponent():
     rows = bench.scaling(bench.Model("rpy", {}), [36, 72, 144], repeats=1)
     assert rows[-1]["exponent"].split()[0].replace(".", "").isdigit()
+
+
+@pytest.mark.parametrize("period", [157.0, 303.4])
+def test_oscillation_period_of_a_non_sinusoidal_signal(period):
+    from tiloop.bench_modes import oscillation_period
+
+    t = np.arange(0.0, 1000.0, 1.0)
+    w = 2 * np.pi / period
+    signal = np.sin(w * t) + 0.6 * np.sin(2 * w * t + 0.3) - 0.002 * t  # harmonic + drift
+    assert oscillation_period(t, signal) == pytest.approx(period, rel=2e-3)
+    assert np.isnan(oscillation_period(t, np.ones_like(t)))
+
+
+def test_pareto_front_keeps_the_points_nothing_beats():
+    from tiloop.bench_modes import pareto_front
+
+    cost = np.array([1.0, 2.0, 3.0, 0.5, 4.0])
+    error = np.array([1e-3, 1e-4, 2e-4, 1e-2, 1e-6])
+    assert pareto_front(cost, error).tolist() == [3, 0, 1, 4]

@@ -293,7 +293,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="bench/results", help="folder for the tables")
     parser.add_argument(
         "--only",
-        choices=("mobility", "integrators", "scaling"),
+        choices=("mobility", "integrators", "modes", "scaling"),
         action="append",
         help="run only these tables (repeatable)",
     )
@@ -303,7 +303,7 @@ def execute(args: argparse.Namespace) -> int:
     from threadpoolctl import threadpool_limits
 
     out = Path(args.out)
-    tables = args.only or ["mobility", "integrators", "scaling"]
+    tables = args.only or ["mobility", "integrators", "modes", "scaling"]
     quick = args.quick
     texts = [f"# tiloop bench{' --quick' if quick else ''}", "", f"Machine: {machine()}", ""]
     with threadpool_limits(limits=1, user_api="blas"):
@@ -324,14 +324,22 @@ def execute(args: argparse.Namespace) -> int:
         if "integrators" in tables:
             if quick:
                 t_end, Bs = 200.0, (5000.0,)
-                quick_ladder = [("bdf", 1e-4), ("bdf", 1e-6), ("lsoda", 1e-6), ("rk45", 1e-6)]
+                quick_ladder = [
+                    ("bdf", 1e-4),
+                    ("bdf-step", 1e-4),
+                    ("bdf-step", 1e-6),
+                    ("lsoda", 1e-6),
+                    ("rk45", 1e-6),
+                ]
                 ladders = [(Model("rpy", {}), quick_ladder)]
             else:
                 # implicit methods with the paper's model; explicit ones need ~100 evaluations
                 # per time unit whatever the mobility, so they are measured with RPY
                 t_end, Bs = 500.0, (5000.0, 14098.0)
                 implicit = [
-                    (m, tol) for m in ("bdf", "radau", "lsoda") for tol in (1e-4, 1e-6, 1e-8)
+                    (m, tol)
+                    for m in ("bdf-step", "bdf", "radau", "lsoda")
+                    for tol in (1e-4, 1e-6, 1e-8)
                 ]
                 explicit = [("bdf", 1e-6), ("rk45", 1e-6), ("dop853", 1e-6)]
                 ladders = [(precise, implicit), (Model("rpy", {}), explicit)]
@@ -343,6 +351,19 @@ def execute(args: argparse.Namespace) -> int:
             texts.append(
                 write_table(rows, out, "integrators", f"Integrator ladder, t in [0, {t_end:g}]")
             )
+        if "modes" in tables:
+            from tiloop import bench_modes
+
+            t_window = 200.0 if quick else 1000.0
+            cases = bench_modes.CASES[:1] if quick else bench_modes.CASES
+            ladder = (("bdf", 1e-4), ("bdf-step", 1e-5)) if quick else bench_modes.LADDER
+            rows = bench_modes.ladder_rows(t_window, cases, ladder)
+            header = (
+                f"Oscillating modes, L = 2 + lubrication, t in [0, {t_window:g}] from the attractor"
+            )
+            texts.append(write_table(rows, out, "modes", header))
+            bench_modes.write_pareto(rows, out / "accuracy_cost.png")
+            texts.append("Accuracy against cost: accuracy_cost.png\n")
         if "scaling" in tables:
             rows = scaling(Model("rpy", {}), [36, 100, 300] if quick else [36, 100, 300, 1000], 5)
             if importlib.util.find_spec("tiloop.multipole") is not None:
