@@ -179,7 +179,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             default="auto",
             choices=("auto", "bdf-step", "rk45", "dop853", "bdf", "radau", "lsoda"),
         ),
-        "rtol": Key(float, default=1e-4, check=lambda x: 0 < x < 1, rule="a number in (0, 1)"),
+        "rtol": Key(float, default=1e-5, check=lambda x: 0 < x < 1, rule="a number in (0, 1)"),
         "atol": Key(float, default=1e-6, check=_positive, rule="a positive number [d]"),
         "block": Key(int, default=256, check=lambda n: n >= 1, rule="a positive number of frames"),
     },
