@@ -3,12 +3,16 @@
 For each pair (i, j), i < j, closer than the cutoff, the kernel evaluates the ten scalar
 functions of the exact two-sphere friction (the resummed Jeffrey-Onishi series of
 :mod:`tiloop.resistance`: five singular functions of t = 1/r and a polynomial in t) and of the
-order-L two-sphere multipole friction (piecewise Chebyshev in t, Clenshaw), and adds their
-difference, as 3 x 3 blocks built on the unit vector d from i to j, into the self blocks of i
-and j and into their pair blocks. Self blocks collect several pairs: those adds are atomic.
+order-L two-sphere multipole friction (piecewise Chebyshev in t, Clenshaw), and keeps their
+difference. A second loop, over spheres, builds the 3 x 3 blocks on the unit vector d from i to
+each partner j and writes the rows of sphere i: its pair blocks once each, its self blocks
+summed over the partners. Every entry of ``out`` is written by exactly one thread, so no adds
+are atomic and ``out`` need not be zeroed.
 
 No ``from __future__ import annotations`` here: Taichi reads the kernel annotations at run time.
 """
+
+import functools
 
 import numpy as np
 import taichi as ti
@@ -28,105 +32,130 @@ _LEVI = [
 
 
 @ti.func
-def _clenshaw(cheb: ti.template(), f: ti.i32, piece: ti.i32, x: ti.f64) -> ti.f64:
-    """Chebyshev series sum_k cheb[f, piece, k] T_k(x)."""
-    degree = cheb.shape[2] - 1
+def _clenshaw(consts: ti.template(), start: ti.i32, degree: ti.template(), x: ti.f64) -> ti.f64:
+    """Chebyshev series sum_k consts[start + k] T_k(x), k = 0 .. degree."""
     b1 = 0.0
     b2 = 0.0
     for k in range(degree):
-        b0 = 2.0 * x * b1 - b2 + cheb[f, piece, degree - k]
+        b0 = 2.0 * x * b1 - b2 + consts[start + degree - k]
         b2 = b1
         b1 = b0
-    return x * b1 - b2 + cheb[f, piece, 0]
+    return x * b1 - b2 + consts[start]
 
 
 @ti.kernel
 def _fill(
     pos: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    h: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    series: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    cheb: ti.types.ndarray(dtype=ti.f64, ndim=3),
-    r_cut: ti.f64,
+    consts: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    delta: ti.types.ndarray(dtype=ti.types.vector(10, ti.f64), ndim=2),
     out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    top: ti.template(),
+    pieces: ti.template(),
+    degree: ti.template(),
 ):
+    # consts = [r_cut, h (10, 5), series (10, top + 1), cheb (10, pieces, degree + 1)]
     n = pos.shape[0]
-    top = series.shape[1] - 1
-    pieces = cheb.shape[1]
+    r_cut = consts[0]
+    series0 = 1 + 10 * 5
+    cheb0 = series0 + 10 * (top + 1)
     for i, j in ti.ndrange(n, n):
         dv = ti.Vector([pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]])
         r = dv.norm()
-        if i < j and r < r_cut:
-            d = dv / r
-            t = 1.0 / r
-            eps = (r - 1.0) / r  # 1 - t without cancellation
-            log_eps = ti.log(eps)
-            log_1pt = ti.log(1.0 + t)
-            # the singular functions S1..S5 of tiloop.resistance.singular_basis, even and odd
-            pp1 = -eps * log_eps
-            pm1 = -(1.0 + t) * log_1pt
-            pp2 = -eps * eps * log_eps
-            pm2 = -(1.0 + t) * (1.0 + t) * log_1pt
-            pp3 = -eps * eps * eps * log_eps
-            pm3 = -(1.0 + t) * (1.0 + t) * (1.0 + t) * log_1pt
-            s1 = 1.0 / (eps * (1.0 + t))
-            even = ti.Vector(
-                [s1, -log_eps - log_1pt, 2.0 * (pp1 + pm1), 0.5 * (pp2 + pm2), 0.5 * (pp3 + pm3)]
-            )
-            odd = ti.Vector(
-                [t * s1, log_1pt - log_eps, 2.0 * (pp1 - pm1), 0.5 * (pp2 - pm2), 0.5 * (pp3 - pm3)]
-            )
-            piece = ti.min(ti.cast(t * pieces, ti.i32), pieces - 1)
-            x = 2.0 * (t * pieces - piece) - 1.0
-            delta = ti.Vector.zero(ti.f64, 10)
-            for f in ti.static(range(10)):
-                poly = 0.0  # sum_m series[f, m] t^m, stopped once t^m < 1e-19: the
-                power = 1.0  # coefficients beyond m = 50 are below 2e-4, the rest is < 1e-21
+        if i < j:
+            value = ti.Vector.zero(ti.f64, 10)
+            if r < r_cut:
+                t = 1.0 / r
+                eps = (r - 1.0) / r  # 1 - t without cancellation
+                log_eps = ti.log(eps)
+                log_1pt = ti.log(1.0 + t)
+                # the singular functions S1..S5 of tiloop.resistance.singular_basis, even and odd
+                pp1 = -eps * log_eps
+                pm1 = -(1.0 + t) * log_1pt
+                pp2 = -eps * eps * log_eps
+                pm2 = -(1.0 + t) * (1.0 + t) * log_1pt
+                pp3 = -eps * eps * eps * log_eps
+                pm3 = -(1.0 + t) * (1.0 + t) * (1.0 + t) * log_1pt
+                s1 = 1.0 / (eps * (1.0 + t))
+                even = ti.Vector(
+                    [
+                        s1,
+                        -log_eps - log_1pt,
+                        2.0 * (pp1 + pm1),
+                        0.5 * (pp2 + pm2),
+                        0.5 * (pp3 + pm3),
+                    ]
+                )
+                odd = ti.Vector(
+                    [
+                        t * s1,
+                        log_1pt - log_eps,
+                        2.0 * (pp1 - pm1),
+                        0.5 * (pp2 - pm2),
+                        0.5 * (pp3 - pm3),
+                    ]
+                )
+                # sum_m series[f, m] t^m for all ten f at once, stopped once t^m < 1e-19: the
+                # coefficients beyond m = 50 are below 2e-4, the rest is < 1e-21
+                poly = ti.Vector.zero(ti.f64, 10)
+                power = 1.0
                 for m in range(top + 1):
-                    poly += series[f, m] * power
+                    for f in ti.static(range(10)):
+                        poly[f] += consts[series0 + f * (top + 1) + m] * power
                     power *= t
                     if power < 1e-19:
                         break
-                singular = 0.0
-                for k in ti.static(range(5)):
-                    if ti.static(_PARITY[f] == 0):
-                        singular += h[f, k] * even[k]
-                    else:
-                        singular += h[f, k] * odd[k]
-                delta[f] = singular + poly - _clenshaw(cheb, f, piece, x)
-            ui, uj = 3 * i, 3 * j
-            wi, wj = 3 * n + 3 * i, 3 * n + 3 * j
-            for a, b in ti.static(ti.ndrange(3, 3)):
-                dd = d[a] * d[b]
-                perp = (1.0 if a == b else 0.0) - dd
-                eps_d = 0.0  # eps_abm d_m
-                for m in ti.static(range(3)):
-                    if ti.static(_LEVI[a][b][m] != 0):
-                        eps_d += _LEVI[a][b][m] * d[m]
-                # normalisations 6 pi eta a = 3, 4 pi eta a^2 = 1, 8 pi eta a^3 = 1 (pi eta = 1)
-                a11 = 3.0 * (delta[_F["XA11"]] * dd + delta[_F["YA11"]] * perp)
-                a12 = 3.0 * (delta[_F["XA12"]] * dd + delta[_F["YA12"]] * perp)
-                c11 = delta[_F["XC11"]] * dd + delta[_F["YC11"]] * perp
-                c12 = delta[_F["XC12"]] * dd + delta[_F["YC12"]] * perp
-                b11 = delta[_F["YB11"]] * eps_d  # torque on i from translation of i
-                b12 = delta[_F["YB12"]] * eps_d  # torque on i from translation of j
-                out[ui + a, ui + b] += a11
-                out[uj + a, uj + b] += a11
-                out[ui + a, uj + b] += a12
-                out[uj + a, ui + b] += a12
-                out[wi + a, wi + b] += c11
-                out[wj + a, wj + b] += c11
-                out[wi + a, wj + b] += c12
-                out[wj + a, wi + b] += c12
-                # B_22 = -B_11 and B_21 = -B_12 for equal spheres (JO 1.12); forces from rotation
-                # are the transposed blocks
-                out[wi + a, ui + b] += b11
-                out[wj + a, uj + b] -= b11
-                out[wi + a, uj + b] += b12
-                out[wj + a, ui + b] -= b12
-                out[ui + b, wi + a] += b11
-                out[uj + b, wj + a] -= b11
-                out[uj + b, wi + a] += b12
-                out[ui + b, wj + a] -= b12
+                piece = ti.min(ti.cast(t * pieces, ti.i32), pieces - 1)
+                x = 2.0 * (t * pieces - piece) - 1.0
+                for f in ti.static(range(10)):
+                    singular = 0.0
+                    for k in ti.static(range(5)):
+                        if ti.static(_PARITY[f] == 0):
+                            singular += consts[1 + 5 * f + k] * even[k]
+                        else:
+                            singular += consts[1 + 5 * f + k] * odd[k]
+                    start = cheb0 + (f * pieces + piece) * (degree + 1)
+                    value[f] = singular + poly[f] - _clenshaw(consts, start, degree, x)
+            delta[i, j] = value
+            delta[j, i] = value
+    # rows of sphere i: pair blocks written once, self blocks summed over the partners
+    for i in range(n):
+        ui = 3 * i
+        wi = 3 * n + 3 * i
+        a11 = ti.Matrix.zero(ti.f64, 3, 3)  # self blocks, summed over the partners
+        b11 = ti.Matrix.zero(ti.f64, 3, 3)  # torque on i from translation of i
+        c11 = ti.Matrix.zero(ti.f64, 3, 3)
+        for j in range(n):
+            if j != i:
+                dv = ti.Vector(
+                    [pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]]
+                )
+                d = dv / dv.norm()
+                dl = delta[i, j]
+                uj = 3 * j
+                wj = 3 * n + 3 * j
+                for a, b in ti.static(ti.ndrange(3, 3)):
+                    dd = d[a] * d[b]
+                    perp = (1.0 if a == b else 0.0) - dd
+                    eps_d = 0.0  # eps_abm d_m
+                    for m in ti.static(range(3)):
+                        if ti.static(_LEVI[a][b][m] != 0):
+                            eps_d += _LEVI[a][b][m] * d[m]
+                    # normalisations 6 pi eta a = 3, 4 pi eta a^2 = 1, 8 pi eta a^3 = 1
+                    a11[a, b] += 3.0 * (dl[_F["XA11"]] * dd + dl[_F["YA11"]] * perp)
+                    c11[a, b] += dl[_F["XC11"]] * dd + dl[_F["YC11"]] * perp
+                    b11[a, b] += dl[_F["YB11"]] * eps_d
+                    # d points from i to j, so B_21 = -B_12 (JO 1.12) is read as seen from i;
+                    # forces from rotation are the transposed torque blocks
+                    b12 = dl[_F["YB12"]] * eps_d  # torque on i from translation of j
+                    out[ui + a, uj + b] = 3.0 * (dl[_F["XA12"]] * dd + dl[_F["YA12"]] * perp)
+                    out[wi + a, wj + b] = dl[_F["XC12"]] * dd + dl[_F["YC12"]] * perp
+                    out[wi + a, uj + b] = b12
+                    out[ui + b, wj + a] = -b12
+        for a, b in ti.static(ti.ndrange(3, 3)):
+            out[ui + a, ui + b] = a11[a, b]
+            out[wi + a, wi + b] = c11[a, b]
+            out[wi + a, ui + b] = b11[a, b]
+            out[ui + b, wi + a] = b11[a, b]
 
 
 def fill(
@@ -137,7 +166,7 @@ def fill(
     r_cut: float,
     out: np.ndarray,
 ) -> None:
-    """Add the lubrication correction of all pairs of ``r`` into ``out``.
+    """Write the lubrication correction of all pairs of ``r`` into ``out``.
 
     Parameters
     ----------
@@ -153,13 +182,34 @@ def fill(
     r_cut : float [d]
         Pairs at or beyond this distance are skipped.
     out : ndarray, shape (6N, 6N), float64, paper units
-        Accumulated in place.
+        Overwritten (every entry is written).
     """
-    _fill(
-        np.ascontiguousarray(r, dtype=np.float64),
-        np.ascontiguousarray(h, dtype=np.float64),
-        np.ascontiguousarray(series, dtype=np.float64),
-        np.ascontiguousarray(cheb, dtype=np.float64),
-        float(r_cut),
-        out,
-    )
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    consts = _packed(_Same(h), _Same(series), _Same(cheb), float(r_cut))
+    _fill(r, consts, _scratch(len(r)), out, series.shape[1] - 1, cheb.shape[1], cheb.shape[2] - 1)
+
+
+class _Same:
+    """Hashable handle of an array by identity (the tables are built once and cached)."""
+
+    def __init__(self, array: np.ndarray) -> None:
+        self.array = array
+
+    def __hash__(self) -> int:
+        return id(self.array)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Same) and other.array is self.array
+
+
+@functools.lru_cache(maxsize=8)
+def _packed(h: _Same, series: _Same, cheb: _Same, r_cut: float) -> np.ndarray:
+    """The constants of the kernel as one array (fewer kernel arguments, cheaper launch)."""
+    parts = [np.array([r_cut]), h.array, series.array, cheb.array]
+    return np.concatenate([np.ravel(np.asarray(p, dtype=np.float64)) for p in parts])
+
+
+@functools.lru_cache(maxsize=8)
+def _scratch(n: int) -> np.ndarray:
+    """Pair scalars of every ordered pair, shape (N, N, 10), float64 (rewritten every call)."""
+    return np.zeros((n, n, 10))
