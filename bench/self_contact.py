@@ -4,11 +4,10 @@ The case (``tests/data/self_contact_B34843.toml``) brings the non-bonded beads 1
 loop to a lubricated near-contact about 54 time units in. The script integrates it once, on one
 core, with the integrator of this checkout, stops it after ``--cap`` wall seconds if it has not
 finished, and appends one row to ``bench/results/self_contact.md``: wall time, time reached,
-mobility and right-hand-side evaluations, steps and the smallest non-bonded gap met (at the
-output frames, and over every state whose forces were evaluated, trial states of the solver
-included).
+mobility and right-hand-side evaluations, steps and the smallest non-bonded gap met (on
+frames every 0.01 time units).
 
-    python bench/self_contact.py [--cap 120] [--method bdf] [--label "what changed"]
+    python bench/self_contact.py [--cap 120] [--method bdf] [--contact 1.0 1e-3] [--label "..."]
 """
 
 from __future__ import annotations
@@ -34,75 +33,75 @@ from tiloop.system import build, initial_positions  # noqa: E402
 CASE = Path(__file__).resolve().parents[1] / "tests" / "data" / "self_contact_B34843.toml"
 HEADER = (
     "| commit | label | method | status | t reached | wall [s] | mobility evaluations "
-    "| rhs evaluations | steps | smallest gap, frames [d] | smallest gap, evaluated [d] | pair |\n"
-    "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+    "| rhs evaluations | steps | smallest gap [d] | pair |\n"
+    "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
 )
 
 
-class GapWatch:
-    """Smallest non-bonded gap over the states whose forces a system evaluates."""
-
-    def __init__(self, n_beads: int, closed: bool) -> None:
-        self.pairs = non_bonded(n_beads, closed)
-        self.gap = np.inf
-        self.pair = (-1, -1)
-
-    def gaps(self, r: np.ndarray) -> np.ndarray:
-        """Surface gaps of the non-bonded pairs, shape (M,), float64 [d]."""
-        return np.linalg.norm(r[self.pairs[:, 1]] - r[self.pairs[:, 0]], axis=1) - 1.0
-
-    def record(self, r: np.ndarray) -> None:
-        g = self.gaps(r)
-        k = int(np.argmin(g))
-        if g[k] < self.gap:
-            self.gap, self.pair = float(g[k]), tuple(int(b) for b in self.pairs[k])
+FRAME_SPACING = 0.01
+"""Time between the frames the gap is measured on [tau_b]: the closing pair's gap e-folds in
+about 0.3 time units."""
 
 
-def run_case(cap: float, method: str | None) -> dict[str, object]:
-    """Integrate the case for at most ``cap`` wall seconds; returns the table's values."""
-    scene = scenes.load(CASE)
+def gaps(r: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """Surface gaps of ``pairs`` (M, 2) at positions ``r`` (N, 3), shape (M,), float64 [d]."""
+    return np.linalg.norm(r[pairs[:, 1]] - r[pairs[:, 0]], axis=1) - 1.0
+
+
+def case_scene(contact: tuple[float, float] | None) -> scenes.Scene:
+    """The case's scene, with the rough-contact model ``(strength [G/N], range [d])`` if given."""
+    text = CASE.read_text()
+    if contact is not None:
+        strength, reach = contact
+        extra = f"contact = true\ncontact_strength = {strength!r}\ncontact_range = {reach!r}"
+        text = text.replace("gravity = true", f"gravity = true\n{extra}")
+    return scenes.loads(text, source=CASE)
+
+
+def run_case(
+    cap: float, method: str | None, contact: tuple[float, float] | None = None
+) -> dict[str, object]:
+    """Integrate the case for at most ``cap`` wall seconds; returns the table's values.
+
+    The integration is the scene's (one segment: the 100 time units are below one block of
+    frames), with frames every :data:`FRAME_SPACING` taken from the solver's dense output.
+    """
+    scene = case_scene(contact)
     system = build(scene)
-    watch = GapWatch(scene.fibre.beads, scene.fibre.closed)
-    plain_forces = system.total_forces
-
-    def watched_forces(r: np.ndarray) -> np.ndarray:
-        f = plain_forces(r)  # raises outside the model (FENE range): such states are not met
-        watch.record(r)
-        return f
-
-    system.total_forces = watched_forces  # every right-hand side of every scheme calls it
-    frames: list[np.ndarray] = []
+    pairs = non_bonded(scene.fibre.beads, scene.fibre.closed)
+    smallest = {"gap": np.inf, "pair": (-1, -1)}
 
     def on_block(times: np.ndarray, positions: np.ndarray, state: State | None) -> None:
-        frames.extend(positions)
+        for r in positions:
+            g = gaps(r, pairs)
+            k = int(np.argmin(g))
+            if g[k] < smallest["gap"]:
+                smallest.update(gap=float(g[k]), pair=tuple(int(b) for b in pairs[k]))
 
     run = scene.run
     chosen = resolve_method(method or run.method)
+    times = frame_times(run.t_end, FRAME_SPACING)
     start = time.perf_counter()
     result = run_segments(
         system,
         State(0.0, initial_positions(scene).ravel(), None, 1, {}),
-        frame_times(run.t_end, run.output_every),
+        times,
         chosen,
         run.rtol,
         run.atol,
-        run.block,
+        len(times),
         on_block,
         should_stop=lambda: time.perf_counter() - start > cap,
     )
-    wall = time.perf_counter() - start
-    frame_gap = min((float(watch.gaps(r).min()) for r in frames), default=float("nan"))
     return {
         "method": chosen,
-        "status": result.message,
+        "status": result.message if len(result.message) <= 90 else result.message[:87] + "...",
         "t": result.t,
-        "wall": wall,
+        "wall": time.perf_counter() - start,
         "mobility": result.statistics.get("mobility_evaluations", system.mobility.evaluations),
         "rhs": result.statistics.get("rhs_evaluations", system.rhs_evaluations),
         "steps": result.statistics.get("steps", "-"),
-        "frame_gap": frame_gap,
-        "gap": watch.gap,
-        "pair": watch.pair,
+        **smallest,
     }
 
 
@@ -125,14 +124,21 @@ def main() -> None:
     parser.add_argument("--cap", type=float, default=120.0, help="wall-time cap [s]")
     parser.add_argument("--label", default="", help="what this row measures")
     parser.add_argument("--method", help="integration method (default: the scene's run.method)")
+    parser.add_argument(
+        "--contact",
+        nargs=2,
+        type=float,
+        metavar=("STRENGTH", "RANGE"),
+        help="add the rough-contact model (effects.contact_strength [G/N], contact_range [d])",
+    )
     parser.add_argument("--out", default=str(Path(__file__).parent / "results"))
     args = parser.parse_args()
-    row = run_case(args.cap, args.method)
+    row = run_case(args.cap, args.method, tuple(args.contact) if args.contact else None)
     line = (
         f"| {commit()} | {args.label} | {row['method']} | {row['status']} | {row['t']:.4g} "
         f"| {row['wall']:.1f} "
-        f"| {row['mobility']} | {row['rhs']} | {row['steps']} | {row['frame_gap']:.3g} "
-        f"| {row['gap']:.3g} | {row['pair'][0]}-{row['pair'][1]} |\n"
+        f"| {row['mobility']} | {row['rhs']} | {row['steps']} | {row['gap']:.3g} "
+        f"| {row['pair'][0]}-{row['pair'][1]} |\n"
     )
     print(HEADER + line, end="")
     path = Path(args.out) / "self_contact.md"
