@@ -224,7 +224,11 @@ def run(
                 should_stop=stop,
             )
             if result.status == integrate.INTERRUPTED:
-                result.message = _stopped_message(stop.received, result, kept[0], writer, again)
+                name = signal.Signals(stop.received).name if stop.received else "request"
+                result.message = (
+                    f"interrupted by {name} at t = {result.t:.6g}; "
+                    f"{_kept(kept[0], times)}; continue with: {again}"
+                )
             final = {
                 "run_statistics": result.statistics,
                 "status": STATUS.get(result.status, "failed"),
@@ -240,8 +244,7 @@ def run(
     except StorageError as exc:
         _close_quietly(writer)  # no final status: an ordinary write on a full disk breaks files
         raise StorageError(
-            f"{exc}; kept: {writer.frames} frames and the checkpoint at t = {kept[0].t:.6g}; "
-            f"free space, then continue with: {again}"
+            f"{exc}; {_kept(kept[0], times)}; free space, then continue with: {again}"
         ) from None
     except BaseException as exc:
         status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
@@ -302,14 +305,9 @@ def resume_command(scene_path: Path, output: Path, arch: str | None = None) -> s
     return shlex.join(words)
 
 
-def _stopped_message(
-    signum: int | None, result: RunResult, kept: State, writer: TrajectoryWriter, again: str
-) -> str:
-    name = signal.Signals(signum).name if signum else "a request"
-    return (
-        f"interrupted by {name} at t = {result.t:.6g}; {writer.frames} frames on disk, "
-        f"checkpoint at t = {kept.t:.6g}; continue with: {again}"
-    )
+def _kept(state: State, times: np.ndarray) -> str:
+    """What a resume starts from: the frames of the last checkpoint."""
+    return f"kept: {state.frames} frames to t = {times[state.frames - 1]:.6g} and their checkpoint"
 
 
 def _check_output(path: Path, flag: str) -> None:

@@ -226,7 +226,8 @@ HDF5 locks (the writer holds its own), and no chunk cache, so that a full disk f
 the block at hand instead of a later flush (where HDF5 cannot recover and may crash)."""
 
 FINISH_MARGIN = 256 * 1024
-"""Free bytes, beyond twice the payload, required before the final status is written."""
+"""Free bytes, beyond twice the payload, required before an ordinary write to a trajectory
+(the final status of a run, observables)."""
 
 FINISH_WAIT = 10.0
 """Seconds a finishing run waits for a reader that holds the file open for writing."""
@@ -496,15 +497,12 @@ class TrajectoryWriter:
             self._lock.release()
 
     def _finish(self, parameters: dict[str, Any], checkpoint: dict[str, Any] | None) -> None:
-        # An ordinary write that fails leaves the file flagged as open, unreadable: first make
-        # sure that it fits, with room to spare for HDF5's own metadata.
         payload = sum(np.asarray(v).nbytes for v in (checkpoint or {}).values())
         payload += sum(len(str(v)) for v in parameters.values())
-        free = shutil.disk_usage(self.path.parent).free
-        if free < 2 * payload + FINISH_MARGIN:
-            raise StorageError(
-                f"{self.path}: cannot store the run's final status ({free} bytes free)"
-            )
+        try:
+            _require_room(self.path, payload, "cannot store the run's final status")
+        except TrajectoryError as exc:
+            raise StorageError(str(exc)) from None
         deadline = time.monotonic() + FINISH_WAIT
         while True:
             try:
@@ -527,6 +525,17 @@ class TrajectoryWriter:
             ) from None
 
 
+def _require_room(path: Path, payload: int, what: str) -> None:
+    """TrajectoryError unless ``payload`` bytes fit beside ``path`` with room to spare.
+
+    An ordinary (non-SWMR) HDF5 write that fails for want of space leaves the file flagged as
+    open and unreadable; so it is not even begun on a disk that cannot hold it.
+    """
+    free = shutil.disk_usage(path.parent).free
+    if free < 2 * payload + FINISH_MARGIN:
+        raise TrajectoryError(f"{path}: {what} (only {free} bytes free on its disk)")
+
+
 def _set_attrs(group: h5py.Group, parameters: dict[str, Any]) -> None:
     """Store attributes (strings verbatim, others as JSON)."""
     for key, value in parameters.items():
@@ -541,6 +550,8 @@ def write_observables(path: str | os.PathLike, steps, times, values: dict[str, n
     TrajectoryError
         When the file cannot be written now (a run is writing it, or was killed while it did).
     """
+    payload = sum(np.asarray(v).nbytes for v in values.values()) + 2 * np.asarray(times).nbytes
+    _require_room(Path(path), payload, "cannot store observables")
     try:
         with h5py.File(path, "a") as f:
             if "observables" in f:
