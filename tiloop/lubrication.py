@@ -347,8 +347,8 @@ _LEVI[0, 1, 2] = _LEVI[1, 2, 0] = _LEVI[2, 0, 1] = 1.0
 _LEVI[0, 2, 1] = _LEVI[2, 1, 0] = _LEVI[1, 0, 2] = -1.0
 
 
-def _structures(r_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit tensors of the pair block and their derivatives by the pair vector.
+def _unit_tensors(r_vec: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The tensors dd, P = I - dd and E = eps.d of each pair and their derivatives.
 
     Parameters
     ----------
@@ -357,35 +357,20 @@ def _structures(r_vec: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Returns
     -------
-    tensors : ndarray, shape (M, 10, 12, 12), float64
-        The block is ``sum_k f_k tensors[:, k]`` for the scalars f in :data:`resistance.NAMES`.
-    derivatives : ndarray, shape (M, 3, 10, 12, 12), float64 [1/d]
-        ``d tensors / d r_vec_c`` at fixed scalars.
+    dict of str -> (ndarray, shape (M, 3, 3), ndarray, shape (M, 3, 3, 3))
+        Each tensor ``T[p, a, b]`` and ``d T[p, a, b] / d r_vec[p, c]`` at ``[p, c, a, b]``
+        (with ``d d_a / d r_c = P_ac / r``) [1/d].
     """
     dist = np.linalg.norm(r_vec, axis=1)
     d = r_vec / dist[:, None]
     dd = d[:, :, None] * d[:, None, :]
     perp = np.eye(3) - dd
-    eps_d = np.einsum("abm,pm->pab", _LEVI, d)
-    # d(d_a)/d r_c = P_ac / r
     d_dd = (np.einsum("pac,pb->pcab", perp, d) + np.einsum("pa,pbc->pcab", d, perp)) / dist[
         :, None, None, None
     ]
+    eps_d = np.einsum("abm,pm->pab", _LEVI, d)
     d_eps_d = np.einsum("abm,pmc->pcab", _LEVI, perp) / dist[:, None, None, None]
-    base = {"dd": (dd, d_dd), "P": (perp, -d_dd), "E": (eps_d, d_eps_d)}
-    m = len(r_vec)
-    tensors = np.zeros((m, 10, 4, 3, 4, 3))
-    derivs = np.zeros((m, 3, 10, 4, 3, 4, 3))
-    for k, name in enumerate(resistance.NAMES):
-        kind, places = _PLACES[name]
-        value, deriv = base[kind]
-        for row, col, sign in places:
-            tensors[:, k, row, :, col, :] += sign * value
-            derivs[:, :, k, row, :, col, :] += sign * deriv
-            if kind == "E":  # the forces from rotation are the transposed torque blocks
-                tensors[:, k, col, :, row, :] += sign * np.swapaxes(value, -1, -2)
-                derivs[:, :, k, col, :, row, :] += sign * np.swapaxes(deriv, -1, -2)
-    return tensors.reshape(m, 10, 12, 12), derivs.reshape(m, 3, 10, 12, 12)
+    return {"dd": (dd, d_dd), "P": (perp, -d_dd), "E": (eps_d, d_eps_d)}
 
 
 def pair_correction(r_vec: Any, order: int) -> tuple[np.ndarray, np.ndarray]:
@@ -404,7 +389,8 @@ def pair_correction(r_vec: Any, order: int) -> tuple[np.ndarray, np.ndarray]:
         Index order [U_i, U_j, W_i, W_j] -> [F_i, F_j, T_i, T_j]: the pair's share of
         :func:`friction_correction`.
     derivative : ndarray, shape (M, 3, 12, 12), float64, paper units per d
-        ``d block / d r_vec_c``; the derivative by ``r_j`` is this, by ``r_i`` minus this.
+        ``d block / d r_vec_c`` at ``[:, c]``; the derivative by ``r_j`` is this, by ``r_i``
+        minus this.
 
     Examples
     --------
@@ -418,14 +404,24 @@ def pair_correction(r_vec: Any, order: int) -> tuple[np.ndarray, np.ndarray]:
     dist = np.linalg.norm(vec, axis=1)
     values = correction_scalars(dist, order)
     slopes = correction_derivatives(dist, order)
-    f = np.stack([values[name] for name in resistance.NAMES], axis=1)  # (M, 10)
-    df = np.stack([slopes[name] for name in resistance.NAMES], axis=1)
-    tensors, d_tensors = _structures(vec)
-    block = np.einsum("pk,pkij->pij", f, tensors)
-    along = np.einsum("pk,pkij->pij", df, tensors)  # d block / d r, times d r / d r_vec = d
     unit = vec / dist[:, None]
-    derivative = unit[:, :, None, None] * along[:, None] + np.einsum("pk,pckij->pcij", f, d_tensors)
-    return block, derivative
+    tensors = _unit_tensors(vec)
+    m = len(vec)
+    block = np.zeros((m, 4, 3, 4, 3))
+    derivative = np.zeros((m, 3, 4, 3, 4, 3))
+    for name in resistance.NAMES:
+        kind, places = _PLACES[name]
+        tensor, d_tensor = tensors[kind]
+        f, df = values[name][:, None, None], slopes[name][:, None, None, None]
+        sub = f * tensor  # (M, 3, 3)
+        d_sub = df * unit[:, :, None, None] * tensor[:, None] + f[:, None] * d_tensor
+        for row, col, sign in places:
+            block[:, row, :, col, :] += sign * sub
+            derivative[:, :, row, :, col, :] += sign * d_sub
+            if kind == "E":  # the forces from rotation are the transposed torque blocks
+                block[:, col, :, row, :] += sign * np.swapaxes(sub, -1, -2)
+                derivative[:, :, col, :, row, :] += sign * np.swapaxes(d_sub, -1, -2)
+    return block.reshape(m, 12, 12), derivative.reshape(m, 3, 12, 12)
 
 
 def close_pairs(positions: Any, gap: float = CLOSE_GAP) -> np.ndarray:
@@ -492,13 +488,12 @@ def velocity_jacobian(
     _, derivative = pair_correction(r[pairs[:, 1]] - r[pairs[:, 0]], order)
     beads = pairs[:, [0, 1, 0, 1]] + np.array([0, 0, n, n])  # U_i, U_j, W_i, W_j
     idx = (3 * beads[:, :, None] + np.arange(3)).reshape(len(pairs), 12)
-    out = np.zeros((3 * n, 3 * n))
-    for p, (i, j) in enumerate(pairs):
-        change = derivative[p] @ w[idx[p]]  # (3, 12): d (F, T) / d r_vec_c at fixed W
-        columns = -mob[: 3 * n, idx[p]] @ change.T  # (3N, 3): dU / d r_vec_c
-        out[:, 3 * j : 3 * j + 3] += columns
-        out[:, 3 * i : 3 * i + 3] -= columns
-    return out
+    change = np.einsum("pcij,pj->pic", derivative, w[idx])  # d (F, T) / d r_vec_c at fixed W
+    columns = -np.einsum("tpi,pic->tpc", mob[: 3 * n][:, idx], change)  # (3N, M, 3): dU / d r_vec
+    out = np.zeros((3 * n, n, 3))
+    np.add.at(out, (slice(None), pairs[:, 1]), columns)
+    np.add.at(out, (slice(None), pairs[:, 0]), -columns)
+    return out.reshape(3 * n, 3 * n)
 
 
 @cache
