@@ -294,6 +294,10 @@ class KratkyPorod(_Bending):
 class SoftRepulsion(Force):
     """Soft repulsion ``U = strength (1 - r/reach)^2`` for non-bonded pairs closer than reach.
 
+    Its force stays finite at contact (``2 strength (reach - 1) / reach^2`` at ``r = d``), so it
+    keeps overlapping beads of a free-draining or RPY model apart but sets no floor to the gap
+    of lubricated spheres pressed harder than that; :class:`Contact` does.
+
     Parameters
     ----------
     n_beads : int
