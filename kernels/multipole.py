@@ -27,7 +27,6 @@ backend.get()
 arr1 = ti.types.ndarray(dtype=ti.f64, ndim=1)
 arr2 = ti.types.ndarray(dtype=ti.f64, ndim=2)
 iarr1 = ti.types.ndarray(dtype=ti.i32, ndim=1)
-iarr2 = ti.types.ndarray(dtype=ti.i32, ndim=2)
 
 LANES = 8
 """Pairs evaluated together in the table sum (the table is read once per LANES pairs)."""
@@ -52,39 +51,39 @@ def _place(out: ti.template(), row: ti.i32, col: ti.i32, value: ti.f64, both: ti
 @ti.kernel
 def _fill(
     r: arr2,
-    pairs: iarr2,
-    layout: iarr2,
     ints: iarr1,
     floats: arr1,
     g: lanes_arr2,
     out: arr2,
+    size: ti.template(),
     nmax: ti.template(),
     both: ti.template(),
 ):
     n = r.shape[0]
-    size = layout.shape[0]
-    npairs = pairs.shape[0]  # padded to a multiple of LANES with copies of a real pair
+    npairs = g.shape[1] * LANES  # padded to a multiple of LANES with copies of a real pair
     nreal = n * (n - 1) // 2
     nfunc = g.shape[0]
     nentries = size * (size + 1) // 2
-    # ints = [entry_a, entry_b, ptr, term_func, func_slot, func_part, func_power]
-    # floats = [self_block (row-major), coef]
+    # ints = [entry_a, entry_b, ptr, term_func, func_slot, func_part, func_power, pairs (P, 2),
+    # layout (K, 2)]; floats = [self_block (row-major), coef]
     ptr0 = 2 * nentries
     term0 = ptr0 + 2 * nentries + 1
     slot0 = term0 + ints[ptr0 + 2 * nentries]
     part0 = slot0 + nfunc
     power0 = part0 + nfunc
+    pairs0 = power0 + nfunc
+    layout0 = pairs0 + 2 * npairs
     coef0 = size * size
     for i, a, b in ti.ndrange(n, size, size):
-        row = layout[a, 0] + i * layout[a, 1]
-        col = layout[b, 0] + i * layout[b, 1]
+        row = ints[layout0 + 2 * a] + i * ints[layout0 + 2 * a + 1]
+        col = ints[layout0 + 2 * b] + i * ints[layout0 + 2 * b + 1]
         if ti.static(both) or row <= col:
             out[row, col] = floats[a * size + b]
     # Per pair: Rb_n^nu = |d|^n P_n^nu e^(i nu phi), from Rb_nu^nu = -(2 nu - 1) (x + i y)
     # Rb_{nu-1}^{nu-1} upward in n, then H = Rb / |d|^(2n+1) and the table functions g.
     for p in range(npairs):
-        i = pairs[p, 0]
-        j = pairs[p, 1]
+        i = ints[pairs0 + 2 * p]
+        j = ints[pairs0 + 2 * p + 1]
         x = r[i, 0] - r[j, 0]
         y = r[i, 1] - r[j, 1]
         z = r[i, 2] - r[j, 2]
@@ -124,10 +123,10 @@ def _fill(
     # padding lanes repeat a real pair and write its values again (harmless).
     for chunk, a in ti.ndrange(npairs // LANES if nreal > 0 else 0, size):
         p0 = chunk * LANES
-        pi = ti.Vector([pairs[p0 + s, 0] for s in ti.static(range(LANES))])
-        pj = ti.Vector([pairs[p0 + s, 1] for s in ti.static(range(LANES))])
-        row_a = layout[a, 0] + pi * layout[a, 1]
-        col_a = layout[a, 0] + pj * layout[a, 1]
+        pi = ti.Vector([ints[pairs0 + 2 * (p0 + s)] for s in ti.static(range(LANES))])
+        pj = ti.Vector([ints[pairs0 + 2 * (p0 + s) + 1] for s in ti.static(range(LANES))])
+        row_a = ints[layout0 + 2 * a] + pi * ints[layout0 + 2 * a + 1]
+        col_a = ints[layout0 + 2 * a] + pj * ints[layout0 + 2 * a + 1]
         first = a * size - a * (a - 1) // 2
         for e in range(first, first + size - a):
             b = ints[nentries + e]
@@ -151,8 +150,8 @@ def _fill(
                     break
                 odd += floats[coef0 + t] * g[f, chunk]
                 t += 1
-            col_b = layout[b, 0] + pj * layout[b, 1]
-            row_b = layout[b, 0] + pi * layout[b, 1]
+            col_b = ints[layout0 + 2 * b] + pj * ints[layout0 + 2 * b + 1]
+            row_b = ints[layout0 + 2 * b] + pi * ints[layout0 + 2 * b + 1]
             for s in ti.static(range(LANES)):
                 _place(out, row_a[s], col_b[s], even[s] + odd[s], both)
                 if a != b:
@@ -195,19 +194,10 @@ def galerkin_matrix(
         layout = identity_layout(size)
     if out is None:
         out = np.empty((n * size, n * size))
-    ints, floats = _packed(tables)
-    pairs = _padded_pairs(n)
-    _fill(
-        r,
-        pairs,
-        layout,
-        ints,
-        floats,
-        _scratch(len(tables.func_slot), len(pairs)),
-        out,
-        tables.nmax,
-        not upper_only,
-    )
+    ints = _packed_ints(tables, n, np.ascontiguousarray(layout, dtype=np.int32).tobytes())
+    npairs = len(_padded_pairs(n))
+    scratch = _scratch(len(tables.func_slot), npairs)
+    _fill(r, ints, _packed_floats(tables), scratch, out, size, tables.nmax, not upper_only)
     return out
 
 
@@ -219,9 +209,9 @@ def identity_layout(size: int) -> np.ndarray:
     return layout
 
 
-@functools.cache
-def _packed(tables) -> tuple[np.ndarray, np.ndarray]:
-    """The tables as one int32 and one float64 array (fewer kernel arguments, cheaper launch)."""
+@functools.lru_cache(maxsize=16)
+def _packed_ints(tables, n: int, layout: bytes) -> np.ndarray:
+    """Tables, pairs and layout as one int32 array (each kernel argument costs launch time)."""
     ints = np.concatenate(
         [
             tables.entry_a,
@@ -231,11 +221,20 @@ def _packed(tables) -> tuple[np.ndarray, np.ndarray]:
             tables.func_slot,
             tables.func_part,
             tables.func_power,
+            _padded_pairs(n).ravel(),
+            np.frombuffer(layout, dtype=np.int32),
         ]
     ).astype(np.int32)
+    ints.flags.writeable = False
+    return ints
+
+
+@functools.cache
+def _packed_floats(tables) -> np.ndarray:
+    """Self block and coefficients as one float64 array."""
     floats = np.concatenate([tables.self_block.ravel(), tables.coef])
-    ints.flags.writeable = floats.flags.writeable = False
-    return ints, floats
+    floats.flags.writeable = False
+    return floats
 
 
 @functools.lru_cache(maxsize=8)

@@ -82,7 +82,7 @@ class LubricatedMultipole(Multipole):
     lubrication = True
 
     def _friction_correction(self, r: np.ndarray) -> np.ndarray:
-        return friction_correction(r, self.order)
+        return _correction(r, self.order)  # r is validated and checked by Multipole
 
     def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
         """The close pairs' lubrication term, :func:`velocity_jacobian`."""
@@ -299,15 +299,18 @@ def friction_correction(positions: Any, order: int) -> np.ndarray:
     >>> dz.shape, bool(dz[2, 2] > 30)  # the 1/gap squeeze mode along the line of centres
     ((12, 12), True)
     """
-    from tiloop.kernels import lubrication as kernel
-
     r = as_positions(positions)
     order = _check_order(order)
-    n = len(r)
-    out = np.zeros((6 * n, 6 * n))
-    if n < 2:
-        return out
     check_separated(r)
+    return _correction(r, order)
+
+
+def _correction(r: np.ndarray, order: int) -> np.ndarray:
+    """:func:`friction_correction` for validated, separated positions ``r`` (N, 3) [d]."""
+    from tiloop.kernels import lubrication as kernel
+
+    n = len(r)
+    out = np.empty((6 * n, 6 * n))  # the kernel writes every entry
     table = multipole_table(order)
     series = resistance.table()
     kernel.fill(r, series["h"], series["d"], table["coeffs"], table["r_cut"], out)

@@ -610,16 +610,15 @@ class Multipole(Mobility):
 
         l_pp = self._schur_factor(r)  # Fortran-ordered lower triangle
         dzeta = self._friction_correction(r)
-        if dzeta is None:
-            x = l_pp.T[:, :rows]
-        else:
+        x = np.triu(l_pp.T[:, :rows])  # the needed columns of L_PP^T
+        if dzeta is not None:
             # dzeta is symmetric: its C-ordered buffer read as Fortran-ordered is dzeta too
             b = blas.dtrmm(1.0, l_pp, dzeta.T, side=1, lower=1)
             b = blas.dtrmm(1.0, l_pp, b, lower=1, trans_a=1, overwrite_b=1)
             b[np.diag_indices_from(b)] += 1.0
             c, info = lapack.dpotrf(b, lower=1, overwrite_a=1, clean=0)
             _check_factor(info, "I + L^T dzeta L")
-            x = blas.dtrsm(1.0, c, np.asfortranarray(l_pp.T[:, :rows]), lower=1, overwrite_b=1)
+            x = blas.dtrsm(1.0, c, np.asfortranarray(x), lower=1, overwrite_b=1)
         return x.T @ x
 
     def _schur_factor(self, r: np.ndarray) -> np.ndarray:
@@ -633,7 +632,8 @@ class Multipole(Mobility):
 
         Returns
         -------
-        ndarray, shape (6N, 6N), float64, Fortran-ordered, zero above the diagonal
+        ndarray, shape (6N, 6N), float64, Fortran-ordered
+            Only the lower triangle is ``L_PP``; the strict upper one holds leftovers.
         """
         from scipy.linalg import lapack
 
@@ -650,7 +650,7 @@ class Multipole(Mobility):
         factor, info = lapack.dpotrf(m.T, lower=1, overwrite_a=1, clean=0)
         _check_factor(info, "the Galerkin matrix")
         p = 6 * n
-        return np.triu(factor.T[-p:, -p:]).T
+        return np.asfortranarray(factor[-p:, -p:])
 
 
 def _check_factor(info: int, what: str) -> None:
@@ -693,12 +693,13 @@ def check_separated(r: np.ndarray) -> None:
     """
     if len(r) < 2:
         return
-    diff = r[:, None, :] - r[None, :, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-    np.fill_diagonal(dist, np.inf)
-    i, j = np.unravel_index(np.argmin(dist), dist.shape)
-    if dist[i, j] <= 2 * RADIUS:
+    from scipy.spatial.distance import pdist
+
+    dist = pdist(r)
+    k = int(np.argmin(dist))
+    if dist[k] <= 2 * RADIUS:
+        i, j = (int(index[k]) for index in np.triu_indices(len(r), 1))
         raise ValueError(
-            f"positions: spheres {i} and {j} touch or overlap (distance {dist[i, j]:.6g} <= 1); "
+            f"positions: spheres {i} and {j} touch or overlap (distance {dist[k]:.6g} <= 1); "
             "the multipole method and its lubrication correction need a positive gap"
         )
