@@ -15,6 +15,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import h5py
 import numpy as np
@@ -222,6 +223,26 @@ def test_sweep_out_that_is_a_file_is_one_line(tmp_path, capsys):
     path.write_text('scene = "base.toml"\nB = [300]\n')
     assert main(["sweep", str(path), "--out", str(path)]) == 2
     one_line_error(capsys, "--out")
+
+
+def interrupted_run(scene_path, output_path, resume=False):
+    """A sweep runner that is interrupted (as by Ctrl-C in the sweep's terminal)."""
+    Path(output_path).write_bytes(b"")
+    return SimpleNamespace(status=INTERRUPTED, message="interrupted by SIGINT")
+
+
+def test_interrupted_sweep_run_is_resumed_next_time(tmp_path):
+    task = sweep.Task(
+        "B300",
+        300.0,
+        "",
+        str(tmp_path / "B300.toml"),
+        str(tmp_path / "B300.h5"),
+        runner="test_faults:interrupted_run",
+    )
+    outcome = sweep.run_task(task)
+    assert outcome["status"] == INTERRUPTED
+    assert sweep.read_done(task) is None  # no .done: the next sweep runs it again
 
 
 def test_mobility_option_of_another_model_is_named():
