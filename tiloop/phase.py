@@ -13,6 +13,15 @@ fitted as the paper does:
 - the growth rate lambda of the theta oscillation amplitude (``growth_rate`` of
   :class:`tiloop.modes.Parameters`), linear in B, vanishing at B_crit (section 4:
   A_o(t) ~ exp(lambda t)).
+
+A study folder (``--study DIR``) keeps what the sweeps produced, small enough to commit:
+``results.csv`` (one row per run and model: :data:`RESULT_COLUMNS`, the mode's parameters in
+the names of :data:`tiloop.modes.PARAMETERS`), merged run by run each time sweeps are
+collected; ``paper.csv``, the paper's values (``start, B, quantity, paper, note``; a quantity is
+``mode``, a parameter name or ``fit:<fit>:<value>``). From these two files alone
+``tiloop phase-diagram DIR`` draws ``phase_<model>.png``, fits ``fits.json`` and writes the
+side-by-side table, the fits and the list of runs into ``DIR/README.md`` between
+:data:`BEGIN` and :data:`END`.
 """
 
 from __future__ import annotations
@@ -58,6 +67,42 @@ MAIN_PERIOD = {
     "flapping": "T_flap",
 }
 
+RESULTS = "results.csv"
+"""The study's table of runs."""
+
+PAPER = "paper.csv"
+"""The paper's values, beside the results (``start, B, quantity, paper, note``)."""
+
+BEGIN = "<!-- begin: written by tiloop phase-diagram -->"
+END = "<!-- end: written by tiloop phase-diagram -->"
+"""Markers of the part of the study's README.md that ``tiloop phase-diagram`` writes."""
+
+RESULT_EXTRAS = (
+    "reached_at",
+    "attractor",
+    "t_target",
+    "status",
+    "perturbation",
+    "evaluations_per_time",
+    "wall_hours",
+    "reason",
+    "name",
+)
+"""Columns of ``results.csv`` after the mode parameters: the time the mode was reached
+[tau_b], whether the window holds an attracting mode (``yes``/``no``: transient), the t_end the
+run is meant to reach, its status (``finished``, ``running``, ``interrupted``, ``to continue``,
+``failed``), the seeded perturbation [d], mobility evaluations per time unit and wall hours of
+its finished segments, why it is transient or cut short, and the run's name."""
+
+MODEL_COLUMNS = (
+    ("L2+lub", "tiloop L = 2 + lubrication"),
+    ("rpy", "tiloop RPY"),
+    ("L3+lub", "tiloop L = 3 + lubrication"),
+)
+"""Models of the side-by-side table, beside the paper's values."""
+
+NOT_RUN = "not run yet"
+
 COLOURS = {
     "vertical": "#1f77b4",
     "tilted": "#ff7f0e",
@@ -70,6 +115,21 @@ COLOURS = {
     "irregular": "#7f7f7f",
     "transient": "#bcbd22",
 }
+
+
+def _result_columns() -> tuple[str, ...]:
+    from tiloop.modes import PARAMETERS
+
+    head = ("B", "start", "model", "t_end", "window_start", "mode")
+    return head + tuple(PARAMETERS) + RESULT_EXTRAS
+
+
+RESULT_COLUMNS = _result_columns()
+"""Columns of ``results.csv``: ``B, start, model, t_end`` (the time the run reached [tau_b]),
+``window_start`` (of the classified window [tau_b]), ``mode``, the mode parameters
+(:data:`tiloop.modes.PARAMETERS`, empty where not defined), then :data:`RESULT_EXTRAS`."""
+
+TEXT_COLUMNS = ("start", "model", "mode", "attractor", "status", "reason", "name")
 
 
 def _scene_error(message: str) -> Exception:
@@ -108,32 +168,111 @@ def runs_of(folder: Path) -> list[dict[str, Any]]:
     return sorted(runs, key=lambda r: (r["initial"], r["B"]))
 
 
-def _row(run: dict[str, Any], after: float | None) -> dict[str, Any]:
-    from tiloop import modes
-    from tiloop.trajectory import TrajectoryError, read
+def model_label(scene: dict[str, Any]) -> str:
+    """Short name of a scene's hydrodynamic model: ``free-draining``, ``rpy``, ``L2+lub``, ..."""
+    hydro = scene.get("hydrodynamics", {})
+    model = hydro.get("model", "rpy")
+    if model != "multipole":
+        return str(model)
+    return f"L{hydro.get('order', 2)}" + ("+lub" if hydro.get("lubrication", True) else "")
 
-    row: dict[str, Any] = {c: None for c in COLUMNS}
-    row.update(name=run["name"], B=float(run["B"]), initial=run["initial"])
-    done = run["done"]
-    row["run_status"] = (
-        "not run" if done is None else ("finished" if done["status"] == 0 else "failed")
-    )
+
+def _statistics(segments: list[dict[str, Any]]) -> tuple[float | None, float | None]:
+    """Mobility evaluations per time unit and wall hours of the finished segments."""
+    evaluations = wall = duration = 0.0
+    for segment in segments:
+        stats = segment.get("run_statistics")
+        if isinstance(stats, dict) and segment.get("duration"):
+            evaluations += stats.get("mobility_evaluations", 0)
+            wall += stats.get("wall_seconds", 0.0)
+            duration += segment["duration"]
+    return (evaluations / duration, wall / 3600) if duration > 0 else (None, None)
+
+
+def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[str, Any] | None:
+    """Classify one run of a sweep folder (all its segments, :func:`tiloop.study.read_run`).
+
+    Returns
+    -------
+    dict or None
+        The :data:`RESULT_COLUMNS` of the run, plus ``classification`` (the ModeResult);
+        None if the run has no trajectory here.
+    """
+    from tiloop import modes, study
+    from tiloop.trajectory import TrajectoryError
+
     try:
-        traj = read(run["trajectory"])
+        traj = study.read_run(folder, run["name"])
     except TrajectoryError:
-        row["mode"] = "missing"
-        return row
+        return None
+    scene = tomllib.loads((folder / f"{run['name']}.toml").read_text())
     result = modes.classify(traj, after)
-    p = result.parameters
-    row["mode"] = result.mode
-    row["theta"] = next((v for v in (p.theta_F, p.theta_0, p.theta_mean) if v is not None), None)
+    row: dict[str, Any] = dict.fromkeys(RESULT_COLUMNS)
+    row.update(result.parameters.defined())
+    target = float(run.get("t_end") or scene["run"]["t_end"])
+    done = run["done"]
+    t_end = float(traj.times[-1])
+    if done is not None and done["status"] < 0:
+        status = "failed"
+    elif study.reached(t_end, target):
+        status = "finished"
+    elif done is not None:
+        status = "to continue"  # finished below a raised t_end
+    else:  # running, interrupted, or killed (still marked running)
+        status = str(traj.parameters["segments"][-1]["status"] or "running")
+    reason = result.reason
+    if status != "finished":
+        reason = "; ".join(filter(None, [f"cut short at t = {t_end:g} ({status})", reason]))
+    per_time, hours = _statistics(traj.parameters["segments"])
+    row.update(
+        B=float(run["B"]),
+        start=run["initial"] or scene["initial"].get("shape", ""),
+        model=model_label(scene),
+        t_end=t_end,
+        window_start=result.window[0],
+        mode=result.mode,
+        reached_at=result.reached_at,
+        attractor="yes" if result.mode != "transient" else "no",
+        t_target=target,
+        status=status,
+        perturbation=float(scene["initial"].get("perturbation", 0.0)),
+        evaluations_per_time=per_time,
+        wall_hours=hours,
+        reason=reason,
+        name=run["name"],
+        classification=result,
+    )
+    return row
+
+
+def display_row(result: dict[str, Any]) -> dict[str, Any]:
+    """A results row (:data:`RESULT_COLUMNS`) as a row of the table and figure (:data:`COLUMNS`)."""
+    row: dict[str, Any] = dict.fromkeys(COLUMNS)
+    row.update(name=result.get("name"), B=result["B"], initial=result.get("start", ""))
+    row["mode"] = result["mode"]
+    row["theta"] = next(
+        (result.get(k) for k in ("theta_F", "theta_0", "theta_mean") if result.get(k) is not None),
+        None,
+    )
     for key in ("theta_2", "phi_1", "t_char", "T_g", "T_tt", "v_z"):
-        row[key] = getattr(p, key)
-    if result.mode in MAIN_PERIOD:
-        row["period_name"] = MAIN_PERIOD[result.mode]
-        row["period"] = getattr(p, row["period_name"])
-    row["lambda"] = p.growth_rate
-    row["classification"] = result
+        row[key] = result.get(key)
+    if result["mode"] in MAIN_PERIOD:
+        row["period_name"] = MAIN_PERIOD[result["mode"]]
+        row["period"] = result.get(row["period_name"])
+    row["lambda"] = result.get("growth_rate")
+    row["run_status"] = result.get("status")
+    if "classification" in result:
+        row["classification"] = result["classification"]
+    return row
+
+
+def _row(folder: Path, run: dict[str, Any], after: float | None) -> dict[str, Any]:
+    result = result_row(folder, run, after)
+    if result is not None:
+        return {**display_row(result), "initial": run["initial"]}
+    row: dict[str, Any] = dict.fromkeys(COLUMNS)
+    row.update(name=run["name"], B=float(run["B"]), initial=run["initial"], mode="missing")
+    row["run_status"] = "not run" if run["done"] is None else "failed"
     return row
 
 
@@ -151,7 +290,7 @@ def table(folder: str | Path, after: float | None = None) -> list[dict[str, Any]
     runs = runs_of(folder)
     if not runs:
         raise _scene_error(f"{folder}: no sweep.json and no scene files with B")
-    return [_row(run, after) for run in runs]
+    return [_row(folder, run, after) for run in runs]
 
 
 def _fmt(value: Any) -> str:
@@ -345,7 +484,15 @@ def configure(parser: argparse.ArgumentParser) -> None:
         type=Path,
         nargs="+",
         metavar="SWEEP_DIR",
-        help="sweep output folder(s) from tiloop sweep (e.g. a flat and a non-planar start)",
+        help="sweep output folder(s) from tiloop sweep (e.g. a flat and a non-planar start), "
+        "or one study folder (with results.csv) to render again",
+    )
+    parser.add_argument(
+        "--study",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="merge the sweeps' runs into DIR/results.csv and render the study there",
     )
     parser.add_argument(
         "-o",
@@ -360,6 +507,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def execute(args: argparse.Namespace) -> int:
+    if args.study is not None:
+        collect(args.folders, args.study, args.after)
+        print(f"updated {args.study / RESULTS}")
+        return _render(args.study)
+    if len(args.folders) == 1 and is_study(args.folders[0]):
+        return _render(args.folders[0])
     rows = []
     for folder in args.folders:
         part = table(folder, args.after)
@@ -383,4 +536,287 @@ def execute(args: argparse.Namespace) -> int:
     )
     figure(rows, fits, f"{stem}.png")
     print(f"wrote {stem}.md, {stem}.csv, {stem}.json, {stem}.png")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# study folder: results.csv + paper.csv -> figures, fits, README tables
+
+
+def is_study(folder: Path) -> bool:
+    """A study folder holds ``results.csv`` and is not a sweep folder."""
+    return (folder / RESULTS).is_file() and not (folder / "sweep.json").is_file()
+
+
+def read_results(path: Path) -> list[dict[str, Any]]:
+    """Rows of a ``results.csv``: numbers as float, empty cells as None.
+
+    Raises
+    ------
+    SceneError
+        If the file lacks a column of :data:`RESULT_COLUMNS` before ``mode``.
+    """
+    import csv
+
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in RESULT_COLUMNS[:6] if c not in (reader.fieldnames or [])]
+        if missing:
+            raise _scene_error(f"{path}: missing columns {', '.join(missing)}")
+        rows = []
+        for raw in reader:
+            row: dict[str, Any] = dict.fromkeys(RESULT_COLUMNS)
+            for key, value in raw.items():
+                if value in ("", None):
+                    row[key] = None
+                elif key in TEXT_COLUMNS:
+                    row[key] = value
+                else:
+                    row[key] = float(value)
+            rows.append(row)
+    return rows
+
+
+def _key(row: dict[str, Any]) -> tuple[str, str, float]:
+    return (row["model"], row["start"], float(row["B"]))
+
+
+def write_results(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Write ``results.csv`` (sorted by model, start, B; floats to 7 significant digits)."""
+    import csv
+
+    def cell(value: Any) -> str:
+        if value is None:
+            return ""
+        if isinstance(value, float):
+            return f"{value:.7g}"
+        return str(value)
+
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh, lineterminator="\n")
+        writer.writerow(RESULT_COLUMNS)
+        for row in sorted(rows, key=_key):
+            writer.writerow([cell(row.get(c)) for c in RESULT_COLUMNS])
+
+
+def collect(folders: list[Path], study: Path, after: float | None = None) -> list[dict]:
+    """Classify every run with a trajectory in the sweep folders and merge the rows into
+    ``study/results.csv`` (a run's row replaces the one of the same model, start and B).
+
+    Returns
+    -------
+    list of dict
+        All rows of the merged file.
+    """
+    rows = {}
+    path = study / RESULTS
+    if path.is_file():
+        rows = {_key(r): r for r in read_results(path)}
+    for folder in folders:
+        if not folder.is_dir():
+            raise _scene_error(f"{folder}: no such sweep folder")
+        for run in runs_of(folder):
+            row = result_row(folder, run, after)
+            if row is not None:
+                rows[_key(row)] = row
+    study.mkdir(parents=True, exist_ok=True)
+    write_results(path, list(rows.values()))
+    return list(rows.values())
+
+
+def read_paper(path: Path) -> list[dict[str, Any]]:
+    """Rows of ``paper.csv`` (``start``, ``B`` (None for fits), ``quantity``, ``paper``,
+    ``note``); none if the file is absent."""
+    import csv
+
+    if not path.is_file():
+        return []
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for row in rows:
+        row["B"] = float(row["B"]) if row.get("B") else None
+    return rows
+
+
+def study_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`critical_fits` of each model and start, labelled ``"<model>, <start>: <fit>"``."""
+    out = {}
+    for model in sorted({r["model"] for r in rows}):
+        shown = [{**display_row(r), "initial": r["start"]} for r in rows if r["model"] == model]
+        for label, fit in critical_fits(shown).items():
+            out[f"{model}, {label}"] = fit
+    return out
+
+
+def _short(value: float) -> str:
+    return f"{value:.4g}"
+
+
+def _cell(row: dict[str, Any] | None, quantity: str, fits: dict[str, Any], label: str) -> str:
+    """One tiloop cell of the side-by-side table."""
+    if quantity.startswith("fit:"):
+        _, name, key = quantity.split(":")
+        fit = fits.get(f"{label}: {name}")
+        if fit is None:
+            return NOT_RUN if row is None else "no fit"
+        error = fit["errors"].get(key)
+        spread = f" ± {_short(error)}" if error is not None and math.isfinite(error) else ""
+        return f"{_short(fit['values'][key])}{spread}"
+    if row is None:
+        return NOT_RUN
+    mark = "" if row["status"] == "finished" else f" (t = {row['t_end']:g}, {row['status']})"
+    if quantity == "mode":
+        return f"{row['mode']}{mark}"
+    value = row.get(quantity)
+    if value is None:
+        return f"– ({row['mode']})"
+    return f"{_short(value)}{mark}"
+
+
+def comparison(paper: list[dict[str, Any]], rows: list[dict[str, Any]], fits: dict) -> str:
+    """Markdown side-by-side table: each paper value and tiloop's for every model of
+    :data:`MODEL_COLUMNS` (``not run yet`` where there is no row)."""
+    by_key = {_key(r): r for r in rows}
+    head = ["quantity", "start", "B", "paper"] + [title for _, title in MODEL_COLUMNS]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for entry in paper:
+        b = entry["B"]
+        cells = [entry["quantity"], entry["start"], "" if b is None else f"{b:g}"]
+        cells.append(entry["paper"] + (f" ({entry['note']})" if entry.get("note") else ""))
+        for model, _ in MODEL_COLUMNS:
+            label = f"{model}, {entry['start']}"
+            if b is None:
+                group = [r for r in rows if r["model"] == model and r["start"] == entry["start"]]
+                cells.append(_cell(group[0] if group else None, entry["quantity"], fits, label))
+            else:
+                row = by_key.get((model, entry["start"], b))
+                cells.append(_cell(row, entry["quantity"], fits, label))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def mode_agreement(paper: list[dict[str, Any]], rows: list[dict[str, Any]], model: str) -> str:
+    """One line: how many of the paper's mode assignments the model's finished runs reproduce."""
+    by_key = {_key(r): r for r in rows}
+    same, other, unsettled, short, absent = [], [], [], [], 0
+    for entry in paper:
+        if entry["quantity"] != "mode" or entry["B"] is None:
+            continue
+        row = by_key.get((model, entry["start"], entry["B"]))
+        if row is None:
+            absent += 1
+        elif row["status"] != "finished":
+            short.append(row)
+        elif row["mode"] == entry["paper"]:
+            same.append(row)
+        elif row["mode"] == "transient":
+            unsettled.append(row)
+        else:
+            other.append(row)
+    differing = ", ".join(f"{r['start']} {r['B']:g} ({r['mode']})" for r in other) or "none"
+    counted = len(same) + len(other)
+    return (
+        f"{model}: {len(same)} of {counted} finished runs in an attracting mode reach the "
+        f"paper's mode; differing: {differing}; {len(unsettled)} finished but transient, "
+        f"{len(short)} cut short, {absent} {NOT_RUN}"
+    )
+
+
+def _num(row: dict[str, Any], key: str, digits: str) -> str:
+    return "" if row.get(key) is None else format(row[key], digits)
+
+
+def runs_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown list of the runs: model, start, B, mode, how far and why."""
+    head = ["model", "start", "perturbation", "B", "mode", "t_end", "window", "reached_at"]
+    head += ["status", "evals / t", "wall h", "note"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in sorted(rows, key=_key):
+        cells = [r["model"], r["start"], _num(r, "perturbation", "g"), _num(r, "B", "g")]
+        cells += [r["mode"], _num(r, "t_end", "g"), _num(r, "window_start", "g")]
+        cells += [_num(r, "reached_at", ".0f"), r["status"] or ""]
+        cells += [_num(r, "evaluations_per_time", ".3g"), _num(r, "wall_hours", ".2g")]
+        cells.append((r.get("reason") or "").replace("|", "/"))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _fit_lines(fits: dict[str, Any]) -> str:
+    if not fits:
+        return "No critical-B fit yet (too few runs on either side of a boundary).\n"
+    return markdown([], fits).split("Critical values of B:\n\n", 1)[1]
+
+
+def _file_label(model: str) -> str:
+    return model.replace("+", "-")
+
+
+def render(study: Path) -> dict[str, Any]:
+    """Figures, fits and README tables of a study folder, from its results.csv and paper.csv.
+
+    Writes ``phase_<model>.png`` per model, ``fits.json``, and the part of ``README.md``
+    between :data:`BEGIN` and :data:`END` (appended if the markers are absent).
+
+    Returns
+    -------
+    dict
+        ``rows``, ``fits``, ``figures`` (paths), ``agreement`` (one line per model).
+    """
+    from tiloop.modes import jsonable
+
+    rows = read_results(study / RESULTS)
+    paper = read_paper(study / PAPER)
+    fits = study_fits(rows)
+    figures = []
+    for model in sorted({r["model"] for r in rows}):
+        shown = [{**display_row(r), "initial": r["start"]} for r in rows if r["model"] == model]
+        mine = {k: v for k, v in fits.items() if k.startswith(f"{model}, ")}
+        path = study / f"phase_{_file_label(model)}.png"
+        figure(shown, mine, path)
+        figures.append(path)
+    (study / "fits.json").write_text(json.dumps(jsonable(fits), indent=1) + "\n")
+    agreement = [mode_agreement(paper, rows, model) for model, _ in MODEL_COLUMNS]
+    block = "\n".join(
+        [
+            BEGIN,
+            "",
+            "### Paper and tiloop side by side",
+            "",
+            "A cell of tiloop is the value in the classified window of the run at that B; "
+            "`– (mode)` means tiloop's run is in a mode without that parameter; "
+            "`(t = ..., status)` marks a run that has not reached its t_end.",
+            "",
+            comparison(paper, rows, fits),
+            "### Mode assignments",
+            "",
+            *[f"- {line}" for line in agreement],
+            "",
+            "### Critical values of B",
+            "",
+            _fit_lines(fits),
+            "### Runs",
+            "",
+            runs_table(rows),
+            "Figures: " + ", ".join(f"[{p.name}]({p.name})" for p in figures),
+            "",
+            END,
+        ]
+    )
+    readme = study / "README.md"
+    text = readme.read_text() if readme.is_file() else ""
+    if BEGIN in text and END in text:
+        before, rest = text.split(BEGIN, 1)
+        text = before + block + rest.split(END, 1)[1]
+    else:
+        text = text + ("\n" if text else "") + block + "\n"
+    readme.write_text(text)
+    return {"rows": rows, "fits": fits, "figures": figures, "agreement": agreement}
+
+
+def _render(study: Path) -> int:
+    out = render(study)
+    for line in out["agreement"]:
+        print(line)
+    names = ", ".join(p.name for p in out["figures"])
+    print(f"wrote {study}: README.md (tables), fits.json, {names}")
     return 0

@@ -16,7 +16,10 @@ For every (initial shape, B) the output folder gets ``<name>.toml`` (the scene),
 (the trajectory), ``<name>.done`` (JSON: status and message once the run has returned) and the
 folder a ``sweep.json`` manifest. Runs go to a local pool of spawned processes (forking after
 Taichi has started hangs), one thread each, or to a Dask distributed cluster. Running the sweep
-again skips finished runs and resumes killed ones from their checkpoints.
+again skips finished runs and resumes killed ones from their checkpoints; raising ``t_end``
+continues finished runs in further segments (:mod:`tiloop.study`). ``--state DIR`` keeps a state
+file per run (its last frame and time, a few kB) that continues it on another machine, and
+``--status`` lists where every run stands.
 """
 
 from __future__ import annotations
@@ -78,6 +81,10 @@ class Task:
         Path of the run's trajectory.
     runner : str
         ``module:function`` that runs a scene.
+    t_end : float [tau_b]
+        Time the run is to reach (segments are added until it does).
+    state : str or None
+        Folder of the runs' state files (read to continue a run, written after each segment).
     """
 
     name: str
@@ -86,6 +93,8 @@ class Task:
     scene: str
     output: str
     runner: str = DEFAULT_RUNNER
+    t_end: float = math.inf
+    state: str | None = None
 
 
 @dataclass(frozen=True)
@@ -311,15 +320,24 @@ def scene_text(sweep: Sweep, b: float, initial: dict[str, Any] | None) -> str:
     return f"# written by tiloop sweep from {sweep.source.name}\n" + dumps(data)
 
 
-def tasks(sweep: Sweep, out: Path, runner: str = DEFAULT_RUNNER) -> list[Task]:
+def t_end(sweep: Sweep) -> float:
+    """The ``t_end`` of the sweep's runs [tau_b]."""
+    text = scene_text(sweep, sweep.b_values[0], sweep.initials[0][1])
+    return float(tomllib.loads(text)["run"]["t_end"])
+
+
+def tasks(
+    sweep: Sweep, out: Path, runner: str = DEFAULT_RUNNER, state: Path | None = None
+) -> list[Task]:
     """One task per (initial shape, B), with its scene and trajectory paths in ``out``."""
     result = []
+    target = t_end(sweep)
+    where = None if state is None else str(state)
     for name, _ in sweep.initials:
         for b in sweep.b_values:
             stem = f"{name}_{_label(b)}" if name else _label(b)
-            result.append(
-                Task(stem, b, name, str(out / f"{stem}.toml"), str(out / f"{stem}.h5"), runner)
-            )
+            scene, output = str(out / f"{stem}.toml"), str(out / f"{stem}.h5")
+            result.append(Task(stem, b, name, scene, output, runner, target, where))
     return result
 
 
@@ -335,8 +353,38 @@ def read_done(task: Task) -> dict[str, Any] | None:
         return None
 
 
-def prepare(sweep: Sweep, out: Path, runner: str = DEFAULT_RUNNER) -> list[Task]:
+def _same_but_t_end(old: str, new: str) -> bool:
+    """Whether two run scenes differ at most in ``run.t_end`` (a raised or lowered target)."""
+    a, b = tomllib.loads(old), tomllib.loads(new)
+    a.get("run", {}).pop("t_end", None)
+    b.get("run", {}).pop("t_end", None)
+    return a == b
+
+
+def _start_of(initial: dict[str, Any] | None, name: str, out: Path) -> dict[str, Any] | None:
+    """An ``[initial]`` whose ``file`` is a run's state file (``.json``, the frame another run
+    reached) points at a one-frame trajectory written from it into ``out``."""
+    if initial is None or not str(initial.get("file", "")).endswith(".json"):
+        return initial
+    from tiloop import study
+
+    try:
+        state = study.load_state(initial["file"])
+    except ValueError as exc:
+        raise _scene_error(f"initial {name!r}: file: {exc}") from None
+    start = out / f"start_{name or 'initial'}.h5"
+    if not start.is_file():
+        study.write_start(state, start)
+    return {**initial, "file": str(start)}
+
+
+def prepare(
+    sweep: Sweep, out: Path, runner: str = DEFAULT_RUNNER, state: Path | None = None
+) -> list[Task]:
     """Write the run scenes and the manifest into ``out``; return all tasks.
+
+    A run's scene that differs from the sweep's only in ``t_end`` is kept: the run is continued
+    to the new ``t_end`` in segments (:mod:`tiloop.study`).
 
     Raises
     ------
@@ -344,12 +392,12 @@ def prepare(sweep: Sweep, out: Path, runner: str = DEFAULT_RUNNER) -> list[Task]
         When a finished run in ``out`` was made from a different scene.
     """
     out.mkdir(parents=True, exist_ok=True)
-    all_tasks = tasks(sweep, out, runner)
-    initials = dict(sweep.initials)
+    all_tasks = tasks(sweep, out, runner, state)
+    initials = {name: _start_of(initial, name, out) for name, initial in sweep.initials}
     for task in all_tasks:
         text = scene_text(sweep, task.b, initials[task.initial])
         path = Path(task.scene)
-        if path.is_file() and path.read_text() == text:
+        if path.is_file() and _same_but_t_end(path.read_text(), text):
             continue
         if path.is_file() and (read_done(task) or Path(task.output).is_file()):
             raise _scene_error(
@@ -366,6 +414,7 @@ def prepare(sweep: Sweep, out: Path, runner: str = DEFAULT_RUNNER) -> list[Task]
                 "initial": t.initial,
                 "scene": Path(t.scene).name,
                 "trajectory": Path(t.output).name,
+                "t_end": t.t_end,
             }
             for t in all_tasks
         ],
@@ -387,7 +436,9 @@ def run_task(task: Task) -> dict[str, Any]:
     """Run one task in this process (a pool or Dask worker); never raises.
 
     Resumes from the checkpoint when a trajectory and its checkpoint exist (a killed run),
-    else starts afresh. Writes ``<name>.done`` once the runner returns.
+    else starts afresh; continues the run in segments to ``task.t_end`` and from its state file
+    when nothing of it is here (:func:`tiloop.study.run_chain`). Writes ``<name>.done`` once
+    the runner returns.
 
     Returns
     -------
@@ -395,23 +446,15 @@ def run_task(task: Task) -> dict[str, Any]:
         ``name``, ``B``, ``status`` (0 finished, < 0 failed), ``message``, ``resumed``,
         ``wall_seconds``.
     """
+    from tiloop import study
     from tiloop.integrate import INTERRUPTED
-    from tiloop.trajectory import TrajectoryError, load_checkpoint
 
     for variable in THREAD_VARIABLES:
         os.environ[variable] = "1"
-    output = Path(task.output)
-    resumed = output.is_file()
-    if resumed:
-        try:
-            load_checkpoint(output)  # the file's or, for a finished run, the one inside it
-        except TrajectoryError:
-            resumed = False
-            output.unlink()  # killed before its first checkpoint: start it again
     start = time.perf_counter()
+    resumed = False
     try:
-        result = _resolve(task.runner)(task.scene, task.output, resume=resumed)
-        status, message = int(result.status), str(result.message)
+        status, message, resumed = study.run_chain(task, _resolve(task.runner))
     except Exception as exc:  # a worker reports every failure as a result
         status, message = -2, f"{type(exc).__name__}: {exc}"
     outcome = {
@@ -504,6 +547,7 @@ def run_sweep(
     scheduler: str | None = None,
     runner: str = DEFAULT_RUNNER,
     report: Callable[[dict[str, Any]], None] | None = None,
+    state: str | os.PathLike | None = None,
 ) -> list[dict[str, Any]]:
     """Run every (initial shape, B) of a sweep that has not finished yet.
 
@@ -521,6 +565,9 @@ def run_sweep(
         ``module:function`` that runs one scene (importable by the workers).
     report : callable, optional
         Called with each outcome as it arrives.
+    state : path-like, optional
+        Folder of the runs' state files: a run none of whose trajectories is in ``out``
+        continues from its state; each run's state is written after every segment.
 
     Returns
     -------
@@ -532,13 +579,16 @@ def run_sweep(
     folder = Path(out) if out is not None else sweep.source.with_suffix("")
     if folder.exists() and not folder.is_dir():
         raise _scene_error(f"--out {folder}: is a file; name a folder")
-    all_tasks = prepare(sweep, folder, runner)
+    all_tasks = prepare(sweep, folder, runner, None if state is None else Path(state).resolve())
     outcomes: dict[str, dict[str, Any]] = {}
     pending = []
+    from tiloop import study
+
     for task in all_tasks:
         done = read_done(task)
-        if done is not None and Path(task.output).is_file():
-            outcomes[task.name] = {**done, "skipped": True}
+        if study.complete(task, done):
+            elsewhere = {"name": task.name, "B": task.b, "status": 0, "message": "in its state"}
+            outcomes[task.name] = {**(done or elsewhere), "skipped": True}
             if report:
                 report(outcomes[task.name])
         else:
@@ -571,6 +621,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--scheduler", default=None, help="Dask scheduler address, e.g. tcp://host:8786"
     )
+    parser.add_argument(
+        "--state",
+        type=Path,
+        default=None,
+        help="folder of per-run state files (last frame and time): written after every "
+        "segment, continues runs whose trajectories are not in the output folder",
+    )
+    parser.add_argument(
+        "--status",
+        action="store_true",
+        help="run nothing: list each run's state and time (and write its state file with --state)",
+    )
 
 
 def _line(outcome: dict[str, Any]) -> str:
@@ -582,15 +644,61 @@ def _line(outcome: dict[str, Any]) -> str:
     return f"{outcome['name']:>24}  B = {outcome['B']:<10g} {state:>8}  {result}{message}"
 
 
+def status(
+    path: str | os.PathLike, out: str | os.PathLike | None = None, state: Path | None = None
+) -> list[dict[str, Any]]:
+    """Where every run of a sweep stands (:func:`tiloop.study.status_of`), without running
+    anything; with ``state``, each run's state file is written from its last local frame.
+
+    Raises
+    ------
+    SceneError
+        If the output folder does not exist.
+    """
+    from tiloop import study
+
+    sweep = load(path)
+    folder = Path(out) if out is not None else sweep.source.with_suffix("")
+    if not folder.is_dir():
+        raise _scene_error(f"--out {folder}: no such sweep folder")
+    rows = []
+    for task in tasks(sweep, folder, state=None if state is None else state.resolve()):
+        row = study.status_of(task, read_done(task))
+        if state is not None and row["state"] not in ("missing", "elsewhere"):
+            labels = {"finished": "finished", "failed": "failed", "running": "running"}
+            study.save_state(task, labels.get(row["state"], "interrupted"))
+        rows.append(row)
+    return rows
+
+
+def _status_line(row: dict[str, Any]) -> str:
+    t = "-" if row["t"] is None else f"{row['t']:g}"
+    return (
+        f"{row['name']:>24}  B = {row['B']:<10g} {row['state']:>11}  t = {t:>8} of "
+        f"{row['t_end']:g}  ({row['segments']} segment{'s' if row['segments'] > 1 else ''})"
+        + (f"  {row['message']}" if row["message"] else "")
+    )
+
+
 def execute(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise _scene_error(f"--workers {args.workers}: must be >= 1")
+    if args.status:
+        rows = status(args.sweep, args.out, args.state)
+        for row in rows:
+            print(_status_line(row))
+        counts: dict[str, int] = {}
+        for row in rows:
+            counts[row["state"]] = counts.get(row["state"], 0) + 1
+        print(", ".join(f"{n} {label}" for label, n in counts.items()) + f" of {len(rows)} runs")
+        return 0
     outcomes = run_sweep(
         args.sweep,
         args.out,
         args.workers,
         args.scheduler,
         report=lambda o: print(_line(o), flush=True),
+        state=args.state,
     )
     failed = [o for o in outcomes if o["status"] != 0]
     print(f"{len(outcomes) - len(failed)} of {len(outcomes)} runs finished")

@@ -1,0 +1,196 @@
+"""A study end to end on a tiny real sweep (RPY, N = 12, t = 40): run, collect into results.csv,
+continue to a later t_end in a segment, move to an empty folder and continue from the committed
+state files alone, start another sweep from a state, and render the study from its committed
+files (results.csv, paper.csv) with no trajectory left."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tiloop import cli, phase, study, sweep
+from tiloop.scene import SceneError
+from tiloop.trajectory import read
+
+SCENE = """\
+title = "tiny loop"
+[fibre]
+beads = 12
+closed = true
+bond_length = 1.01
+B = 1000
+[initial]
+shape = "circle"
+tilt_deg = 16
+[hydrodynamics]
+model = "rpy"
+[run]
+t_end = 40.0
+output_every = 0.5
+"""
+
+PAPER = """\
+start,B,quantity,paper,note
+flat,300,mode,vertical,
+flat,300,v_z,1.0,made up
+flat,900,mode,tilted,
+"""
+
+
+def _sweep_file(folder: Path, t_end: float, extra: str = "") -> Path:
+    (folder / "tiny.toml").write_text(SCENE)
+    path = folder / "sweep.toml"
+    path.write_text(
+        'title = "tiny"\nscene = "tiny.toml"\nB = [300, 900]\n'
+        'initial = [{name = "flat", shape = "circle", tilt_deg = 16, perturbation = 1e-6}]\n'
+        f"{extra}[set.run]\nt_end = {t_end}\n"
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def first(tmp_path_factory):
+    """The sweep run to t = 40 with its state files, collected into a study folder."""
+    root = tmp_path_factory.mktemp("study")
+    path = _sweep_file(root, 40.0)
+    out, state, folder = root / "runs", root / "state", root / "study"
+    outcomes = sweep.run_sweep(path, out, workers=1, state=state)
+    assert [o["status"] for o in outcomes] == [0, 0]
+    folder.mkdir()
+    (folder / "paper.csv").write_text(PAPER)
+    assert cli.main(["phase-diagram", str(out), "--study", str(folder)]) == 0
+    return root, path, out, state, folder
+
+
+def test_runs_leave_a_state_and_a_results_row(first):
+    root, path, out, state, folder = first
+    saved = study.read_state(state, "flat_B000300")
+    assert saved["t"] == 40.0 and saved["status"] == "finished" and saved["B"] == 300
+    traj = read(out / "flat_B000300.h5")
+    assert np.array_equal(np.asarray(saved["positions"]), traj.positions[-1])
+    assert (state / "flat_B000300.json").stat().st_size < 8000
+    rows = phase.read_results(folder / "results.csv")
+    assert [(r["model"], r["start"], r["B"], r["t_end"]) for r in rows] == [
+        ("rpy", "flat", 300.0, 40.0),
+        ("rpy", "flat", 900.0, 40.0),
+    ]
+    header = (folder / "results.csv").read_text().splitlines()[0].split(",")
+    assert header[:6] == ["B", "start", "model", "t_end", "window_start", "mode"]
+    assert {"theta_F", "v_z", "T_fr", "growth_rate"} <= set(header)
+    assert all(r["status"] == "finished" and r["perturbation"] == 1e-6 for r in rows)
+    assert all(r["window_start"] == 20.0 and r["v_z"] > 0 for r in rows)
+
+
+def test_status_lists_runs_and_a_raised_t_end(first):
+    root, path, out, state, folder = first
+    rows = sweep.status(path, out)
+    assert [(r["state"], r["t"]) for r in rows] == [("finished", 40.0), ("finished", 40.0)]
+    raised = root / "raised.toml"
+    raised.write_text(path.read_text().replace("t_end = 40.0", "t_end = 60.0"))
+    assert [r["state"] for r in sweep.status(raised, out)] == ["to continue"] * 2
+    assert cli.main(["sweep", str(raised), "--out", str(out), "--status"]) == 0
+    with pytest.raises(SceneError, match="no such sweep folder"):
+        sweep.status(raised, root / "nowhere")
+
+
+def test_another_scene_in_the_folder_is_refused(first):
+    root, path, out, state, folder = first
+    other = root / "other.toml"
+    other.write_text(path.read_text() + "rtol = 1e-3\n")
+    with pytest.raises(SceneError, match="different scene"):
+        sweep.prepare(sweep.load(other), out)
+
+
+def test_raising_t_end_continues_in_a_segment_then_moves(first, tmp_path):
+    root, path, out, state, folder = first
+    copy = tmp_path / "runs"
+    shutil.copytree(out, copy)
+    longer = _sweep_file(tmp_path, 60.0)
+    outcomes = sweep.run_sweep(longer, copy, workers=1, state=state)
+    assert [o["status"] for o in outcomes] == [0, 0] and outcomes[0]["resumed"]
+    segments = study.read_segments(copy, "flat_B000300")
+    assert [(s.trajectory, s.t_start) for s in segments] == [
+        ("flat_B000300.h5", 0.0),
+        ("flat_B000300.from40.h5", 40.0),
+    ]
+    joined = study.read_run(copy, "flat_B000300")
+    assert np.allclose(joined.times, np.arange(0.0, 60.25, 0.5))
+    # the restart centres the loop: joined, the centre of mass moves on smoothly
+    com = joined.positions.mean(axis=1)
+    step = np.linalg.norm(np.diff(com, axis=0), axis=1)
+    assert abs(step[80] - step[79]) < 0.05 * step[79]
+    assert study.read_state(state, "flat_B000300")["t"] == 60.0
+
+    # moved: an empty folder and the state files only; t_end raised again
+    moved = tmp_path / "moved"
+    further = _sweep_file(tmp_path, 70.0)
+    outcomes = sweep.run_sweep(further, moved, workers=1, state=state)
+    assert [o["status"] for o in outcomes] == [0, 0]
+    again = study.read_run(moved, "flat_B000300")
+    assert again.times[0] == 60.0 and again.times[-1] == 70.0
+    saved = np.asarray(json.loads((state / "flat_B000300.json").read_text())["positions"])
+    assert saved.shape == (12, 3)
+    assert [r["state"] for r in sweep.status(further, moved, state)] == ["finished"] * 2
+    # and nothing runs again: every run has reached its t_end
+    assert all(o["skipped"] for o in sweep.run_sweep(further, moved, workers=1, state=state))
+
+    # a new sweep started from a run's state (the paper's non-planar start)
+    start = tmp_path / "start.json"
+    shutil.copy(state / "flat_B000900.json", start)
+    restart = tmp_path / "restart.toml"
+    restart.write_text(
+        f'scene = "tiny.toml"\nB = [600]\ninitial = [{{name = "np", shape = "file", '
+        f'file = "{start}"}}]\n[set.run]\nt_end = 5.0\n'
+    )
+    assert sweep.run_sweep(restart, tmp_path / "np", workers=1)[0]["status"] == 0
+    first_frame = read(tmp_path / "np" / "np_B000600.h5", frame=0).positions[0]
+    at_state = np.asarray(json.loads(start.read_text())["positions"])
+    assert np.allclose(first_frame, at_state - at_state.mean(axis=0), atol=1e-12)
+
+    # collected into a copy of the study: rows replaced by the longer runs
+    target = tmp_path / "study"
+    shutil.copytree(folder, target)
+    phase.collect([moved], target)
+    rows = phase.read_results(target / "results.csv")
+    assert [(r["B"], r["t_end"], r["window_start"]) for r in rows] == [
+        (300.0, 70.0, 65.0),
+        (900.0, 70.0, 65.0),
+    ]
+
+
+def test_study_renders_from_its_committed_files_alone(first, tmp_path):
+    root, path, out, state, folder = first
+    committed = tmp_path / "committed"
+    committed.mkdir()
+    for name in ("results.csv", "paper.csv"):
+        shutil.copy(folder / name, committed / name)
+    (committed / "README.md").write_text(
+        f"# tiny\n\nprose kept\n\n{phase.BEGIN}\nold\n{phase.END}\n\nafter\n"
+    )
+    assert cli.main(["phase-diagram", str(committed)]) == 0
+    text = (committed / "README.md").read_text()
+    assert text.startswith("# tiny\n\nprose kept\n") and text.endswith("after\n")
+    assert "old" not in text and text.count(phase.BEGIN) == 1
+    row = next(line for line in text.splitlines() if line.startswith("| v_z | flat | 300 |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    rpy = phase.read_results(committed / "results.csv")[0]
+    assert cells[3] == "1.0 (made up)"
+    assert cells[4] == phase.NOT_RUN and cells[6] == phase.NOT_RUN
+    assert float(cells[5]) == pytest.approx(rpy["v_z"], rel=1e-3)
+    assert "- rpy: " in text and "reach the paper's mode" in text
+    assert (committed / "phase_rpy.png").stat().st_size > 10_000
+    assert json.loads((committed / "fits.json").read_text()) == {}
+    # the same twice: rendering is a function of the committed files
+    assert cli.main(["phase-diagram", str(committed)]) == 0
+    assert (committed / "README.md").read_text() == text
+
+
+def test_results_round_trip_keeps_every_column(first, tmp_path):
+    root, path, out, state, folder = first
+    rows = phase.read_results(folder / "results.csv")
+    phase.write_results(tmp_path / "again.csv", rows)
+    assert (tmp_path / "again.csv").read_text() == (folder / "results.csv").read_text()
