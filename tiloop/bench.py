@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
 import platform
 import statistics
 import tempfile
@@ -116,15 +115,14 @@ def paired_ratio(fn: Callable[[], Any], repeats: int, budget: float = 5.0) -> tu
 
 def available_ladder(max_order: int) -> list[Model]:
     """Free-draining, RPY and every multipole order up to ``max_order``, with and without
-    lubrication where :mod:`tiloop.lubrication` is installed."""
-    models = [Model("free-draining", {}), Model("rpy", {})]
-    if importlib.util.find_spec("tiloop.multipole") is None:
-        return models
+    lubrication."""
     from tiloop.multipole import MAX_ORDER
 
-    lubs = [False, True] if importlib.util.find_spec("tiloop.lubrication") else [False]
+    models = [Model("free-draining", {}), Model("rpy", {})]
     for order in range(1, min(max_order, MAX_ORDER) + 1):
-        models += [Model("multipole", {"order": order, "lubrication": lub}) for lub in lubs]
+        models += [
+            Model("multipole", {"order": order, "lubrication": lub}) for lub in (False, True)
+        ]
     return models
 
 
@@ -366,9 +364,8 @@ def execute(args: argparse.Namespace) -> int:
             texts.append("Accuracy against cost: accuracy_cost.png\n")
         if "scaling" in tables:
             rows = scaling(Model("rpy", {}), [36, 100, 300] if quick else [36, 100, 300, 1000], 5)
-            if importlib.util.find_spec("tiloop.multipole") is not None:
-                l2 = Model("multipole", {"order": 2, "lubrication": precise.name == "multipole"})
-                rows += scaling(l2, [36, 72] if quick else [36, 72, 144, 300], 3)
+            l2 = Model("multipole", {"order": 2, "lubrication": precise.name == "multipole"})
+            rows += scaling(l2, [36, 72] if quick else [36, 72, 144, 300], 3)
             texts.append(write_table(rows, out, "scaling", "Scaling with N (flat ring)"))
     report = "\n".join(texts)
     (out / ("bench_quick.md" if quick else "bench.md")).write_text(report)
