@@ -186,6 +186,38 @@ def test_kernel_matches_quadrature_reference(arch, order):
     assert rel_err(m[size:, :size], m[:size, size:].T) == 0.0
 
 
+@pytest.mark.parametrize("order", [1, 2])
+def test_factored_path_matches_the_full_matrix(arch, order):
+    """The Cholesky path (upper triangle only, higher multipoles first, forces and torques last,
+    factored in place) gives the Schur complement of the plain symmetric Galerkin matrix."""
+    from tiloop.kernels import multipole as kernel
+
+    pos = random_cluster(5, seed=order)
+    model, tab = multipole.Multipole(order), multipole.tables(order)
+    full = model.galerkin(pos)
+    assert np.array_equal(full, full.T)
+    layout = multipole._rigid_last(len(pos), tab.size)
+    upper = kernel.galerkin_matrix(pos, tab, layout, upper_only=True)
+    alpha = np.arange(tab.size)
+    where = (layout[:, 0][None, :] + np.arange(len(pos))[:, None] * layout[:, 1][None, :]).ravel()
+    assert sorted(where) == list(range(len(where)))  # a permutation
+    permuted = np.empty_like(full)
+    permuted[np.ix_(where, where)] = full
+    rows, cols = np.triu_indices(len(full))
+    assert np.max(np.abs(upper[rows, cols] - permuted[rows, cols])) < 1e-14 * np.abs(full).max()
+    p, q = 6 * len(pos), np.nonzero(alpha >= 6)[0]
+    rigid = (tab.size * np.arange(len(pos))[:, None] + alpha[None, :6]).reshape(-1, 2, 3)
+    rigid = rigid.transpose(1, 0, 2).ravel()  # (F_1 .. F_N, T_1 .. T_N)
+    higher = (tab.size * np.arange(len(pos))[:, None] + q[None, :]).ravel()
+    schur = full[np.ix_(rigid, rigid)] - full[np.ix_(rigid, higher)] @ np.linalg.solve(
+        full[np.ix_(higher, higher)], full[np.ix_(higher, rigid)]
+    )
+    factor = np.tril(model._schur_factor(pos))
+    assert factor.shape == (p, p)
+    assert rel_err(factor @ factor.T, schur) < 1e-13
+    np.testing.assert_allclose(model.mobility_6n(pos), schur, rtol=0, atol=1e-13)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("order", [5, 6])
 def test_high_orders_match_quadrature_reference(order):
