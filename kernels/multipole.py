@@ -248,8 +248,8 @@ def _scratch(nfunc: int, npairs: int) -> np.ndarray:
 def _padded_pairs(n: int) -> np.ndarray:
     """Pairs ``i < j`` row by row, padded to a multiple of LANES (at least LANES).
 
-    Padding repeats pair (0, 1) (or (0, 0) for a single sphere); the kernel computes but does
-    not write those lanes.
+    Padding repeats pair (0, 1), whose lanes then write the same values again (harmless); a
+    single sphere has no pairs, its padding (0, 0) is never used.
 
     Returns
     -------
