@@ -138,6 +138,15 @@ def test_raising_t_end_continues_in_a_segment_then_moves(first, tmp_path):
     # and nothing runs again: every run has reached its t_end
     assert all(o["skipped"] for o in sweep.run_sweep(further, moved, workers=1, state=state))
 
+    # the state of another scene is refused, not continued
+    stranger = tmp_path / "stranger.toml"
+    stranger.write_text(further.read_text().replace("tiny.toml", "stiffer.toml"))
+    (tmp_path / "stiffer.toml").write_text(
+        SCENE.replace("bond_length = 1.01", "bond_length = 1.02")
+    )
+    refused = sweep.run_sweep(stranger, tmp_path / "stranger", workers=1, state=state)
+    assert refused[0]["status"] < 0 and "another scene" in refused[0]["message"]
+
     # a new sweep started from a run's state (the paper's non-planar start)
     start = tmp_path / "start.json"
     shutil.copy(state / "flat_B000900.json", start)

@@ -265,6 +265,24 @@ def save_state(task: Any, status: str) -> Path | None:
     return write_state(task.state, task.name, task.b, t, positions, task.t_end, scene, status)
 
 
+def _state_of(task: Any) -> dict[str, Any] | None:
+    """The task's state file, checked to be of the task's scene (up to ``t_end``).
+
+    Raises
+    ------
+    SceneError
+        If the state file holds a run of another scene.
+    """
+    from tiloop.scene import SceneError
+    from tiloop.sweep import same_but_t_end
+
+    state = read_state(task.state, task.name)
+    if state is not None and not same_but_t_end(state["scene"], Path(task.scene).read_text()):
+        path = state_path(task.state, task.name)
+        raise SceneError(f"{path}: the state of a run of another scene; use another --state")
+    return state
+
+
 def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
     """Run a sweep task to its ``t_end``: resume or start its last segment, then add segments
     until the target is reached; start from the state file when no segment is present here.
@@ -285,10 +303,10 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
 
     folder = Path(task.scene).parent
     segments = read_segments(folder, task.name)
-    state = read_state(task.state, task.name)
     present = any((folder / s.trajectory).is_file() for s in segments)
+    state = None if present else _state_of(task)
     continued = False
-    if not present and state is not None and float(state["t"]) > 0:
+    if state is not None and float(state["t"]) > 0:
         segments = [_segment_from_state(folder, task.name, state, task.t_end)]
         _write_segments(folder, task.name, segments)
         continued = True
@@ -324,7 +342,10 @@ def complete(task: Any, done: dict[str, Any] | None) -> bool:
     folder = Path(task.scene).parent
     now = progress(folder, task.name)
     if now is None:
-        state = read_state(task.state, task.name)
+        try:
+            state = _state_of(task)
+        except ValueError:
+            return False  # the run reports the mismatch
         return state is not None and reached(float(state["t"]), task.t_end)
     if done is None:
         return False

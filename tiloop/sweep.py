@@ -353,7 +353,7 @@ def read_done(task: Task) -> dict[str, Any] | None:
         return None
 
 
-def _same_but_t_end(old: str, new: str) -> bool:
+def same_but_t_end(old: str, new: str) -> bool:
     """Whether two run scenes differ at most in ``run.t_end`` (a raised or lowered target)."""
     a, b = tomllib.loads(old), tomllib.loads(new)
     a.get("run", {}).pop("t_end", None)
@@ -397,7 +397,7 @@ def prepare(
     for task in all_tasks:
         text = scene_text(sweep, task.b, initials[task.initial])
         path = Path(task.scene)
-        if path.is_file() and _same_but_t_end(path.read_text(), text):
+        if path.is_file() and same_but_t_end(path.read_text(), text):
             continue
         if path.is_file() and (read_done(task) or Path(task.output).is_file()):
             raise _scene_error(
@@ -665,7 +665,8 @@ def status(
     for task in tasks(sweep, folder, state=None if state is None else state.resolve()):
         row = study.status_of(task, read_done(task))
         if state is not None and row["state"] not in ("missing", "elsewhere"):
-            labels = {"finished": "finished", "failed": "failed", "running": "running"}
+            labels = {"finished": "finished", "to continue": "finished", "failed": "failed"}
+            labels["running"] = "running"
             study.save_state(task, labels.get(row["state"], "interrupted"))
         rows.append(row)
     return rows
