@@ -203,3 +203,14 @@ def test_results_round_trip_keeps_every_column(first, tmp_path):
     rows = phase.read_results(folder / "results.csv")
     phase.write_results(tmp_path / "again.csv", rows)
     assert (tmp_path / "again.csv").read_text() == (folder / "results.csv").read_text()
+
+
+def test_perturbation_table_puts_sizes_side_by_side(first):
+    root, path, out, state, folder = first
+    rows = phase.read_results(folder / "results.csv")
+    assert phase.perturbation_table(rows) == ""  # one size only
+    other = [{**r, "start": "flat-p1e-8", "perturbation": 1e-8, "mode": "tilted"} for r in rows]
+    table = phase.perturbation_table(rows + other[:1]).splitlines()
+    assert table[0] == "| model | B | perturbation 1e-08 d | perturbation 1e-06 d |"
+    assert len(table) == 3 and table[2].startswith("| rpy | 300 | tilted")
+    assert f"| {rows[0]['mode']}" in table[2]

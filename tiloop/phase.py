@@ -741,6 +741,42 @@ def runs_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def perturbation_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table of the runs of one model and B started from the same shape with seeded
+    perturbations of different sizes (starts ``flat``, ``flat-p1e-8``, ...): mode, theta,
+    main period and the time the mode was reached, one column per size. Empty if none."""
+    groups: dict[tuple[str, float], dict[float, dict[str, Any]]] = {}
+    for r in rows:
+        if r.get("perturbation") is not None and r["start"].split("-p")[0] == "flat":
+            groups.setdefault((r["model"], r["B"]), {})[r["perturbation"]] = r
+    groups = {k: v for k, v in groups.items() if len(v) > 1}
+    if not groups:
+        return ""
+    sizes = sorted({size for group in groups.values() for size in group})
+    head = ["model", "B"] + [f"perturbation {size:g} d" for size in sizes]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (model, b), group in sorted(groups.items()):
+        cells = [model, f"{b:g}"]
+        for size in sizes:
+            r = group.get(size)
+            if r is None:
+                cells.append(NOT_RUN)
+                continue
+            shown = display_row(r)
+            parts = [r["mode"]]
+            if shown["theta"] is not None:
+                parts.append(f"theta {shown['theta']:.4g}")
+            if shown["period"] is not None:
+                parts.append(f"{shown['period_name']} {shown['period']:.4g}")
+            if r.get("reached_at") is not None:
+                parts.append(f"from t = {r['reached_at']:.0f}")
+            if r["status"] != "finished":
+                parts.append(f"t = {r['t_end']:g}, {r['status']}")
+            cells.append(", ".join(parts))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _fit_lines(fits: dict[str, Any]) -> str:
     if not fits:
         return "No critical-B fit yet (too few runs on either side of a boundary).\n"
@@ -791,6 +827,9 @@ def render(study: Path) -> dict[str, Any]:
             "",
             *[f"- {line}" for line in agreement],
             "",
+            "### Perturbation size",
+            "",
+            perturbation_table(rows) or "No run of the perturbation-size check yet.\n",
             "### Critical values of B",
             "",
             _fit_lines(fits),
