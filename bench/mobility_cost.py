@@ -2,11 +2,12 @@
 
 The paper's model is the multipole method at L = 2 with the lubrication correction, for the flat
 N = 36 ring tilted by 16 degrees. Per evaluation this prints and writes to
-``bench/results/mobility_cost.md``: the Galerkin fill (Taichi kernel), the factorization of the
-864 x 864 Galerkin matrix, the lubrication correction (Taichi kernel), the rest (the 216 x 216
-algebra, Python) and the total of ``Mobility.matrix``, each in milliseconds and as a ratio to a
-scipy LU factorization of an 864 x 864 matrix timed right after it (median of the ratios,
-which keeps them meaningful on a loaded machine).
+``bench/results/mobility_cost.md`` (``mobility_cost_cpu.md`` with ``--clock cpu``): the Galerkin
+fill (Taichi kernel), the factorization of the 864 x 864 Galerkin matrix, the lubrication
+correction (Taichi kernel), the rest (the 216 x 216 algebra, Python) and the total of
+``Mobility.matrix``, each in milliseconds and as a ratio to a scipy LU factorization of an
+864 x 864 matrix timed right after it (median of the ratios, which keeps them meaningful on a
+loaded machine).
 
 The old code is the package at ``--baseline`` (default: the commit before the rewrite of the
 fill and factorization), read from the git history into private modules, so both run in the
@@ -246,7 +247,8 @@ def main() -> int:
     text, _ = run(args.repeats, args.clock, args.baseline)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "mobility_cost.md").write_text(text)
+    name = "mobility_cost.md" if args.clock == "wall" else "mobility_cost_cpu.md"
+    (args.out / name).write_text(text)
     return 0
 
 

@@ -267,7 +267,7 @@ class _Corrected(multipole.Multipole):
         self.correction = correction
 
     def _friction_correction(self, r: np.ndarray) -> np.ndarray:
-        return self.correction
+        return self.correction.copy()  # the caller may overwrite it
 
 
 def test_friction_correction_hook_is_added_to_friction():

@@ -562,7 +562,7 @@ class Multipole(Mobility):
         zeta = l_inv.T @ l_inv  # = (M^-1)_PP, the inverse of the Schur complement
         correction = self._friction_correction(r)
         if correction is not None:
-            zeta = zeta + correction
+            zeta += correction
         return zeta
 
     def mobility_6n(self, positions: Any) -> np.ndarray:
@@ -593,7 +593,8 @@ class Multipole(Mobility):
         Returns
         -------
         ndarray, shape (6N, 6N), float64 [pi eta d, pi eta d^2, pi eta d^3], or None
-            Symmetric positive semi-definite, in the index order of :meth:`friction`.
+            Symmetric positive semi-definite, in the index order of :meth:`friction`; a new
+            array at every call, which the caller may overwrite.
         """
         return None
 
@@ -613,7 +614,7 @@ class Multipole(Mobility):
         x = np.triu(l_pp.T[:, :rows])  # the needed columns of L_PP^T
         if dzeta is not None:
             # dzeta is symmetric: its C-ordered buffer read as Fortran-ordered is dzeta too
-            b = blas.dtrmm(1.0, l_pp, dzeta.T, side=1, lower=1)
+            b = blas.dtrmm(1.0, l_pp, dzeta.T, side=1, lower=1, overwrite_b=1)
             b = blas.dtrmm(1.0, l_pp, b, lower=1, trans_a=1, overwrite_b=1)
             b[np.diag_indices_from(b)] += 1.0
             c, info = lapack.dpotrf(b, lower=1, overwrite_a=1, clean=0)
