@@ -163,7 +163,8 @@ def run(repeats: int, clock_name: str, baseline: str) -> tuple[str, list[dict[st
     from tiloop.kernels import backend
     from tiloop.system import circle
 
-    info = backend.get()
+    backend.get()
+    load = os.getloadavg()[0]
     clock = time.process_time if clock_name == "cpu" else time.perf_counter
     base = circle(N, 1.01, TILT)
     turn = np.array([[np.cos(1e-3), -np.sin(1e-3), 0], [np.sin(1e-3), np.cos(1e-3), 0], [0, 0, 1]])
@@ -208,9 +209,8 @@ def run(repeats: int, clock_name: str, baseline: str) -> tuple[str, list[dict[st
     lines = [
         f"# Cost of one mobility evaluation: multipole L = {ORDER} + lubrication, N = {N}",
         "",
-        f"Machine: {machine()}; Taichi on {info.arch}, {info.threads} thread(s); BLAS "
-        f"{info.blas_threads} thread(s); clock: {clock_name}; {repeats} repeats, old and new "
-        "interleaved.",
+        f"Machine: {machine()}; load average {load:.1f} at the start; clock: "
+        f"{clock_name}; {repeats} repeats, old and new interleaved.",
         f"Yardstick: scipy LU of {LU_SIZE} x {LU_SIZE}, median "
         f"{statistics.median(lu_alone) * 1e3:.2f} ms; each ratio is the median of (part / the "
         "LU timed right after it).",
