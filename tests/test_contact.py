@@ -314,3 +314,50 @@ def test_scene_contact_errors_name_the_key(extra, key):
     text = CASE.read_text().replace("gravity = true", f"gravity = true\n{extra}")
     with pytest.raises(scenes.SceneError, match=key):
         scenes.loads(text, source=CASE)
+
+
+# Running through a contact
+
+
+def contact_run(tmp_path: Path, t_end: float, extra: str = ""):
+    """The self-contact case from its start frame, optionally with a contact model."""
+    from tiloop import runner
+    from tiloop.trajectory import read
+
+    text = CASE.read_text().replace(
+        'file = "self_contact_B34843_start.h5"', f'file = "{DATA / "self_contact_B34843_start.h5"}"'
+    )
+    text = text.replace("t_end = 100.0", f"t_end = {t_end}")
+    text = text.replace("[effects]", "[effects]\n" + extra)
+    scene = tmp_path / "case.toml"
+    scene.write_text(text)
+    result = runner.run(scene, tmp_path / "case.h5")
+    return result, read(tmp_path / "case.h5")
+
+
+def smallest_gap(positions: np.ndarray) -> float:
+    """Smallest surface gap [d] of non-bonded beads over frames (F, N, 3) of a closed loop."""
+    pairs = F.non_bonded(positions.shape[1], True)
+    d = np.linalg.norm(positions[:, pairs[:, 1]] - positions[:, pairs[:, 0]], axis=2)
+    return float(d.min() - 1.0)
+
+
+@pytest.mark.slow
+def test_lubrication_alone_stops_at_the_gap_floor_with_a_message(tmp_path):
+    """The paper's model has no floor: the gap of the pressed pair falls exponentially until
+    the positions cannot resolve it; the run says so instead of crawling or overlapping."""
+    result, traj = contact_run(tmp_path, 60.0)
+    assert not result.success
+    assert "closed to a gap" in result.message and "contact = true" in result.message
+    assert 50.0 < result.t < 60.0
+    assert result.statistics["mobility_evaluations"] < 1000
+    assert smallest_gap(traj.positions) > 0.0
+
+
+@pytest.mark.slow
+def test_contact_model_runs_through_the_contact(tmp_path):
+    result, traj = contact_run(tmp_path, 100.0, "contact = true\ncontact_range = 1e-3")
+    assert result.success, result.message
+    assert result.statistics["mobility_evaluations"] < 800  # measured 330
+    gap = smallest_gap(traj.positions)
+    assert 0.0 < gap < 1e-3  # the pair came into the contact model's range and stayed apart

@@ -24,9 +24,12 @@ from typing import Any
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK45, Radau
+from scipy.integrate._ivp.bdf import change_D
 
+from tiloop.forces import non_bonded
+from tiloop.hydro import RADIUS
 from tiloop.observables import rotate_about_z
-from tiloop.system import FrozenMobility, System
+from tiloop.system import Failure, FrozenMobility, System
 
 METHODS = {"rk45": RK45, "dop853": DOP853, "bdf": BDF, "radau": Radau, "lsoda": LSODA}
 """scipy's solvers, restarted at every block, the mobility evaluated at every right-hand side."""
@@ -377,10 +380,11 @@ def _run_stepwise(
             if solver.status == "failed":
                 cause = system.last_failure
                 why = f"{cause.cause} (at t = {cause.time:.6g})" if cause else message
+                why = why if message in why else f"{why}; {message}"
                 _write_partial(on_block, pending[: len(out)], out, n)
                 return RunResult(
                     FAILED,
-                    f"integration stopped at t = {solver.t:.6g}: {why}; {message}",
+                    f"integration stopped at t = {solver.t:.6g}: {why}",
                     float(solver.t),
                     frames + len(out),
                     snapshot(solver),
@@ -465,6 +469,8 @@ class StepwiseBDF(BDF):
         self.frame = frame
         self._frozen_t: float | None = None
         self._frozen: FrozenMobility | None = None
+        self._pairs = non_bonded(system.n_beads, system.closed)
+        self.gap_rejections = 0
         super().__init__(
             self._rhs, t0, z0, t_bound, rtol=rtol, atol=atol, jac=self._jac, first_step=first_step
         )
@@ -488,6 +494,72 @@ class StepwiseBDF(BDF):
         jac = self.system.frozen_jacobian(t, z, frozen)
         _add_turning(jac, self.frame.omega)
         return jac
+
+    def _gaps(self, z: np.ndarray) -> np.ndarray:
+        """Surface gaps of the non-bonded pairs, shape (M,) [d]."""
+        r = z.reshape(-1, 3)
+        return np.linalg.norm(r[self._pairs[:, 1]] - r[self._pairs[:, 0]], axis=1) - 2 * RADIUS
+
+    def _step_impl(self) -> tuple[bool, str | None]:
+        """scipy's step, rejected and retried with a smaller step while it would close a
+        non-bonded gap by more than :data:`GAP_SHRINK`; a failure once a gap is below
+        :data:`GAP_FLOOR`.
+
+        Lubrication lets two pushed-together spheres approach exponentially, without limit
+        (the gap e-folds at a rate of order the force pressing them), with gaps far below
+        ``atol``, where the error estimate cannot see them: the relative change of each close
+        gap per step is what is controlled here. Below :data:`GAP_FLOOR` the positions no
+        longer resolve the gap and the model has no floor of its own: the run stops and says
+        so (a contact model, ``[effects] contact``, sets a physical floor).
+        """
+        gaps = self._gaps(self.y)
+        close = gaps < GAP_WATCH
+        if not np.any(close):
+            return super()._step_impl()
+        saved = self._save()
+        while True:
+            success, message = super()._step_impl()
+            if not success:
+                return success, message
+            new = self._gaps(self.y)
+            shrink = np.min(new[close] / gaps[close])
+            if shrink >= GAP_SHRINK and np.min(new) >= GAP_FLOOR:
+                return success, message
+            if shrink >= GAP_SHRINK:
+                k = int(np.argmin(new))
+                i, j = self._pairs[k]
+                why = (
+                    f"non-bonded beads {i} and {j} closed to a gap of {new[k]:.3g} d, below "
+                    f"{GAP_FLOOR:g} d, which the positions no longer resolve; lubrication alone "
+                    "sets no floor: a contact model ([effects] contact = true) does"
+                )
+                self._restore(saved)
+                self.system.last_failure = Failure(float(self.t), why)
+                return False, why
+            self.gap_rejections += 1
+            self._restore(saved)
+            factor = max(0.1, 0.9 * (1.0 - GAP_SHRINK) / (1.0 - shrink))
+            self.h_abs *= factor
+            change_D(self.D, self.order, factor)
+            self.n_equal_steps = 0
+            self.LU = None
+            saved = self._save()
+
+    def _save(self) -> tuple:
+        return (
+            self.t,
+            self.y,
+            self.D.copy(),
+            self.order,
+            self.h_abs,
+            self.n_equal_steps,
+            self.J,
+            self.LU,
+        )
+
+    def _restore(self, saved: tuple) -> None:
+        self.t, self.y, D, self.order, self.h_abs, self.n_equal_steps, self.J, self.LU = saved
+        self.D = D.copy()
 
     def derivative(self) -> np.ndarray:
         """``dz/dt`` at the current time from the solver's history, shape (3N,) [d / tau_b]."""
@@ -558,6 +630,17 @@ class StepwiseBDF(BDF):
         solver.J = np.array(state["J"], dtype=np.float64)
         solver.LU = (np.array(state["lu"]), np.array(state["piv"])) if "lu" in state else None
         return solver
+
+
+GAP_WATCH = 0.1
+"""Non-bonded pairs with a surface gap below this [d] have their gap change watched per step."""
+
+GAP_SHRINK = 0.5
+"""Smallest factor by which one step may close a watched gap (dimensionless)."""
+
+GAP_FLOOR = 1e-10
+"""Smallest surface gap [d] a run goes through: about 1e5 times the resolution of positions
+of the size of the loop in float64."""
 
 
 def _add_turning(jac: np.ndarray, omega: float) -> None:
