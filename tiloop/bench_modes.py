@@ -5,13 +5,17 @@ Each case starts on (or near) a mode's attractor, from a one-frame shape package
 centred: ``tiloop/data/README.md``),
 and is integrated over a fixed window with the paper's model (multipole L = 2 + lubrication).
 Each rung (method, tolerance) is compared with the same window integrated at rtol 1e-8: the
-errors a user reads off a run (period, theta amplitude, mean settling velocity) and the state
-at the end (theta, centre of mass). ``write_pareto`` draws the accuracy-versus-cost plane.
+errors a user reads off a run (the period of v_CM,z, which is half the mode's period in flapping
+and swinging; theta amplitude; mean settling velocity) and the state at the end (theta, centre of
+mass). Cost is the CPU time of this process per time unit (one thread: robust on a shared
+machine) and mobility evaluations per time unit. ``write_pareto`` draws the accuracy-versus-cost
+plane.
 """
 
 from __future__ import annotations
 
 import tempfile
+import time
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -93,7 +97,7 @@ class Window:
     theta_end: float
     com_end: np.ndarray
     mobility_per_time: float
-    wall_per_time: float
+    cpu_per_time: float
     status: str
 
 
@@ -168,7 +172,9 @@ def integrate_window(
         mode=case.mode, B=case.B, start=start, t_end=t_end, method=method, rtol=rtol, atol=rtol
     )
     path.write_text(text)
+    cpu = time.process_time()  # this process only: robust on a shared machine
     result = runner.run(path, path.with_suffix(".h5"))
+    cpu = time.process_time() - cpu
     traj = read(path.with_suffix(".h5"))
     obs = observables.compute(traj.times, traj.positions)
     com = obs["com"]
@@ -182,7 +188,7 @@ def integrate_window(
         theta_end=float(theta[-1]),
         com_end=com[-1],
         mobility_per_time=stats["mobility_evaluations"] / t_end,
-        wall_per_time=stats["wall_seconds"] / t_end,
+        cpu_per_time=cpu / t_end,
         status=result.message,
     )
 
@@ -205,8 +211,8 @@ def ladder_rows(t_end: float, cases=CASES, ladder=LADDER) -> list[dict[str, Any]
                         "rtol": rtol,
                         "status": got.status,
                         "mobility_evals_per_time": got.mobility_per_time,
-                        "wall_ms_per_time": 1e3 * got.wall_per_time,
-                        "period": got.period,
+                        "cpu_ms_per_time": 1e3 * got.cpu_per_time,
+                        "period_v_z": got.period,
                         "period_rel_error": abs(got.period / ref.period - 1.0),
                         "theta_amplitude_deg": got.theta_amplitude,
                         "theta_amplitude_error_deg": abs(got.theta_amplitude - ref.theta_amplitude),
@@ -245,7 +251,7 @@ def write_pareto(rows: list[dict[str, Any]], path: Path, error_key: str = "com_e
     fig, axes = plt.subplots(1, len(modes), figsize=(4.5 * len(modes), 4), squeeze=False)
     for ax, mode in zip(axes[0], modes, strict=True):
         sel = [r for r in rows if r["mode"] == mode and (r["method"], r["rtol"]) != REFERENCE]
-        cost = np.array([r["wall_ms_per_time"] for r in sel])
+        cost = np.array([r["cpu_ms_per_time"] for r in sel])
         error = np.array([max(r[error_key], 1e-12) for r in sel])
         for method, marker in (("bdf", "s"), ("bdf-step", "o")):
             pick = [i for i, r in enumerate(sel) if r["method"] == method]
@@ -255,7 +261,7 @@ def write_pareto(rows: list[dict[str, Any]], path: Path, error_key: str = "com_e
         front = pareto_front(cost, error)
         ax.plot(cost[front], error[front], "k--", lw=0.8, label="Pareto front")
         ax.set(xscale="log", yscale="log", title=f"{mode}, B = {sel[0]['B']:g}")
-        ax.set(xlabel="wall ms per time unit", ylabel=error_key.replace("_", " ") + " [d]")
+        ax.set(xlabel="CPU ms per time unit", ylabel=error_key.replace("_", " ") + " [d]")
         ax.legend(fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
