@@ -585,7 +585,8 @@ class StepwiseBDF(BDF):
         angle = old.omega * (t - old.t0) - new.omega * (t - new.t0)
         turn = _block_rotation(angle, self.system.n_beads)
         self.D[order + 1 : order + 3] = self.D[order + 1 : order + 3] @ turn.T
-        jac = turn @ self.J @ turn.T
+        with np.errstate(invalid="ignore", over="ignore"):  # a failed Jacobian is redone anyway
+            jac = turn @ self.J @ turn.T
         _add_turning(jac, new.omega - old.omega)
         self.J, self.LU = jac, None
         self.y = self.D[0].copy()
