@@ -15,8 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiloop import runner
+from tiloop import runner, scene
+from tiloop.simulation import Simulation
 from tiloop.trajectory import read
+from tiloop.writers import Memory
 
 SCENE = """
 title = "fingerprint"
@@ -77,3 +79,17 @@ def test_run_trajectory_is_bitwise_unchanged(tmp_path: Path, case: str, arch: st
     evaluations, digest = FINGERPRINTS[case]
     assert result.statistics["mobility_evaluations"] == evaluations
     assert fingerprint(read(tmp_path / "run.h5").positions) == digest
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_in_memory_simulation_gives_the_same_trajectory(case: str, arch: str) -> None:
+    if arch != "cpu":
+        pytest.skip("the fingerprints were recorded on the cpu backend")
+    memory = Memory()
+    sim = Simulation.from_scene(scene.loads(scene_text(case)), [memory])
+    result = sim.run()
+    sim.close(result)
+    evaluations, digest = FINGERPRINTS[case]
+    assert result.success and result.statistics["mobility_evaluations"] == evaluations
+    assert fingerprint(memory.positions) == digest
+    np.testing.assert_array_equal(sim.positions, memory.positions[-1])

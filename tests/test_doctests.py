@@ -15,6 +15,9 @@ MODULES = [
     "tiloop.lubrication",
     "tiloop.resistance",
     "tiloop.progress",
+    "tiloop.methods",
+    "tiloop.simulation",
+    "tiloop.writers",
     "tiloop.viz.recorder",
 ]
 

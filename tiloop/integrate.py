@@ -23,22 +23,18 @@ from math import comb
 from typing import Any
 
 import numpy as np
-from scipy.integrate import BDF, DOP853, LSODA, RK45, Radau
+import scipy.integrate
+from scipy.integrate import BDF
 from scipy.integrate._ivp.bdf import change_D
 
 from tiloop.forces import non_bonded
 from tiloop.hydro import RADIUS
+from tiloop.methods import IMPLICIT, RESTARTED, STEPWISE
 from tiloop.observables import rotate_about_z
 from tiloop.system import Failure, FrozenMobility, System
 
-METHODS = {"rk45": RK45, "dop853": DOP853, "bdf": BDF, "radau": Radau, "lsoda": LSODA}
-"""scipy's solvers, restarted at every block, the mobility evaluated at every right-hand side."""
-IMPLICIT = ("bdf", "radau", "lsoda")
-STEPWISE = "bdf-step"
-"""BDF with one mobility per step, one solver for the whole run (:class:`StepwiseBDF`)."""
-AUTO = STEPWISE
-CHOICES = ("auto", STEPWISE, *METHODS)
-"""What a scene's ``run.method`` may name."""
+METHODS = {name: getattr(scipy.integrate, cls) for name, cls in RESTARTED.items()}
+"""scipy's solver classes of the restarted methods (:data:`tiloop.methods.RESTARTED`)."""
 
 FINISHED, FAILED = 0, -1
 INTERRUPTED = 1
@@ -72,11 +68,6 @@ class RunResult:
     @property
     def success(self) -> bool:
         return self.status == FINISHED
-
-
-def resolve_method(method: str) -> str:
-    """The scipy method a scene's ``run.method`` selects."""
-    return AUTO if method == "auto" else method
 
 
 def frame_times(t_end: float, output_every: float) -> np.ndarray:

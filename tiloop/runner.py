@@ -24,27 +24,18 @@ from typing import Any
 
 import numpy as np
 
-from tiloop import integrate
+from tiloop import integrate, methods
 from tiloop import scene as scenes
-from tiloop.integrate import (
-    FINISHED,
-    METHODS,
-    STEPWISE,
-    RunResult,
-    State,
-    frame_times,
-    resolve_method,
-    run_segments,
-)
+from tiloop import system as systems
+from tiloop.integrate import FINISHED, RunResult, State
 from tiloop.trajectory import (
     StorageError,
     TrajectoryError,
     TrajectoryWriter,
     checkpoint_path,
-    discard_checkpoint,
     load_checkpoint,
-    save_checkpoint,
 )
+from tiloop.writers import Checkpoint, ProgressLine, Rerun, Trajectory, solver_state
 
 MAX_FRAMES = 10**8
 """Most frames a run may write (``t_end / output_every``); more is a scene error."""
@@ -54,9 +45,6 @@ EXIT_INTERRUPTED = 128 + signal.SIGINT
 
 DENSE_MATRICES = 8
 """(3N, 3N) float64 matrices a run holds at once (mobility, Jacobians, LU factors, work)."""
-
-STATUS = {FINISHED: "finished", integrate.FAILED: "failed", integrate.INTERRUPTED: "interrupted"}
-"""``/parameters`` status of a run that ended with each :class:`RunResult` status."""
 
 
 def default_output(scene_path: Path) -> Path:
@@ -148,29 +136,10 @@ def run(
         return RunResult(FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats)
     again = resume_command(path, output, arch)
 
-    from tiloop.system import build, initial_positions
+    from tiloop.simulation import Simulation, integrator_of, times_of
 
-    system = build(scene)
-    info = backend.get()
-    method = resolve_method(scene.run.method)
-    times = frame_times(scene.run.t_end, scene.run.output_every)
-    parameters: dict[str, Any] = {
-        "scene": scene.text,
-        "settings": {"scene": scene.resolved(), "system": system.settings(), "method": method},
-        "versions": {**_versions(), "taichi": info.taichi_version},
-        "arch": info.arch,
-        "precision": info.precision,
-        "threads": {"taichi": info.threads, "blas": info.blas_threads},
-        "solver": solver_name(method),
-        "status": "running",
-    }
     if ckpt is None:
-        y0 = initial_positions(scene).ravel()
-        state = State(0.0, y0, None, 1, {})
-        writer = TrajectoryWriter(output, scene.fibre.beads, scene.fibre.closed, parameters)
-        discard_checkpoint(output)  # one of the run this file held before
-        writer.append([0], [0.0], y0.reshape(1, -1, 3))
-        _checkpoint(output, scene, state, finished=False)
+        sim = Simulation.from_scene(scene)
     else:
         state = State(
             float(ckpt["t"]),
@@ -178,124 +147,55 @@ def run(
             float(ckpt["step"]) if float(ckpt["step"]) > 0 else None,
             int(ckpt["frames"]),
             json.loads(str(ckpt["counters"])),
-            {k.removeprefix(SOLVER): v for k, v in ckpt.items() if k.startswith(SOLVER)},
+            solver_state(ckpt),
         )
-        writer = TrajectoryWriter(
-            output, scene.fibre.beads, scene.fibre.closed, parameters, resume_frames=state.frames
-        )
-
-    recorder = None
-    bar = _progress(progress, scene.run.t_end)
+        sim = Simulation(systems.build(scene), integrator_of(scene), times_of(scene), state)
+    info = backend.get()
+    parameters: dict[str, Any] = {
+        "scene": scene.text,
+        "settings": {
+            "scene": scene.resolved(),
+            "system": sim.system.settings(),
+            "method": sim.integrator.method,
+        },
+        "versions": {**_versions(), "taichi": info.taichi_version},
+        "arch": info.arch,
+        "precision": info.precision,
+        "threads": {"taichi": info.threads, "blas": info.blas_threads},
+        "solver": methods.solver_name(sim.integrator.method),
+        "status": "running",
+    }
+    n, closed = scene.fibre.beads, scene.fibre.closed
+    resume_frames = None if ckpt is None else sim.frames
+    file = TrajectoryWriter(output, n, closed, parameters, resume_frames=resume_frames)
+    checkpoint = Checkpoint(output, scene, fresh=ckpt is None)
+    if ckpt is not None:
+        checkpoint.state = sim.state
+    sim.writers = [Trajectory(file, checkpoint)]
     stop = _StopOnSignal()
-    kept = [state]  # the state of the last checkpoint
-
-    def on_block(block_times: np.ndarray, positions: np.ndarray, new_state: State | None) -> None:
-        first_frame = writer.frames
-        steps = np.arange(first_frame, first_frame + len(block_times))
-        writer.append(steps, block_times, positions)
-        if recorder is not None:
-            recorder.append(block_times, positions)
-        if new_state is not None:
-            _checkpoint(output, scene, new_state, finished=False)
-            kept[0] = new_state
-            if bar is not None:
-                mobility = new_state.counters.get("mobility_evaluations", 0)
-                bar.update(
-                    new_state.t,
-                    f"t = {new_state.t:.6g}, {new_state.frames} frames, "
-                    f"{mobility} mobility evaluations",
-                )
-
     try:
         with stop:
-            if rrd is not None:
-                from tiloop.viz.recorder import RerunRecorder
-
-                recorder = RerunRecorder(rrd, scene.fibre.beads, scene.fibre.closed)
-            result = run_segments(
-                system,
-                state,
-                times,
-                method,
-                scene.run.rtol,
-                scene.run.atol,
-                scene.run.block,
-                on_block,
-                should_stop=stop,
-            )
+            try:
+                if rrd is not None:
+                    sim.writers.append(Rerun(rrd, n, closed))
+            except BaseException as exc:
+                sim.close_on_error(exc)
+                raise
+            sim.writers.append(checkpoint)
+            if progress:
+                sim.writers.append(ProgressLine(scene.run.t_end))
+            result = sim.run(should_stop=stop)
             if result.status == integrate.INTERRUPTED:
                 name = signal.Signals(stop.received).name if stop.received else "request"
                 result.message = (
                     f"interrupted by {name} at t = {result.t:.6g}; "
-                    f"{_kept(kept[0], times)}; continue with: {again}"
+                    f"{_kept(checkpoint.state, sim.times)}; continue with: {again}"
                 )
-            final = {
-                "run_statistics": result.statistics,
-                "status": STATUS.get(result.status, "failed"),
-                "message": result.message,
-            }
-            finished = None
-            if result.success:
-                finished = load_checkpoint(output)  # the last block's: the final state
-                finished["finished"] = np.asarray(True)
-            writer.close(final, finished)
-        if result.success:
-            discard_checkpoint(output)
+            sim.close(result)
     except StorageError as exc:
-        _close_quietly(writer)  # no final status: an ordinary write on a full disk breaks files
-        raise StorageError(
-            f"{exc}; {_kept(kept[0], times)}; free space, then continue with: {again}"
-        ) from None
-    except BaseException as exc:
-        status = "interrupted" if isinstance(exc, KeyboardInterrupt) else "failed"
-        _close_quietly(writer, {"status": status, "message": f"{type(exc).__name__}: {exc}"})
-        raise
-    finally:
-        if recorder is not None:
-            recorder.close()
-        if bar is not None:
-            bar.close()
+        kept = _kept(checkpoint.state, sim.times)
+        raise StorageError(f"{exc}; {kept}; free space, then continue with: {again}") from None
     return result
-
-
-def solver_name(method: str) -> str:
-    """The class that integrates a run of ``method``."""
-    if method == STEPWISE:
-        return "tiloop.integrate.StepwiseBDF (scipy.integrate.BDF)"
-    return f"scipy.integrate.{METHODS[method].__name__}"
-
-
-def _checkpoint(output: Path, scene: scenes.Scene, state: State, finished: bool) -> None:
-    save_checkpoint(
-        output,
-        t=state.t,
-        y=state.y,
-        step=state.step or 0.0,
-        frames=state.frames,
-        counters=json.dumps(state.counters),
-        scene=json.dumps(scene.resolved()),
-        finished=finished,
-        **{SOLVER + k: v for k, v in state.solver.items()},
-    )
-
-
-SOLVER = "solver_"
-"""Prefix of the integrator's own state in a checkpoint."""
-
-
-def _progress(enabled: bool, total: float):
-    """Progress over simulated time (a bar on a terminal, else a line per block), or None."""
-    from tiloop.progress import Progress
-
-    return Progress(total, "run", lines=True) if enabled else None
-
-
-def _close_quietly(writer: TrajectoryWriter, parameters: dict[str, Any] | None = None) -> None:
-    """Close ``writer`` on the way out of an error, which must not be replaced by another."""
-    try:
-        writer.close(parameters)
-    except StorageError:
-        pass
 
 
 def resume_command(scene_path: Path, output: Path, arch: str | None = None) -> str:
@@ -305,8 +205,10 @@ def resume_command(scene_path: Path, output: Path, arch: str | None = None) -> s
     return shlex.join(words)
 
 
-def _kept(state: State, times: np.ndarray) -> str:
+def _kept(state: State | None, times: np.ndarray) -> str:
     """What a resume starts from: the frames of the last checkpoint."""
+    if state is None:
+        return "kept: no checkpoint"
     return f"kept: {state.frames} frames to t = {times[state.frames - 1]:.6g} and their checkpoint"
 
 
