@@ -111,7 +111,7 @@ def new_parts(r: np.ndarray) -> dict[str, Callable[[], Any]]:
     from scipy.linalg import lapack
 
     import tiloop
-    from tiloop import lubrication, multipole
+    from tiloop.hydro import lubrication, multipole
     from tiloop.kernels import multipole as kernel
 
     model = tiloop.mobility("multipole", order=ORDER, lubrication=True)

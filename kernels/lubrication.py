@@ -2,7 +2,7 @@
 
 For each pair (i, j), i < j, closer than the cutoff, the kernel evaluates the ten scalar
 functions of the exact two-sphere friction (the resummed Jeffrey-Onishi series of
-:mod:`tiloop.resistance`: five singular functions of t = 1/r and a polynomial in t) and of the
+:mod:`tiloop.hydro.resistance`: five singular functions of t = 1/r and a polynomial in t) and of the
 order-L two-sphere multipole friction (piecewise Chebyshev in t, Clenshaw), and keeps their
 difference. A second loop, over spheres, builds the 3 x 3 blocks on the unit vector d from i to
 each partner j and writes the rows of sphere i: its pair blocks once each, its self blocks
@@ -17,7 +17,7 @@ import functools
 import numpy as np
 import taichi as ti
 
-from tiloop import resistance
+from tiloop.hydro import resistance
 from tiloop.kernels import backend
 
 backend.get()
@@ -68,7 +68,7 @@ def _fill(
                 eps = (r - 1.0) / r  # 1 - t without cancellation
                 log_eps = ti.log(eps)
                 log_1pt = ti.log(1.0 + t)
-                # the singular functions S1..S5 of tiloop.resistance.singular_basis, even and odd
+                # the singular functions S1..S5 of resistance.singular_basis, even and odd
                 pp1 = -eps * log_eps
                 pm1 = -(1.0 + t) * log_1pt
                 pp2 = -eps * eps * log_eps
@@ -173,9 +173,9 @@ def fill(
     r : ndarray, shape (N, 3), float64 [d]
         Sphere centres, pairwise distances > 1 (checked by the caller).
     h : ndarray, shape (10, 5), float64
-        Amplitudes of the singular functions (``tiloop.resistance.table()["h"]``).
+        Amplitudes of the singular functions (``tiloop.hydro.resistance.table()["h"]``).
     series : ndarray, shape (10, K + 1), float64
-        Remainder series coefficients (``tiloop.resistance.table()["d"]``).
+        Remainder series coefficients (``tiloop.hydro.resistance.table()["d"]``).
     cheb : ndarray, shape (10, P, D + 1), float64
         Chebyshev coefficients of the two-sphere multipole functions on P equal intervals of
         t = 1/r in [0, 1].

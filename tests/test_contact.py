@@ -17,9 +17,8 @@ import pytest
 import reference_forces as ref
 
 from tiloop import forces as F
-from tiloop import lubrication, resistance
 from tiloop import scene as scenes
-from tiloop.hydro import mobility
+from tiloop.hydro import lubrication, mobility, resistance
 from tiloop.system import build
 
 DATA = Path(__file__).parent / "data"

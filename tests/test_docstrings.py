@@ -9,11 +9,13 @@ import re
 import pytest
 
 MODULES = [
-    "tiloop.hydro",
+    "tiloop.hydro.models",
+    "tiloop.simulation",
+    "tiloop.writers",
     "tiloop.forces",
-    "tiloop.multipole",
-    "tiloop.lubrication",
-    "tiloop.resistance",
+    "tiloop.hydro.multipole",
+    "tiloop.hydro.lubrication",
+    "tiloop.hydro.resistance",
     "tiloop.observables",
     "tiloop.trajectory",
     "tiloop.integrate",

@@ -9,11 +9,12 @@ import pytest
 
 MODULES = [
     "tiloop.hydro",
+    "tiloop.hydro.models",
     "tiloop.forces",
     "tiloop.trajectory",
-    "tiloop.multipole",
-    "tiloop.lubrication",
-    "tiloop.resistance",
+    "tiloop.hydro.multipole",
+    "tiloop.hydro.lubrication",
+    "tiloop.hydro.resistance",
     "tiloop.progress",
     "tiloop.methods",
     "tiloop.simulation",

@@ -1,4 +1,4 @@
-"""Lubrication correction (tiloop.lubrication and its kernel) and LubricatedMultipole."""
+"""Lubrication correction (tiloop.hydro.lubrication and its kernel) and LubricatedMultipole."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import doctest
 import numpy as np
 import pytest
 
-from tiloop import lubrication, multipole, resistance
+from tiloop.hydro import lubrication, multipole, resistance
 
 ORDERS = (1, 2, 3, 4)
 

@@ -1,4 +1,5 @@
-"""Exact two-sphere resistance functions (tiloop.resistance) against exact solutions and references.
+"""Exact two-sphere resistance functions (tiloop.hydro.resistance) against exact solutions and
+references.
 
 Independent checks, each with its own tolerance:
 
@@ -22,9 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiloop import resistance
+from tiloop.hydro import resistance
 
-DATA = Path(resistance.__file__).with_name("data")
+DATA = Path(resistance.TABLE_PATH).parent
 
 
 def exact_xa(r: float) -> tuple[float, float]:
@@ -228,7 +229,7 @@ def test_bad_input_raises():
 def test_high_order_multipole_converges_to_the_series():
     """Multipole at its highest order agrees with the series at r = 3 (measured at L = 6: 9e-9
     relative for Y^B_11, the slowest; each order gains a factor of about 30)."""
-    from tiloop.multipole import MAX_ORDER, Multipole
+    from tiloop.hydro.multipole import MAX_ORDER, Multipole
 
     if MAX_ORDER < 6:
         pytest.skip(f"needs multipole order 6, MAX_ORDER is {MAX_ORDER}")

@@ -123,7 +123,7 @@ def test_invalid_toml_and_missing_file(tmp_path):
 
 
 def test_scene_and_method_agree_on_the_highest_order():
-    from tiloop.multipole import MAX_ORDER
+    from tiloop.hydro.multipole import MAX_ORDER
 
     assert S.MAX_MULTIPOLE_ORDER == MAX_ORDER
 

@@ -116,7 +116,7 @@ def paired_ratio(fn: Callable[[], Any], repeats: int, budget: float = 5.0) -> tu
 def available_ladder(max_order: int) -> list[Model]:
     """Free-draining, RPY and every multipole order up to ``max_order``, with and without
     lubrication."""
-    from tiloop.multipole import MAX_ORDER
+    from tiloop.hydro.multipole import MAX_ORDER
 
     models = [Model("free-draining", {}), Model("rpy", {})]
     for order in range(1, min(max_order, MAX_ORDER) + 1):

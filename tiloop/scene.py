@@ -21,7 +21,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from tiloop.multipole import MAX_ORDER as MAX_MULTIPOLE_ORDER
+from tiloop.hydro.multipole import MAX_ORDER as MAX_MULTIPOLE_ORDER
 
 
 class SceneError(ValueError):

@@ -1,18 +1,17 @@
-"""Mobility models: positions -> torque-free translational mobility, in paper units.
+"""The mobility base class and the two cheap models, free-draining and RPY, in paper units.
 
-Units (MODEL.md): bead diameter ``d = 1``, ``pi * eta = 1``; an isolated bead under unit force
-moves at exactly ``1/3``. The more expensive models live in their own modules
-(:mod:`tiloop.multipole`, :mod:`tiloop.lubrication`) and are imported only when asked for.
+Units (docs/model.md): bead diameter ``d = 1``, ``pi * eta = 1``; an isolated bead under unit
+force moves at exactly ``1/3``.
 """
 
 from __future__ import annotations
 
 import abc
-import importlib
-import inspect
 from typing import Any, ClassVar
 
 import numpy as np
+
+from tiloop.schema import Key
 
 SELF_MOBILITY = 1.0 / 3.0
 """Translational mobility of an isolated bead, 1 / (3 pi eta d), in paper units."""
@@ -42,6 +41,9 @@ class Mobility(abc.ABC):
        [1 / (pi eta d)], flat index ``3 * i + a``.
     3. optionally ``_velocities(r, f)`` when a matrix-free product is cheaper than the matrix.
     4. ``settings()``: a dict of the options that define the model (stored in trajectories).
+    5. ``options``: the class attribute declaring, as :class:`~tiloop.schema.Key` by name, the
+       keyword options its constructor takes (the scene's ``[hydrodynamics]`` keys besides
+       ``model``); none by default.
     5. optionally ``_velocity_jacobian(r, f)``: for validated ``r`` and ``f`` of shape (N, 3),
        the configuration derivative of the velocities at fixed forces, ``(d mu / d r) . f``, of
        shape (3N, 3N), float64 [1 / tau_b], flat index ``3 * i + a`` (row: velocity, column:
@@ -62,6 +64,7 @@ class Mobility(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    options: ClassVar[dict[str, Key]] = {}
 
     def __init__(self) -> None:
         self.evaluations = 0
@@ -186,51 +189,3 @@ class RPY(Mobility):
         from tiloop.kernels import rpy
 
         return rpy.matrix(r)
-
-
-_REGISTRY: dict[str, str] = {
-    "free-draining": "tiloop.hydro:FreeDraining",
-    "rpy": "tiloop.hydro:RPY",
-    "multipole": "tiloop.multipole:Multipole",
-}
-MODELS = tuple(_REGISTRY)
-
-_LUBRICATED: dict[str, str] = {"multipole": "tiloop.lubrication:LubricatedMultipole"}
-"""Models that take ``lubrication``: with ``lubrication=True`` this subclass is built, which adds
-the pairwise lubrication correction on top of the model."""
-
-
-def mobility(model: str, **options: Any) -> Mobility:
-    """Build a mobility model by name; its module is imported only now.
-
-    Parameters
-    ----------
-    model : {"free-draining", "rpy", "multipole"}
-    **options
-        Model options, e.g. ``order=2, lubrication=True`` for ``"multipole"``.
-
-    Examples
-    --------
-    >>> import tiloop
-    >>> float(tiloop.mobility("free-draining").matrix([[0.0, 0.0, 0.0]])[0, 0])
-    0.3333333333333333
-    """
-    if model not in _REGISTRY:
-        raise ValueError(f"unknown mobility model {model!r}; allowed: {', '.join(MODELS)}")
-    path = _REGISTRY[model]
-    if model in _LUBRICATED:
-        lubrication = options.pop("lubrication", False)
-        if not isinstance(lubrication, (bool, np.bool_)):
-            raise ValueError(f"lubrication must be True or False, got {lubrication!r}")
-        if lubrication:
-            path = _LUBRICATED[model]
-    module_name, class_name = path.split(":")
-    cls = getattr(importlib.import_module(module_name), class_name)
-    takes = [k for k in inspect.signature(cls).parameters if k != "self"]
-    if model in _LUBRICATED:
-        takes.append("lubrication")
-    for key in options:
-        if key not in takes:
-            allowed = ", ".join(takes) if takes else "none"
-            raise ValueError(f"mobility {model!r} has no option {key!r} (options: {allowed})")
-    return cls(**options)

@@ -1,0 +1,108 @@
+"""Hydrodynamics: positions -> torque-free translational mobility of the beads, in paper units.
+
+Every model is a :class:`Mobility` (:mod:`tiloop.hydro.models`: the base, free-draining, RPY).
+The multipole method (:mod:`tiloop.hydro.multipole`) builds on its two-sphere tables, and the
+lubricated model (:mod:`tiloop.hydro.lubrication`) on the multipole method and the exact
+two-sphere resistance functions (:mod:`tiloop.hydro.resistance`). The registry below names the
+models a scene may choose; a model's module is imported only when it is asked for, and a
+model's options are declared by its class (``Mobility.options``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+import numpy as np
+
+from tiloop.hydro.models import (
+    RADIUS,
+    RPY,
+    SELF_MOBILITY,
+    FreeDraining,
+    Mobility,
+    as_positions,
+)
+from tiloop.schema import Key
+
+__all__ = [
+    "MODELS",
+    "RADIUS",
+    "RPY",
+    "SELF_MOBILITY",
+    "FreeDraining",
+    "Mobility",
+    "as_positions",
+    "mobility",
+    "model_class",
+    "options",
+]
+
+_REGISTRY: dict[str, str] = {
+    "free-draining": "tiloop.hydro.models:FreeDraining",
+    "rpy": "tiloop.hydro.models:RPY",
+    "multipole": "tiloop.hydro.multipole:Multipole",
+}
+MODELS = tuple(_REGISTRY)
+"""The models a scene's ``hydrodynamics.model`` may name."""
+
+_LUBRICATED: dict[str, str] = {"multipole": "tiloop.hydro.lubrication:LubricatedMultipole"}
+"""Models whose option ``lubrication = True`` builds this subclass, which adds the pairwise
+lubrication correction on top of the model."""
+
+
+def _load(path: str) -> type[Mobility]:
+    module_name, class_name = path.split(":")
+    return getattr(importlib.import_module(module_name), class_name)
+
+
+def model_class(model: str) -> type[Mobility]:
+    """The class registered as ``model`` (its module imported now, no kernel compiled).
+
+    Raises
+    ------
+    ValueError
+        For a name that is not registered.
+    """
+    if model not in _REGISTRY:
+        raise ValueError(f"unknown mobility model {model!r}; allowed: {', '.join(MODELS)}")
+    return _load(_REGISTRY[model])
+
+
+def options(model: str) -> dict[str, Key]:
+    """The options ``model`` takes, by name (``Mobility.options`` of its class)."""
+    return dict(model_class(model).options)
+
+
+def mobility(model: str, **given: Any) -> Mobility:
+    """Build a mobility model by name; its module is imported only now.
+
+    Parameters
+    ----------
+    model : {"free-draining", "rpy", "multipole"}
+    **given
+        Model options, e.g. ``order=2, lubrication=True`` for ``"multipole"``; those not given
+        take the constructor's defaults (``lubrication`` defaults to False here).
+
+    Raises
+    ------
+    ValueError
+        An unknown model or option, or a value outside what the option allows.
+
+    Examples
+    --------
+    >>> import tiloop
+    >>> float(tiloop.mobility("free-draining").matrix([[0.0, 0.0, 0.0]])[0, 0])
+    0.3333333333333333
+    """
+    cls = model_class(model)
+    for key in given:
+        if key not in cls.options:
+            allowed = ", ".join(cls.options) if cls.options else "none"
+            raise ValueError(f"mobility {model!r} has no option {key!r} (options: {allowed})")
+    lubrication = given.pop("lubrication", False)
+    if not isinstance(lubrication, (bool, np.bool_)):
+        raise ValueError(f"lubrication must be True or False, got {lubrication!r}")
+    if lubrication:
+        cls = _load(_LUBRICATED[model])
+    return cls(**given)

@@ -1,0 +1,84 @@
+"""The declarative schema of scene keys: one :class:`Key` per TOML key, and its conversion.
+
+The registries (:mod:`tiloop.hydro`, :mod:`tiloop.forces`, :mod:`tiloop.methods`) declare the
+options of their classes with it, and :mod:`tiloop.scene` assembles the scene schema from them.
+Nothing here imports numpy, scipy or Taichi.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+
+class SceneError(ValueError):
+    """A scene file that cannot be run; the message names the key and what is allowed."""
+
+
+@dataclass(frozen=True)
+class Key:
+    """Schema of one TOML key.
+
+    Attributes
+    ----------
+    kind : type
+        ``bool``, ``int``, ``float`` (ints accepted) or ``str``.
+    default : Any
+        None means the key is required (unless ``when`` is false for this scene).
+    choices : tuple, optional
+        Allowed values.
+    check : callable, optional
+        Predicate on the value; ``rule`` describes it in the error message.
+    when : callable, optional
+        Predicate on the already-parsed section values; when false the key must be absent.
+    when_rule : str
+        Description of ``when`` for the error message.
+    """
+
+    kind: type
+    default: Any = None
+    choices: tuple = ()
+    check: Callable[[Any], bool] | None = None
+    rule: str = ""
+    when: Callable[[dict[str, Any]], bool] | None = None
+    when_rule: str = ""
+
+
+def positive(x: float) -> bool:
+    return x > 0
+
+
+def describe(kind: type) -> str:
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}[kind]
+
+
+def convert(dotted: str, value: Any, spec: Key) -> Any:
+    """``value`` checked against ``spec`` (ints become floats for a float key).
+
+    Raises
+    ------
+    SceneError
+        Naming ``dotted``, the bad value and what is allowed.
+    """
+    kind = spec.kind
+    ok = (
+        isinstance(value, bool)
+        if kind is bool
+        else isinstance(value, kind) and not isinstance(value, bool)
+        if kind in (int, str)
+        else isinstance(value, (int, float)) and not isinstance(value, bool)
+    )
+    if not ok:
+        raise SceneError(f"{dotted} = {value!r}: must be {describe(kind)}")
+    if kind is float:
+        value = float(value)
+        if not math.isfinite(value):
+            raise SceneError(f"{dotted} = {value!r}: must be a finite number")
+    if spec.choices and value not in spec.choices:
+        allowed = ", ".join(repr(c) for c in spec.choices)
+        raise SceneError(f"{dotted} = {value!r}: allowed values are {allowed}")
+    if spec.check is not None and not spec.check(value):
+        raise SceneError(f"{dotted} = {value!r}: must be {spec.rule}")
+    return value
