@@ -15,13 +15,9 @@ No ``from __future__ import annotations`` here: Taichi reads the kernel annotati
 import taichi as ti
 
 from tiloop.kernels import backend
+from tiloop.kernels.laws import BEND_HARMONIC, FENE, HARMONIC, SOFT
 
 backend.get()
-
-FENE, HARMONIC, SOFT, CONTACT = 0, 1, 2, 3
-"""Laws of :func:`pair_terms`: FENE and harmonic bonds, soft repulsion, rough contact."""
-BEND_HARMONIC, BEND_KRATKY_POROD = 0, 1
-"""Bending laws of :func:`angle_terms`."""
 
 vec3 = ti.types.vector(3, ti.f64)
 mat3 = ti.types.matrix(3, 3, ti.f64)

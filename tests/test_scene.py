@@ -122,10 +122,28 @@ def test_invalid_toml_and_missing_file(tmp_path):
         S.load(tmp_path / "nope.toml")
 
 
-def test_scene_and_method_agree_on_the_highest_order():
+def test_schema_comes_from_the_registries():
+    """Model, force and method choices, and the multipole order range, are the registries'."""
+    from tiloop import forces, hydro, methods
     from tiloop.hydro.multipole import MAX_ORDER
 
-    assert S.MAX_MULTIPOLE_ORDER == MAX_ORDER
+    assert S.SCHEMA["hydrodynamics"]["model"].choices == hydro.MODELS
+    assert S.SCHEMA["run"]["method"].choices == methods.CHOICES
+    stretching = {cls.choice for cls in forces.REGISTRY if cls.effect == "stretching"}
+    assert set(S.SCHEMA["effects"]["stretching"].choices) == stretching | {"none"}
+    multipole = with_("hydrodynamics", model="multipole", order=MAX_ORDER)
+    assert S.parse(multipole).hydrodynamics.options() == {"order": MAX_ORDER, "lubrication": True}
+    with pytest.raises(S.SceneError, match=rf"1\.\.{MAX_ORDER}"):
+        S.parse(with_("hydrodynamics", model="multipole", order=MAX_ORDER + 1))
+
+
+def test_scene_import_starts_neither_taichi_nor_scipy():
+    code = (
+        "import sys, tiloop.scene\n"
+        "bad = [m for m in sys.modules if m.split('.')[0] in ('taichi', 'scipy', 'h5py')]\n"
+        "assert not bad, bad\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, capture_output=True)
 
 
 def test_cuda_without_a_device_is_one_line_and_exit_2(tmp_path):

@@ -7,11 +7,18 @@ Units: positions [d], forces [G/N], energies [(G/N) d]. The Jacobian is dF/dr wi
 from __future__ import annotations
 
 import abc
-from typing import Any, ClassVar
+from collections.abc import Mapping
+from dataclasses import replace
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from tiloop.hydro import as_positions
+from tiloop.kernels import laws
+from tiloop.schema import Key, positive
+
+if TYPE_CHECKING:
+    from tiloop.scene import Fibre
 
 
 class FENERangeError(ValueError):
@@ -36,6 +43,12 @@ class Force(abc.ABC):
        the constant derivative of the local vectors by the bead positions. Subclasses without
        elements (gravity) override ``_energy``, ``_forces`` and ``_jacobian`` instead.
     3. ``settings()``: the parameters that define the force.
+    4. For the registry (:data:`REGISTRY`, from which the scene's ``[effects]`` keys come):
+       ``effect``, the ``[effects]`` key that selects it; ``choice``, the value of that key
+       that does (None: the key is a switch, ``effect = true``); ``default``, whether it is
+       selected when a scene leaves the key out; ``options``, the further ``[effects]`` keys
+       it takes (allowed only when it is selected); ``from_scene(fibre, effects)``, the
+       force a scene asks for.
 
     The public methods validate positions, cast to float64, count evaluations and scatter the
     per-element terms onto beads in a fixed order (deterministic sums).
@@ -47,12 +60,21 @@ class Force(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    effect: ClassVar[str] = ""
+    choice: ClassVar[str | None] = None
+    default: ClassVar[bool] = False
+    options: ClassVar[dict[str, Key]] = {}
     elements: np.ndarray
     local: ClassVar[np.ndarray] = np.zeros((0, 0))
 
     def __init__(self, n_beads: int) -> None:
         self.n_beads = n_beads
         self.evaluations = {"energy": 0, "forces": 0, "jacobian": 0}
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        """The force of this class that a scene's ``[fibre]`` and ``[effects]`` ask for."""
+        raise NotImplementedError(f"{cls.__name__} is not a scene choice")
 
     def _check(self, positions: Any) -> np.ndarray:
         r = as_positions(positions)
@@ -182,12 +204,17 @@ _ANGLE_LOCAL = np.array(
 
 class _Stretching(Force):
     law: ClassVar[int]
+    effect = "stretching"
     local = _PAIR_LOCAL
 
     def __init__(self, n_beads: int, closed: bool, k: float, l0: float) -> None:
         super().__init__(n_beads)
         self.elements = bonds(n_beads, closed)
         self.k, self.l0 = float(k), float(l0)
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        return cls(fibre.beads, fibre.closed, fibre.spring_constant, fibre.bond_length)
 
     def settings(self) -> dict[str, Any]:
         return {"name": self.name, "k": self.k, "l0": self.l0}
@@ -228,7 +255,9 @@ class FENE(_Stretching):
     """
 
     name = "fene"
-    law = 0  # kernels.forces.FENE
+    law = laws.FENE
+    choice = "fene"
+    default = True
 
     def _energy(self, r: np.ndarray) -> float:
         try:
@@ -241,17 +270,23 @@ class HarmonicStretching(_Stretching):
     """Harmonic bonds ``U = k/2 sum_i (l_i - l0)^2`` (the small-strain limit of FENE)."""
 
     name = "harmonic"
-    law = 1  # kernels.forces.HARMONIC
+    law = laws.HARMONIC
+    choice = "harmonic"
 
 
 class _Bending(Force):
     law: ClassVar[int]
+    effect = "bending"
     local = _ANGLE_LOCAL
 
     def __init__(self, n_beads: int, closed: bool, A: float, l0: float) -> None:
         super().__init__(n_beads)
         self.elements = angles(n_beads, closed)
         self.A, self.l0 = float(A), float(l0)
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        return cls(fibre.beads, fibre.closed, fibre.bending_stiffness, fibre.bond_length)
 
     def settings(self) -> dict[str, Any]:
         return {"name": self.name, "A": self.A, "l0": self.l0}
@@ -281,14 +316,17 @@ class HarmonicBending(_Bending):
     """
 
     name = "harmonic-bending"
-    law = 0
+    law = laws.BEND_HARMONIC
+    choice = "harmonic"
+    default = True
 
 
 class KratkyPorod(_Bending):
     """Kratky-Porod bending ``U = sum_j A / l0 (1 - cos beta_j)`` (same small-angle limit)."""
 
     name = "kratky-porod"
-    law = 1
+    law = laws.BEND_KRATKY_POROD
+    choice = "kratky-porod"
 
 
 class SoftRepulsion(Force):
@@ -307,7 +345,19 @@ class SoftRepulsion(Force):
     """
 
     name = "repulsion"
+    effect = "repulsion"
+    options = {
+        "repulsion_strength": Key(
+            float, default=100.0, check=positive, rule="a positive energy [G d / N]"
+        ),
+        "repulsion_range": Key(float, default=1.0, check=positive, rule="a positive distance [d]"),
+    }
     local = _PAIR_LOCAL
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        strength, reach = effects["repulsion_strength"], effects["repulsion_range"]
+        return cls(fibre.beads, fibre.closed, strength, reach)
 
     def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
         super().__init__(n_beads)
@@ -318,10 +368,8 @@ class SoftRepulsion(Force):
         return {"name": self.name, "strength": self.strength, "reach": self.reach}
 
     def _terms(self, r: np.ndarray, want_hess: bool):
-        from tiloop.kernels import forces as kern
-
         energy, grad, hess, _ = self._pair_terms(
-            r, kern.SOFT, (self.strength, self.reach, 0.0), want_hess
+            r, laws.SOFT, (self.strength, self.reach, 0.0), want_hess
         )
         return energy, grad, hess
 
@@ -357,7 +405,27 @@ class Contact(Force):
     """
 
     name = "contact"
+    effect = "contact"
+    options = {
+        "contact_strength": Key(
+            float,
+            default=1.0,
+            check=positive,
+            rule="a positive force [G/N] (at half the range)",
+        ),
+        "contact_range": Key(
+            float,
+            default=1e-3,
+            check=lambda x: 0.0 < x < 0.5,
+            rule="a surface gap in (0, 0.5) [d]",
+        ),
+    }
     local = _PAIR_LOCAL
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        strength, reach = effects["contact_strength"], effects["contact_range"]
+        return cls(fibre.beads, fibre.closed, strength, reach)
 
     def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
         super().__init__(n_beads)
@@ -368,10 +436,8 @@ class Contact(Force):
         return {"name": self.name, "strength": self.strength, "reach": self.reach}
 
     def _terms(self, r: np.ndarray, want_hess: bool):
-        from tiloop.kernels import forces as kern
-
         energy, grad, hess, status = self._pair_terms(
-            r, kern.CONTACT, (self.strength, self.reach, 1.0), want_hess
+            r, laws.CONTACT, (self.strength, self.reach, 1.0), want_hess
         )
         if status.any():
             i, j = self.elements[int(np.flatnonzero(status)[0])]
@@ -392,6 +458,12 @@ class Gravity(Force):
     """Buoyancy-corrected gravity, ``-G/N e_z = (0, 0, -1)`` on every bead; ``U = sum_i z_i``."""
 
     name = "gravity"
+    effect = "gravity"
+    default = True
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        return cls(fibre.beads)
 
     def _energy(self, r: np.ndarray) -> float:
         return float(np.sum(r[:, 2]))
@@ -403,3 +475,55 @@ class Gravity(Force):
 
     def _jacobian(self, r: np.ndarray) -> np.ndarray:
         return np.zeros((3 * len(r), 3 * len(r)))
+
+
+REGISTRY: tuple[type[Force], ...] = (
+    FENE,
+    HarmonicStretching,
+    HarmonicBending,
+    KratkyPorod,
+    Gravity,
+    SoftRepulsion,
+    Contact,
+)
+"""The forces a scene may ask for, in the order a system sums them."""
+
+
+def effects_schema() -> dict[str, Key]:
+    """The scene's ``[effects]`` keys, from :data:`REGISTRY`.
+
+    A key selected by value (``stretching``) allows the ``choice`` of its classes and
+    ``"none"``; a switch (``gravity``) is true or false. The options of a class follow its key
+    and are allowed only when it is selected.
+    """
+    keys: dict[str, Key] = {}
+    for effect in dict.fromkeys(cls.effect for cls in REGISTRY):
+        group = [cls for cls in REGISTRY if cls.effect == effect]
+        if group[0].choice is None:
+            keys[effect] = Key(bool, default=group[0].default)
+        else:
+            choices = tuple(cls.choice for cls in group)
+            default = next((cls.choice for cls in group if cls.default), "none")
+            keys[effect] = Key(str, default=default, choices=(*choices, "none"))
+        for cls in group:
+            if cls.choice is None:
+                when, rule = (lambda s, e=effect: s[e]), f"{effect} = true"
+            else:
+                when, rule = (
+                    (lambda s, e=effect, c=cls.choice: s[e] == c),
+                    f'{effect} = "{cls.choice}"',
+                )
+            for key, spec in cls.options.items():
+                keys[key] = replace(spec, when=when, when_rule=rule)
+    return keys
+
+
+def selected(effects: Mapping[str, Any]) -> list[type[Force]]:
+    """The classes of :data:`REGISTRY` that a scene's ``[effects]`` values select, in order."""
+    return [
+        cls
+        for cls in REGISTRY
+        if (
+            effects[cls.effect] is True if cls.choice is None else effects[cls.effect] == cls.choice
+        )
+    ]

@@ -9,10 +9,9 @@ key is reported with the closest valid one; a key that has no effect under the o
 from __future__ import annotations
 
 import difflib
-import math
 import sys
-from collections.abc import Callable
-from dataclasses import dataclass, fields
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -21,44 +20,28 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from tiloop.hydro.multipole import MAX_ORDER as MAX_MULTIPOLE_ORDER
+from tiloop import forces, hydro, methods
+from tiloop.schema import Key, SceneError, convert, describe, positive
+
+__all__ = ["SCHEMA", "Key", "Scene", "SceneError", "default_scene_path", "load", "loads", "parse"]
 
 
-class SceneError(ValueError):
-    """A scene file that cannot be run; the message names the key and what is allowed."""
-
-
-@dataclass(frozen=True)
-class Key:
-    """Schema of one TOML key.
-
-    Attributes
-    ----------
-    kind : type
-        ``bool``, ``int``, ``float`` (ints accepted) or ``str``.
-    default : Any
-        None means the key is required (unless ``when`` is false for this scene).
-    choices : tuple, optional
-        Allowed values.
-    check : callable, optional
-        Predicate on the value; ``rule`` describes it in the error message.
-    when : callable, optional
-        Predicate on the already-parsed section values; when false the key must be absent.
-    when_rule : str
-        Description of ``when`` for the error message.
-    """
-
-    kind: type
-    default: Any = None
-    choices: tuple = ()
-    check: Callable[[Any], bool] | None = None
-    rule: str = ""
-    when: Callable[[dict[str, Any]], bool] | None = None
-    when_rule: str = ""
-
-
-def _positive(x: float) -> bool:
-    return x > 0
+def _hydrodynamics_schema() -> dict[str, Key]:
+    """``model`` from the registry of :mod:`tiloop.hydro`, then the options of every model,
+    each allowed only with the models that take it."""
+    keys = {"model": Key(str, default="rpy", choices=hydro.MODELS)}
+    takers: dict[str, list[str]] = {}
+    for model in hydro.MODELS:
+        for key, spec in hydro.options(model).items():
+            takers.setdefault(key, []).append(model)
+            keys.setdefault(key, spec)
+    for key, models in takers.items():
+        keys[key] = replace(
+            keys[key],
+            when=lambda s, m=tuple(models): s["model"] in m,
+            when_rule=" or ".join(f'model = "{m}"' for m in models),
+        )
+    return keys
 
 
 SCHEMA: dict[str, dict[str, Key]] = {
@@ -72,7 +55,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             check=lambda x: x > 1.0,
             rule="l0 > d = 1 (beads of diameter 1 must not overlap at rest)",
         ),
-        "B": Key(float, check=_positive, rule="a positive elasto-gravitation number"),
+        "B": Key(float, check=positive, rule="a positive elasto-gravitation number"),
     },
     "initial": {
         "shape": Key(str, default="circle", choices=("circle", "line", "file")),
@@ -115,72 +98,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
             when_rule="perturbation > 0",
         ),
     },
-    "effects": {
-        "stretching": Key(str, default="fene", choices=("fene", "harmonic", "none")),
-        "bending": Key(str, default="harmonic", choices=("harmonic", "kratky-porod", "none")),
-        "gravity": Key(bool, default=True),
-        "repulsion": Key(bool, default=False),
-        "repulsion_strength": Key(
-            float,
-            default=100.0,
-            check=_positive,
-            rule="a positive energy [G d / N]",
-            when=lambda s: s["repulsion"],
-            when_rule="repulsion = true",
-        ),
-        "repulsion_range": Key(
-            float,
-            default=1.0,
-            check=_positive,
-            rule="a positive distance [d]",
-            when=lambda s: s["repulsion"],
-            when_rule="repulsion = true",
-        ),
-        "contact": Key(bool, default=False),
-        "contact_strength": Key(
-            float,
-            default=1.0,
-            check=_positive,
-            rule="a positive force [G/N] (at half the range)",
-            when=lambda s: s["contact"],
-            when_rule="contact = true",
-        ),
-        "contact_range": Key(
-            float,
-            default=1e-3,
-            check=lambda x: 0.0 < x < 0.5,
-            rule="a surface gap in (0, 0.5) [d]",
-            when=lambda s: s["contact"],
-            when_rule="contact = true",
-        ),
-    },
-    "hydrodynamics": {
-        "model": Key(str, default="rpy", choices=("free-draining", "rpy", "multipole")),
-        "order": Key(
-            int,
-            default=2,
-            check=lambda n: 1 <= n <= MAX_MULTIPOLE_ORDER,
-            rule=f"an integer in 1..{MAX_MULTIPOLE_ORDER}",
-            when=lambda s: s["model"] == "multipole",
-            when_rule='model = "multipole"',
-        ),
-        "lubrication": Key(
-            bool,
-            default=True,
-            when=lambda s: s["model"] == "multipole",
-            when_rule='model = "multipole"',
-        ),
-    },
+    "effects": forces.effects_schema(),
+    "hydrodynamics": _hydrodynamics_schema(),
     "run": {
-        "t_end": Key(float, check=_positive, rule="a positive time [tau_b]"),
-        "output_every": Key(float, default=1.0, check=_positive, rule="a positive time [tau_b]"),
+        "t_end": Key(float, check=positive, rule="a positive time [tau_b]"),
+        "output_every": Key(float, default=1.0, check=positive, rule="a positive time [tau_b]"),
         "method": Key(
             str,
             default="auto",
-            choices=("auto", "bdf-step", "rk45", "dop853", "bdf", "radau", "lsoda"),
+            choices=methods.CHOICES,
         ),
         "rtol": Key(float, default=1e-5, check=lambda x: 0 < x < 1, rule="a number in (0, 1)"),
-        "atol": Key(float, default=1e-6, check=_positive, rule="a positive number [d]"),
+        "atol": Key(float, default=1e-6, check=positive, rule="a positive number [d]"),
         "block": Key(int, default=256, check=lambda n: n >= 1, rule="a positive number of frames"),
     },
 }
@@ -215,30 +144,51 @@ class Initial:
     seed: int | None = None
 
 
-@dataclass(frozen=True)
-class Effects:
-    stretching: str
-    bending: str
-    gravity: bool
-    repulsion: bool
-    repulsion_strength: float | None = None
-    repulsion_range: float | None = None
-    contact: bool = False
-    contact_strength: float | None = None
-    contact_range: float | None = None
+class Section(Mapping):
+    """The values of a section whose keys come from a registry, read as items or attributes
+    (``scene.effects.bending``); None for a key that does not apply."""
+
+    def __init__(self, values: Mapping[str, Any]) -> None:
+        object.__setattr__(self, "_values", dict(values))
+
+    def __getattr__(self, name: str) -> Any:
+        values = self.__dict__.get("_values", {})
+        if name in values:
+            return values[name]
+        raise AttributeError(f"{type(self).__name__} has no key {name!r}")
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"{type(self).__name__} is frozen")
+
+    def __getitem__(self, key: str) -> Any:
+        return self._values[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def __hash__(self) -> int:
+        return hash(tuple(self._values.items()))
+
+    def __reduce__(self):
+        return (type(self), (self._values,))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self._values!r})"
 
 
-@dataclass(frozen=True)
-class Hydrodynamics:
-    model: str
-    order: int | None = None
-    lubrication: bool | None = None
+class Effects(Section):
+    """``[effects]``: which forces act (:data:`tiloop.forces.REGISTRY`) and their options."""
+
+
+class Hydrodynamics(Section):
+    """``[hydrodynamics]``: the mobility model (:mod:`tiloop.hydro`) and its options."""
 
     def options(self) -> dict[str, Any]:
         """Keyword options for :func:`tiloop.mobility` (only those the model takes)."""
-        if self.model == "multipole":
-            return {"order": self.order, "lubrication": self.lubrication}
-        return {}
+        return {key: self[key] for key in hydro.options(self.model)}
 
 
 @dataclass(frozen=True)
@@ -270,10 +220,13 @@ class Scene:
         for name in SCHEMA:
             if name:
                 section = getattr(self, name)
+                items = (
+                    section.items()
+                    if isinstance(section, Section)
+                    else ((f.name, getattr(section, f.name)) for f in fields(section))
+                )
                 out[name] = {
-                    f.name: (str(v) if isinstance(v := getattr(section, f.name), Path) else v)
-                    for f in fields(section)
-                    if getattr(section, f.name) is not None
+                    k: str(v) if isinstance(v, Path) else v for k, v in items if v is not None
                 }
         return out
 
@@ -289,33 +242,6 @@ _SECTION_TYPES = {
 
 def _dotted(section: str, key: str) -> str:
     return f"{section}.{key}" if section else key
-
-
-def _describe(kind: type) -> str:
-    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}[kind]
-
-
-def _convert(dotted: str, value: Any, spec: Key) -> Any:
-    kind = spec.kind
-    ok = (
-        isinstance(value, bool)
-        if kind is bool
-        else isinstance(value, kind) and not isinstance(value, bool)
-        if kind in (int, str)
-        else isinstance(value, (int, float)) and not isinstance(value, bool)
-    )
-    if not ok:
-        raise SceneError(f"{dotted} = {value!r}: must be {_describe(kind)}")
-    if kind is float:
-        value = float(value)
-        if not math.isfinite(value):
-            raise SceneError(f"{dotted} = {value!r}: must be a finite number")
-    if spec.choices and value not in spec.choices:
-        allowed = ", ".join(repr(c) for c in spec.choices)
-        raise SceneError(f"{dotted} = {value!r}: allowed values are {allowed}")
-    if spec.check is not None and not spec.check(value):
-        raise SceneError(f"{dotted} = {value!r}: must be {spec.rule}")
-    return value
 
 
 def _unknown(dotted_prefix: str, key: str, valid: list[str]) -> SceneError:
@@ -344,9 +270,9 @@ def _parse_section(name: str, raw: dict[str, Any]) -> dict[str, Any]:
             values[key] = None
             continue
         if key in raw:
-            values[key] = _convert(dotted, raw[key], spec)
+            values[key] = convert(dotted, raw[key], spec)
         elif spec.default is None:
-            raise SceneError(f"{dotted}: missing; must be {spec.rule or _describe(spec.kind)}")
+            raise SceneError(f"{dotted}: missing; must be {spec.rule or describe(spec.kind)}")
         else:
             values[key] = spec.default
     return values
@@ -397,7 +323,11 @@ def parse(data: dict[str, Any], text: str = "", source: Path | None = None) -> S
         raise SceneError(
             f"run.output_every = {run['output_every']}: must not exceed run.t_end = {run['t_end']}"
         )
-    built = {name: _SECTION_TYPES[name](**values) for name, values in sections.items()}
+    built = {
+        name: kind(values) if issubclass(kind, Section) else kind(**values)
+        for name, values in sections.items()
+        for kind in [_SECTION_TYPES[name]]
+    }
     return Scene(title=top["title"], text=text, source=source, **built)
 
 

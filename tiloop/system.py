@@ -183,28 +183,10 @@ class System:
 
 
 def build(scene: Scene) -> System:
-    """Build only the forces and the mobility the scene names."""
-    fibre, effects = scene.fibre, scene.effects
-    n, closed, l0 = fibre.beads, fibre.closed, fibre.bond_length
-    forces: list[F.Force] = []
-    if effects.stretching == "fene":
-        forces.append(F.FENE(n, closed, fibre.spring_constant, l0))
-    elif effects.stretching == "harmonic":
-        forces.append(F.HarmonicStretching(n, closed, fibre.spring_constant, l0))
-    if effects.bending == "harmonic":
-        forces.append(F.HarmonicBending(n, closed, fibre.bending_stiffness, l0))
-    elif effects.bending == "kratky-porod":
-        forces.append(F.KratkyPorod(n, closed, fibre.bending_stiffness, l0))
-    if effects.gravity:
-        forces.append(F.Gravity(n))
-    if effects.repulsion:
-        forces.append(
-            F.SoftRepulsion(n, closed, effects.repulsion_strength, effects.repulsion_range)
-        )
-    if effects.contact:
-        forces.append(F.Contact(n, closed, effects.contact_strength, effects.contact_range))
-    hydro = scene.hydrodynamics
-    return System(n, closed, forces, mobility(hydro.model, **hydro.options()))
+    """Build only the forces (:data:`tiloop.forces.REGISTRY`) and the mobility the scene names."""
+    fibre, effects, hydro = scene.fibre, scene.effects, scene.hydrodynamics
+    forces = [cls.from_scene(fibre, effects) for cls in F.selected(effects)]
+    return System(fibre.beads, fibre.closed, forces, mobility(hydro.model, **hydro.options()))
 
 
 def _tilt_about_y(points: np.ndarray, tilt_deg: float) -> np.ndarray:
