@@ -1,4 +1,4 @@
-"""Shared fixtures: tiers (``--runslow``), the backend, paths to shared reference data."""
+"""Shared fixtures: tiers (``--runslow``), the backend, the reference data in tests/data."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import pytest
 os.environ.setdefault("TILOOP_THREADS", "1")
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_REF = REPO.parent / "shared" / "ref"
+DATA = REPO / "tests" / "data"
+"""Reference numbers with their provenance (tests/data/README.md)."""
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -36,10 +37,9 @@ def arch() -> str:
 
 
 @pytest.fixture(scope="session")
-def shared_ref() -> Path:
-    if not SHARED_REF.is_dir():
-        pytest.skip(f"reference data not found at {SHARED_REF}")
-    return SHARED_REF
+def reference_data() -> Path:
+    """The folder of the two-sphere reference tables (``two_spheres.npz``, ``.json``)."""
+    return DATA
 
 
 def ring(n: int = 36, spacing: float = 1.01, plane: str = "xy") -> np.ndarray:

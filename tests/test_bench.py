@@ -30,9 +30,14 @@ def test_ladder_lists_every_multipole_rung():
     assert "multipole L=2" in labels and "multipole L=2 + lub" in labels
 
 
-def test_scaling_fits_an_exponent():
+def test_scaling_fits_the_exponent_of_its_rows():
     rows = bench.scaling(bench.Model("rpy", {}), [36, 72, 144], repeats=1)
-    assert rows[-1]["exponent"].split()[0].replace(".", "").isdigit()
+    assert [r["N"] for r in rows] == [36, 72, 144]
+    assert rows[-1]["s_per_eval"] > rows[0]["s_per_eval"] > 0  # 16 times the entries
+    fitted = float(rows[-1]["exponent"].split()[0])
+    n = np.log([r["N"] for r in rows])
+    t = np.log([r["s_per_eval"] for r in rows])
+    assert fitted == pytest.approx(np.polyfit(n, t, 1)[0], abs=0.006)  # printed to 2 places
 
 
 @pytest.mark.parametrize("period", [157.0, 303.4])

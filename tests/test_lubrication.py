@@ -78,14 +78,14 @@ def test_two_spheres_become_exact(order):
         np.testing.assert_allclose(model.friction(pos), exact, atol=1e-12 * np.abs(exact).max())
 
 
-def test_matches_hydrolib_lubricated_rows(shared_ref):
+def test_matches_hydrolib_lubricated_rows(reference_data):
     """L = 2, r <= 1.9: friction and mobility against HYDROLIB's lub = 1 rows.
 
     Measured deviation, relative to the largest element: friction 5.9e-6, mobility 4.5e-6. The
     residual is HYDROLIB's own two-sphere functions (Y^B, Y^C_12 off by up to 8e-5 of
     themselves, see tests/test_resistance.py), not the multipole part.
     """
-    with np.load(shared_ref / "two_spheres.npz") as ref:
+    with np.load(reference_data / "two_spheres.npz") as ref:
         r, positions, zeta, mu = ref["r"], ref["positions"], ref["zeta"], ref["mu"]
     model = lubrication.LubricatedMultipole(order=2)
     for i in np.flatnonzero(r <= 1.9):

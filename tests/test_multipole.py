@@ -13,16 +13,13 @@ import reference_multipole as reference
 import tiloop
 from tiloop.hydro import multipole
 
-REF_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "ref"
+REF_DIR = Path(__file__).resolve().parent / "data"
 
 
 @pytest.fixture(scope="module")
 def two_spheres() -> dict[str, np.ndarray]:
     """HYDROLIB two-sphere table, converted to paper units (``pi eta = 1``)."""
-    path = REF_DIR / "two_spheres.npz"
-    if not path.is_file():
-        pytest.skip(f"reference data not found at {path}")
-    data = np.load(path)
+    data = np.load(REF_DIR / "two_spheres.npz")
     return {
         "r": data["r"],
         "positions": data["positions"],

@@ -57,10 +57,10 @@ def exact_xc(r: float) -> tuple[float, float]:
 
 
 @pytest.fixture(scope="module")
-def reference(shared_ref: Path) -> dict:
-    with open(shared_ref / "two_spheres.json") as fh:
+def reference(reference_data: Path) -> dict:
+    with open(reference_data / "two_spheres.json") as fh:
         scalar = json.load(fh)["scalar_functions"]
-    with np.load(shared_ref / "two_spheres.npz") as npz:
+    with np.load(reference_data / "two_spheres.npz") as npz:
         arrays = {key: npz[key] for key in npz.files}
     return {"scalar": scalar, **arrays}
 
