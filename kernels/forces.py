@@ -73,7 +73,7 @@ def pair_terms(
 ):
     """Radial pair potentials U(l) of the bead distance l = |r_j - r_i|.
 
-    FENE (p1, p2, p3 = k, l0, d): U = -k (l0-d)^2/2 ln(1 - ((l - l0)/(l0 - d))^2) (MODEL.md);
+    FENE (p1, p2, p3 = k, l0, d): U = -k (l0-d)^2/2 ln(1 - ((l - l0)/(l0 - d))^2) (docs/model.md);
     HARMONIC (k, l0, -): U = k/2 (l - l0)^2; SOFT (strength, reach, -): U = strength
     (1 - l/reach)^2 for l < reach, else 0; CONTACT (F0, delta, d): with the gap h = l - d,
     U = F0 (delta^2/h - 2 delta ln(delta/h) - h) for 0 < h < delta (force F0 (delta/h - 1)^2),

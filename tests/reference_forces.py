@@ -1,4 +1,4 @@
-"""Plain numpy references of the bead energies (MODEL.md), written independently of the kernels.
+"""Plain numpy references of the bead energies (docs/model.md), independent of the kernels.
 
 Forces are obtained here by complex-step-free central differences of these energies only in the
 tests; the closed forms below are the energies themselves, evaluated bead by bead.

@@ -40,7 +40,7 @@ def test_rpy_is_symmetric_positive_definite_and_continuous_at_contact():
 
 @pytest.mark.parametrize(("plane", "expected"), [("xy", 1.2992), ("xz", 1.6842)])
 def test_rpy_ring_settling_velocity(plane, expected):
-    """Issue 2: flat N = 36 ring at spacing 1.01, unit force down on each bead."""
+    """Flat N = 36 ring at spacing 1.01, unit force down on each bead."""
     forces = np.tile([0.0, 0.0, -1.0], (36, 1))
     u = tiloop.mobility("rpy").velocities(ring(36, plane=plane), forces)
     assert -u[:, 2].mean() == pytest.approx(expected, abs=5e-5)

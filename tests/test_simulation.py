@@ -82,3 +82,13 @@ def test_no_writer_overrides_the_public_methods():
     for cls in classes:
         for method in ("write", "flush", "close"):
             assert getattr(cls, method) is getattr(Writer, method), (cls, method)
+
+
+def test_readme_in_memory_example_runs(capsys):
+    from conftest import REPO
+
+    text = (REPO / "README.md").read_text()
+    example = text.split("From Python, a run in memory")[1].split("```python")[1].split("```")[0]
+    exec(compile(example, "README.md", "exec"), {})
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-2:] == ["finished 200.0 (36, 3)", "(201, 36, 3)"]

@@ -1,6 +1,6 @@
 """tiloop: highly elastic loops settling under gravity in a viscous fluid at low Reynolds number.
 
-Paper units throughout (MODEL.md): length d, force G/N, time tau_b = pi eta d^2 N / G.
+Paper units throughout (docs/model.md): length d, force G/N, time tau_b = pi eta d^2 N / G.
 """
 
 from tiloop.hydro import Mobility, mobility

@@ -13,7 +13,7 @@ Three tables, each printed and written as Markdown and CSV into ``--out``:
    the end against a tight-tolerance BDF reference.
 3. ``scaling``: time per evaluation against N, with the fitted exponent.
 
-BLAS runs on one thread while timing (the Fortran yardstick of issue 5 did too); Taichi uses
+BLAS runs on one thread while timing (as the Fortran yardstick did); Taichi uses
 ``TILOOP_THREADS`` (default: all cores).
 """
 

@@ -1,4 +1,4 @@
-"""Bead forces: each answers energy, forces and Jacobian (MODEL.md, "Beads, forces, units").
+"""Bead forces: each answers energy, forces and Jacobian (docs/model.md, "Energies and forces").
 
 Units: positions [d], forces [G/N], energies [(G/N) d]. The Jacobian is dF/dr with flat index
 ``3 * i + a`` (the ravel of an (N, 3) array), shape (3N, 3N).

@@ -124,12 +124,12 @@ class Fibre:
 
     @property
     def bending_stiffness(self) -> float:
-        """A = N^3 / B, bending stiffness [(G/N) d^2] (MODEL.md: B = N^2 d^2 G / A)."""
+        """A = N^3 / B, bending stiffness [(G/N) d^2] (docs/model.md: B = N^2 d^2 G / A)."""
         return self.beads**3 / self.B
 
     @property
     def spring_constant(self) -> float:
-        """k = 16 A / l0 (elastic-cylinder relation, MODEL.md) [G / (N d)]."""
+        """k = 16 A / l0 (elastic-cylinder relation, docs/model.md) [G / (N d)]."""
         return 16.0 * self.bending_stiffness / self.bond_length
 
 

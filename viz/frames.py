@@ -8,7 +8,7 @@ Three frames (the paper's appendix A uses the last two):
     Translating with the centre of mass: ``r - r_CM(t)``.
 ``corotating``
     The ``com`` frame, also rotated about the vertical axis through the centre of mass by
-    ``-phi(t)``, the unwrapped azimuth of the loop normal (MODEL.md, Observables). The horizontal
+    ``-phi(t)``, the unwrapped azimuth of the loop normal (docs/model.md). The horizontal
     projection of the normal then always points along +x: a frozen-rotating loop stands still,
     and a loop that tank-treads or gyrates shows only the motion relative to the rotating shape
     (beads travelling along the loop). Where the azimuth is undefined (NaN: the loop nearly
