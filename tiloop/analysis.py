@@ -7,8 +7,6 @@ that overlap (centres closer than one bead diameter): a loop passing through its
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import sys
 from dataclasses import dataclass, field
@@ -259,31 +257,6 @@ def _check_window(path: str | Path, times: np.ndarray, after: float | None) -> N
             f"--after {after:g}: leaves fewer than 2 frames; the run spans "
             f"t = {times[0]:g} .. {times[-1]:g}"
         )
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("trajectory", help="trajectory HDF5 file written by tiloop run")
-    parser.add_argument(
-        "--after",
-        type=float,
-        default=None,
-        help="analyse t >= AFTER, summary and mode alike (default: the second half of the run)",
-    )
-    parser.add_argument(
-        "--json", action="store_true", help="print summary, mode and parameters as JSON"
-    )
-    parser.add_argument(
-        "--series", action="store_true", help="with --json: include the per-frame series"
-    )
-
-
-def execute(args: argparse.Namespace) -> int:
-    report = analyze(args.trajectory, after=args.after, series=args.series)
-    if args.json:
-        print(json.dumps(modes.jsonable(report), allow_nan=False))
-    else:
-        print(text(report, default_window=args.after is None))
-    return 0
 
 
 def text(report: Report, default_window: bool = True) -> str:

@@ -19,7 +19,6 @@ BLAS runs on one thread while timing (as the Fortran yardstick did); Taichi uses
 
 from __future__ import annotations
 
-import argparse
 import csv
 import platform
 import statistics
@@ -286,23 +285,17 @@ def machine() -> str:
     )
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quick", action="store_true", help="a subset that takes under 3 minutes")
-    parser.add_argument("--out", default="bench/results", help="folder for the tables")
-    parser.add_argument(
-        "--only",
-        choices=("mobility", "integrators", "modes", "scaling"),
-        action="append",
-        help="run only these tables (repeatable)",
-    )
+TABLES = ("mobility", "integrators", "modes", "scaling")
+"""The tables :func:`report` can measure."""
 
 
-def execute(args: argparse.Namespace) -> int:
+def report(out: Path, tables: tuple[str, ...] = TABLES, quick: bool = False) -> str:
+    """Measure ``tables`` on this machine, write them to ``out`` and return the report (markdown).
+
+    ``quick`` measures a subset that takes a few minutes.
+    """
     from threadpoolctl import threadpool_limits
 
-    out = Path(args.out)
-    tables = args.only or ["mobility", "integrators", "modes", "scaling"]
-    quick = args.quick
     texts = [f"# tiloop bench{' --quick' if quick else ''}", "", f"Machine: {machine()}", ""]
     with threadpool_limits(limits=1, user_api="blas"):
         lu = lu_yardstick()
@@ -367,8 +360,6 @@ def execute(args: argparse.Namespace) -> int:
             l2 = Model("multipole", {"order": 2, "lubrication": precise.name == "multipole"})
             rows += scaling(l2, [36, 72] if quick else [36, 72, 144, 300], 3)
             texts.append(write_table(rows, out, "scaling", "Scaling with N (flat ring)"))
-    report = "\n".join(texts)
-    (out / ("bench_quick.md" if quick else "bench.md")).write_text(report)
-    print(report)
-    print(f"wrote {out}")
-    return 0
+    text = "\n".join(texts)
+    (out / ("bench_quick.md" if quick else "bench.md")).write_text(text)
+    return text

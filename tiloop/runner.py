@@ -11,13 +11,11 @@ is deleted), enough to recognise it and to continue it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
 import shlex
 import signal
-import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -326,41 +324,3 @@ class _StopOnSignal:
         for sig, handler in self._saved.items():
             signal.signal(sig, handler)
         self._saved.clear()
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("scene", nargs="?", help="scene TOML file (default: the packaged scene)")
-    parser.add_argument("-o", "--output", help="trajectory HDF5 file (default: <scene>.h5)")
-    parser.add_argument("--resume", action="store_true", help="continue a run from its checkpoint")
-    parser.add_argument(
-        "--overwrite", action="store_true", help="replace the trajectory file if it exists"
-    )
-    parser.add_argument("--rrd", help="also record the loop shapes as a rerun .rrd file")
-
-
-def execute(args: argparse.Namespace) -> int:
-    path = Path(args.scene) if args.scene else scenes.default_scene_path()
-    output = Path(args.output) if args.output else default_output(path)
-    print(f"tiloop run: {path} -> {output}", file=sys.stderr)
-    result = run(
-        path,
-        output,
-        resume=args.resume,
-        arch=args.arch,
-        progress=True,
-        rrd=args.rrd,
-        overwrite=args.overwrite,
-    )
-    if result.status == integrate.INTERRUPTED:
-        print(f"tiloop run: {result.message}", file=sys.stderr)
-        return EXIT_INTERRUPTED
-    stats = result.statistics
-    per_time = stats.get("mobility_evaluations", 0) / max(result.t, 1e-300)
-    print(
-        f"{result.message}: t = {result.t:g}, {result.frames} frames, "
-        f"{stats.get('wall_seconds', 0.0):.1f} s wall, "
-        f"{stats.get('mobility_evaluations', 0)} mobility evaluations "
-        f"({per_time:.3g} per time unit), method {stats.get('method', '?')}"
-    )
-    print(f"wrote {output}")
-    return 0 if result.success else 1

@@ -21,8 +21,6 @@ Shell::
 
 from __future__ import annotations
 
-import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -218,51 +216,3 @@ def _shapes_figure(
         ax.set_zlabel(r"$z - z_{CM}$ [$d$]", labelpad=6)
         ax.set_title(f"t = {trajectory.times[index]:g} " + r"$\tau_b$")
     return fig
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    """Add the arguments of ``tiloop plot``."""
-    parser.add_argument("trajectory", type=Path, help="trajectory file (HDF5, H5MD layout)")
-    parser.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        default=None,
-        help="folder for the PNG files (default: <trajectory name>_figures next to it)",
-    )
-    parser.add_argument(
-        "--beads",
-        type=int,
-        nargs=2,
-        metavar=("I", "J"),
-        default=None,
-        help="beads whose local curvature is plotted (default 0 and N/2)",
-    )
-    parser.add_argument(
-        "--times",
-        type=float,
-        nargs="+",
-        metavar="T",
-        default=None,
-        help="times of the 3D snapshots [tau_b] (default: first, middle and last frame)",
-    )
-    parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNGs (default 120)")
-
-
-def execute(args: argparse.Namespace) -> int:
-    """Run ``tiloop plot``; prints the files written and returns the exit status."""
-    from tiloop.trajectory import read
-
-    output = args.output or args.trajectory.with_name(args.trajectory.stem + "_figures")
-    if output.exists() and not output.is_dir():
-        print(f"tiloop plot: -o {output}: is a file; name a folder for the PNGs", file=sys.stderr)
-        return 2
-    trajectory = read(args.trajectory)
-    try:
-        paths = plot(trajectory, output, beads=args.beads, times=args.times, dpi=args.dpi)
-    except ValueError as exc:
-        print(f"tiloop plot: {args.trajectory}: {exc}", file=sys.stderr)
-        return 2
-    for path in paths:
-        print(path)
-    return 0

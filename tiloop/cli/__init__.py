@@ -1,7 +1,8 @@
 """Command-line interface: ``tiloop <command> ...``.
 
-Each command lives in its own module, imported only when that command runs, which exposes
-``configure(parser)`` (add the command's arguments) and ``execute(args) -> int`` (exit status).
+Each command lives in its own module of this package (argparse lives only here), which exposes
+``configure(parser)`` (add the command's arguments) and ``execute(args) -> int`` (exit status)
+and calls the library for the work.
 Bad input -- a scene error, a missing or foreign file, a bad path or environment variable --
 prints one line on stderr and exits with status 2, never a traceback. A full disk or an I/O
 error while writing prints one line (what failed, what is kept) and exits with status 1.
@@ -14,14 +15,15 @@ import importlib
 import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
-    "run": ("tiloop.runner", "run a simulation from a scene file (default: the packaged scene)"),
-    "analyze": ("tiloop.analysis", "observables and dynamical mode of a trajectory"),
-    "render": ("tiloop.viz.render", "record a trajectory's 3D shapes as a rerun .rrd file"),
-    "plot": ("tiloop.viz.plot", "matplotlib PNG figures of a trajectory's observables"),
-    "bench": ("tiloop.bench", "measure what accuracy costs in time on this machine"),
+    "run": ("tiloop.cli.run", "run a simulation from a scene file (default: the packaged scene)"),
+    "analyze": ("tiloop.cli.analyze", "observables and dynamical mode of a trajectory"),
+    "render": ("tiloop.cli.render", "record a trajectory's 3D shapes as a rerun .rrd file"),
+    "plot": ("tiloop.cli.plot", "matplotlib PNG figures of a trajectory's observables"),
+    "bench": ("tiloop.cli.bench", "measure what accuracy costs in time on this machine"),
     "sweep": ("tiloop.sweep", "run one scene over a range of B, in parallel, resumable"),
     "phase-diagram": ("tiloop.phase", "table and figure of B -> mode from a sweep folder"),
 }
+
 
 EXIT_USAGE = 2
 EXIT_STORAGE = 1
@@ -42,12 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     for name, (module, summary) in COMMANDS.items():
         cmd = sub.add_parser(name, help=summary, description=summary)
         cmd.set_defaults(_module=module)
-        try:
-            importlib.import_module(module).configure(cmd)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            cmd.set_defaults(_missing=True)
+        importlib.import_module(module).configure(cmd)
     return parser
 
 
@@ -57,9 +54,6 @@ def main(argv: list[str] | None = None) -> int:
     from tiloop.trajectory import StorageError
 
     args = _parser().parse_args(argv)
-    if getattr(args, "_missing", False):
-        print(f"tiloop: command {args.command!r} is not available in this build", file=sys.stderr)
-        return EXIT_USAGE
     from tiloop.kernels import backend
 
     try:
@@ -83,7 +77,3 @@ def main(argv: list[str] | None = None) -> int:
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
-
-
-if __name__ == "__main__":
-    sys.exit(main())
