@@ -22,7 +22,6 @@ from __future__ import annotations
 import csv
 import platform
 import statistics
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -172,26 +171,25 @@ atol = {atol}
 """
 
 
-def _run(folder: Path, model: Model, B: float, t_end: float, method: str, rtol: float):
-    from tiloop import observables, runner
-    from tiloop.trajectory import read
+def _run(model: Model, B: float, t_end: float, method: str, rtol: float):
+    """One run in memory; its result, and theta and the centre of mass at the end."""
+    from tiloop import observables
+    from tiloop.scene import loads
+    from tiloop.simulation import Simulation
+    from tiloop.writers import Memory
 
-    path = folder / f"B{B:g}_{method}_{rtol:g}.toml"
-    atol = rtol * 1e-2
-    path.write_text(
-        SCENE.format(
-            B=B,
-            label=model.label,
-            hydro=model.scene_table(),
-            t_end=t_end,
-            method=method,
-            rtol=rtol,
-            atol=atol,
-        )
+    text = SCENE.format(
+        B=B,
+        label=model.label,
+        hydro=model.scene_table(),
+        t_end=t_end,
+        method=method,
+        rtol=rtol,
+        atol=rtol * 1e-2,
     )
-    result = runner.run(path, path.with_suffix(".h5"))
-    traj = read(path.with_suffix(".h5"))
-    obs = observables.compute(traj.times, traj.positions)
+    frames = Memory()
+    result = Simulation.from_scene(loads(text), [frames]).run()
+    obs = observables.compute(frames.times, frames.positions)
     return result, obs["theta"][-1], obs["com"][-1]
 
 
@@ -200,26 +198,24 @@ def integrator_ladder(
 ) -> list[dict[str, Any]]:
     """Rows of table 2, each against BDF at rtol 1e-10 over the same interval."""
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp)
-        for B in Bs:
-            _, theta_ref, com_ref = _run(folder, model, B, t_end, "bdf", 1e-10)
-            for method, rtol in ladder:
-                result, theta, com = _run(folder, model, B, t_end, method, rtol)
-                stats = result.statistics
-                rows.append(
-                    {
-                        "B": B,
-                        "model": model.label,
-                        "method": method,
-                        "rtol": rtol,
-                        "status": result.message,
-                        "mobility_evals_per_time": stats["mobility_evaluations"] / t_end,
-                        "wall_s_per_1000": stats["wall_seconds"] * 1000.0 / t_end,
-                        "theta_error_deg": abs(theta - theta_ref),
-                        "com_error": float(np.linalg.norm(com - com_ref)),
-                    }
-                )
+    for B in Bs:
+        _, theta_ref, com_ref = _run(model, B, t_end, "bdf", 1e-10)
+        for method, rtol in ladder:
+            result, theta, com = _run(model, B, t_end, method, rtol)
+            stats = result.statistics
+            rows.append(
+                {
+                    "B": B,
+                    "model": model.label,
+                    "method": method,
+                    "rtol": rtol,
+                    "status": result.message,
+                    "mobility_evals_per_time": stats["mobility_evaluations"] / t_end,
+                    "wall_s_per_1000": stats["wall_seconds"] * 1000.0 / t_end,
+                    "theta_error_deg": abs(theta - theta_ref),
+                    "com_error": float(np.linalg.norm(com - com_ref)),
+                }
+            )
     return rows
 
 

@@ -1,17 +1,16 @@
-"""Time integration with scipy's ODE solvers, in checkpointed segments.
+"""Time integration with scipy's ODE solvers, in checkpointed segments of ``block`` frames.
 
-The run is cut into segments of ``block`` output frames. Each segment is integrated by a fresh
-scipy ``OdeSolver`` (the classes behind ``solve_ivp``) started from the state and step size at
-the end of the previous one; at its end the frames are appended to the trajectory and a
-checkpoint (time, state, next step size, counters) is saved. A resumed run therefore performs
-exactly the computation of an uninterrupted one.
+The default method (``auto``, :data:`tiloop.methods.AUTO`) is :class:`StepwiseBDF`: scipy's BDF
+with the Jacobian ``mu(r) . dF/dr`` (the bonds are stiff, FENE near full extension, and an
+explicit method is limited by stability to small steps), one mobility per step and one solver
+for the whole run, whose state is exported into every checkpoint. The other methods
+(:data:`tiloop.methods.RESTARTED`) are integrated by a fresh scipy ``OdeSolver`` per segment,
+started from the state and step size at the end of the previous one. Either way a resumed run
+performs exactly the computation of an uninterrupted one.
 
-Each segment is integrated in a frame that follows the loop's rigid motion at the segment's
-start (:class:`MovingFrame`: translation with the centre-of-mass velocity and rotation about the
-vertical), so that the tolerances act on the loop's shape and rigidly moving modes are steady.
-
-The default method (``auto``) is BDF with the Jacobian ``mu(r) . dF/dr``: the bonds are stiff
-(FENE near full extension), and an explicit method is limited by stability to small steps.
+Each segment is integrated in a frame that follows the loop's rigid motion (:class:`MovingFrame`:
+translation with the centre-of-mass velocity and rotation about the vertical), so that the
+tolerances act on the loop's shape and rigidly moving modes are steady.
 """
 
 from __future__ import annotations
