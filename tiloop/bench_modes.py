@@ -159,32 +159,34 @@ def integrate_window(
     folder: Path, case: ModeCase, method: str, rtol: float, t_end: float
 ) -> Window:
     """Run one rung from the case's start over [0, t_end] and read off the window."""
-    from tiloop import observables, runner
-    from tiloop.trajectory import TrajectoryWriter, read
+    from tiloop import observables
+    from tiloop.scene import loads
+    from tiloop.simulation import Simulation
+    from tiloop.trajectory import TrajectoryWriter
+    from tiloop.writers import Memory
 
     start = folder / f"start_B{case.B:g}.h5"
     if not start.exists():
         writer = TrajectoryWriter(start, 36, True, {"scene": ""})
         writer.append([0], [0.0], case.positions()[None])
         writer.close()
-    path = folder / f"B{case.B:g}_{method}_{rtol:g}.toml"
     text = SCENE.format(
         mode=case.mode, B=case.B, start=start, t_end=t_end, method=method, rtol=rtol, atol=rtol
     )
-    path.write_text(text)
+    frames = Memory()
+    simulation = Simulation.from_scene(loads(text), [frames])
     cpu = time.process_time()  # this process only: robust on a shared machine
-    result = runner.run(path, path.with_suffix(".h5"))
+    result = simulation.run()
     cpu = time.process_time() - cpu
-    traj = read(path.with_suffix(".h5"))
-    obs = observables.compute(traj.times, traj.positions)
+    obs = observables.compute(frames.times, frames.positions)
     com = obs["com"]
-    v_z = np.gradient(com[:, 2], traj.times)
+    v_z = np.gradient(com[:, 2], frames.times)
     stats = result.statistics
     theta = obs["theta"]
     return Window(
-        period=oscillation_period(traj.times, v_z),
+        period=oscillation_period(frames.times, v_z),
         theta_amplitude=float(0.5 * (np.nanmax(theta) - np.nanmin(theta))),
-        settling_velocity=float(-(com[-1, 2] - com[0, 2]) / (traj.times[-1] - traj.times[0])),
+        settling_velocity=float(-(com[-1, 2] - com[0, 2]) / (frames.times[-1] - frames.times[0])),
         theta_end=float(theta[-1]),
         com_end=com[-1],
         mobility_per_time=stats["mobility_evaluations"] / t_end,
