@@ -8,7 +8,6 @@ key is reported with the closest valid one; a key that has no effect under the o
 
 from __future__ import annotations
 
-import difflib
 import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields, replace
@@ -21,7 +20,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from tiloop import forces, hydro, methods
-from tiloop.schema import Key, SceneError, convert, describe, positive
+from tiloop.schema import Key, SceneError, parse_table, positive, unknown_key
 
 __all__ = ["SCHEMA", "Key", "Scene", "SceneError", "default_scene_path", "load", "loads", "parse"]
 
@@ -240,42 +239,8 @@ _SECTION_TYPES = {
 }
 
 
-def _dotted(section: str, key: str) -> str:
-    return f"{section}.{key}" if section else key
-
-
-def _unknown(dotted_prefix: str, key: str, valid: list[str]) -> SceneError:
-    close = difflib.get_close_matches(key, valid, n=1)
-    hint = f"; did you mean {_dotted(dotted_prefix, close[0])!r}?" if close else ""
-    where = f"[{dotted_prefix}]" if dotted_prefix else "the top level"
-    return SceneError(
-        f"{_dotted(dotted_prefix, key)}: unknown key in {where}{hint} (valid: {', '.join(valid)})"
-    )
-
-
 def _parse_section(name: str, raw: dict[str, Any]) -> dict[str, Any]:
-    schema = SCHEMA[name]
-    for key in raw:
-        if key not in schema:
-            raise _unknown(name, key, list(schema))
-    values: dict[str, Any] = {}
-    for key, spec in schema.items():
-        dotted = _dotted(name, key)
-        applies = spec.when is None or spec.when(values)
-        if not applies:
-            if key in raw:
-                raise SceneError(
-                    f"{dotted}: has no effect here; it is allowed only with {spec.when_rule}"
-                )
-            values[key] = None
-            continue
-        if key in raw:
-            values[key] = convert(dotted, raw[key], spec)
-        elif spec.default is None:
-            raise SceneError(f"{dotted}: missing; must be {spec.rule or describe(spec.kind)}")
-        else:
-            values[key] = spec.default
-    return values
+    return parse_table(name, raw, SCHEMA[name])
 
 
 def parse(data: dict[str, Any], text: str = "", source: Path | None = None) -> Scene:
@@ -299,7 +264,7 @@ def parse(data: dict[str, Any], text: str = "", source: Path | None = None) -> S
         if key in SCHEMA[""]:
             continue
         if key not in top_keys:
-            raise _unknown("", key, list(SCHEMA[""]) + top_keys)
+            raise unknown_key("", key, list(SCHEMA[""]) + top_keys)
         if not isinstance(value, dict):
             raise SceneError(f"{key}: must be a table [{key}]")
     top = _parse_section("", {k: v for k, v in data.items() if k in SCHEMA[""]})

@@ -7,6 +7,7 @@ Nothing here imports numpy, scipy or Taichi.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -82,3 +83,50 @@ def convert(dotted: str, value: Any, spec: Key) -> Any:
     if spec.check is not None and not spec.check(value):
         raise SceneError(f"{dotted} = {value!r}: must be {spec.rule}")
     return value
+
+
+def _dotted(section: str, key: str) -> str:
+    return f"{section}.{key}" if section else key
+
+
+def unknown_key(dotted_prefix: str, key: str, valid: list[str]) -> SceneError:
+    """The error for ``key`` in the table ``dotted_prefix`` ("" for the top level), with the
+    closest valid key as a suggestion."""
+    close = difflib.get_close_matches(key, valid, n=1)
+    hint = f"; did you mean {_dotted(dotted_prefix, close[0])!r}?" if close else ""
+    where = f"[{dotted_prefix}]" if dotted_prefix else "the top level"
+    return SceneError(
+        f"{_dotted(dotted_prefix, key)}: unknown key in {where}{hint} (valid: {', '.join(valid)})"
+    )
+
+
+def parse_table(name: str, raw: dict[str, Any], schema: dict[str, Key]) -> dict[str, Any]:
+    """The values of table ``name`` (dotted, "" for the top level) checked against ``schema``,
+    in its order, defaults filled in; None for a key whose ``when`` is false.
+
+    Raises
+    ------
+    SceneError
+        For the first unknown, missing, misplaced or bad key, naming it.
+    """
+    for key in raw:
+        if key not in schema:
+            raise unknown_key(name, key, list(schema))
+    values: dict[str, Any] = {}
+    for key, spec in schema.items():
+        dotted = _dotted(name, key)
+        applies = spec.when is None or spec.when(values)
+        if not applies:
+            if key in raw:
+                raise SceneError(
+                    f"{dotted}: has no effect here; it is allowed only with {spec.when_rule}"
+                )
+            values[key] = None
+            continue
+        if key in raw:
+            values[key] = convert(dotted, raw[key], spec)
+        elif spec.default is None:
+            raise SceneError(f"{dotted}: missing; must be {spec.rule or describe(spec.kind)}")
+        else:
+            values[key] = spec.default
+    return values
