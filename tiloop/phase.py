@@ -216,7 +216,7 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         status = "failed"
     elif study.reached(t_end, target):
         status = "finished"
-    elif done is not None:
+    elif done is not None and traj.parameters["segments"][-1]["status"] != "running":
         status = "to continue"  # finished below a raised t_end
     else:  # running, interrupted, or killed (still marked running)
         status = str(traj.parameters["segments"][-1]["status"] or "running")
@@ -385,7 +385,9 @@ def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def figure(rows: list[dict[str, Any]], fits: dict[str, Any], path: str | Path) -> None:
+def figure(
+    rows: list[dict[str, Any]], fits: dict[str, Any], path: str | Path, title: str = ""
+) -> None:
     """PNG: modes against B per initial shape (coloured bands); theta and the periods against B
     for the settled (not transient) runs; dashed lines at the fitted critical B with R^2 >= 0.8."""
     import matplotlib
@@ -412,7 +414,7 @@ def figure(rows: list[dict[str, Any]], fits: dict[str, Any], path: str | Path) -
             ax.plot(r["B"], k, "o", color=colour, mec="k", ms=7)
     ax.set_yticks(range(len(initials)), [i or "sweep" for i in initials])
     ax.set_ylim(-0.6, len(initials) - 0.4)
-    ax.set_title("dynamical mode against B")
+    ax.set_title(f"{title}: dynamical mode against B" if title else "dynamical mode against B")
     present = [m for m in COLOURS if any(r["mode"] == m for r in rows)]
     ax.legend(
         handles=[Patch(color=COLOURS[m], label=m) for m in present],
@@ -661,7 +663,7 @@ def _cell(row: dict[str, Any] | None, quantity: str, fits: dict[str, Any], label
             return NOT_RUN if row is None else "no fit"
         error = fit["errors"].get(key)
         spread = f" ± {_short(error)}" if error is not None and math.isfinite(error) else ""
-        return f"{_short(fit['values'][key])}{spread}"
+        return f"{_short(fit['values'][key])}{spread} ({fit['points']} points, R² {fit['r2']:.2f})"
     if row is None:
         return NOT_RUN
     mark = "" if row["status"] == "finished" else f" (t = {row['t_end']:g}, {row['status']})"
@@ -808,7 +810,7 @@ def render(study: Path) -> dict[str, Any]:
         shown = [{**display_row(r), "initial": r["start"]} for r in rows if r["model"] == model]
         mine = {k: v for k, v in fits.items() if k.startswith(f"{model}, ")}
         path = study / f"phase_{_file_label(model)}.png"
-        figure(shown, mine, path)
+        figure(shown, mine, path, title=dict(MODEL_COLUMNS).get(model, model))
         figures.append(path)
     (study / "fits.json").write_text(json.dumps(jsonable(fits), indent=1) + "\n")
     agreement = [mode_agreement(paper, rows, model) for model, _ in MODEL_COLUMNS]

@@ -11,7 +11,7 @@ again), which leaves the trajectory the same to the integration tolerance.
 into one trajectory in absolute time, the centre of mass continuous, so that the analysis sees
 one run.
 
-A state file ``<state dir>/<name>.json`` (about 4 kB of text) holds a run's last frame, its
+A state file ``<state dir>/<name>.json`` (about 3 kB of text) holds a run's last frame, its
 time, its target ``t_end`` and its scene. ``tiloop sweep --state DIR`` writes it after every
 segment (and for every run with ``--status``), and on a machine where none of a run's
 trajectories are present it continues the run from there in a new segment, written from the
@@ -445,10 +445,12 @@ def status_of(task: Any, done: dict[str, Any] | None, now: float | None = None) 
     age = now - last.stat().st_mtime if last.is_file() else math.inf
     if done is not None and int(done["status"]) != 0:
         label = "failed"
-    elif done is not None:
-        label = "finished" if reached(t, task.t_end) else "to continue"
+    elif reached(t, task.t_end):
+        label = "finished"
     elif parameters.get("status") == "running" and age < 600:
         label = "running"
+    elif done is not None:
+        label = "to continue"  # finished below a raised t_end
     else:
         label = "stopped"
     message = (done or {}).get("message", "") if label == "failed" else ""
