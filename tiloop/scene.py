@@ -8,19 +8,13 @@ key is reported with the closest valid one; a key that has no effect under the o
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
 from tiloop import forces, hydro, methods
-from tiloop.schema import Key, SceneError, parse_table, positive, unknown_key
+from tiloop.schema import Key, SceneError, parse_table, positive, tomllib, unknown_key
 
 __all__ = ["SCHEMA", "Key", "Scene", "SceneError", "default_scene_path", "load", "loads", "parse"]
 

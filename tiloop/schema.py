@@ -2,16 +2,23 @@
 
 The registries (:mod:`tiloop.hydro`, :mod:`tiloop.forces`, :mod:`tiloop.methods`) declare the
 options of their classes with it, and :mod:`tiloop.scene` assembles the scene schema from them.
-Nothing here imports numpy, scipy or Taichi.
+Nothing here imports numpy, scipy or Taichi. ``tomllib`` (``tomli`` before Python 3.11) is
+imported from here by every module that reads TOML.
 """
 
 from __future__ import annotations
 
 import difflib
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib  # noqa: F401 (re-exported)
+else:  # pragma: no cover
+    import tomli as tomllib  # noqa: F401 (re-exported)
 
 
 class SceneError(ValueError):

@@ -24,23 +24,17 @@ file per run (its last frame and time, a few kB) that continues it on another ma
 
 from __future__ import annotations
 
-import argparse
-import difflib
 import importlib
 import json
 import math
 import os
-import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from tiloop.schema import Key, SceneError, convert, parse_table, positive, tomllib, unknown_key
 
 DEFAULT_RUNNER = "tiloop.runner:run"
 """The function that runs one scene: ``run(scene_path, output_path, resume=...) -> RunResult``."""
@@ -52,15 +46,18 @@ SCHEDULER_TIMEOUT = 10.0
 """Seconds to wait for a Dask scheduler before ``--scheduler`` is reported unreachable."""
 
 MANIFEST = "sweep.json"
+"""The manifest of a sweep's output folder (its runs and their files)."""
+DONE = ".done"
+"""Suffix of the file, beside a run's trajectory, that records the run's outcome."""
 TOP_KEYS = ("title", "scene", "B", "initial", "set")
-RANGE_KEYS = ("start", "stop", "num", "spacing")
-SPACINGS = ("linear", "log")
-
-
-def _scene_error(message: str) -> Exception:
-    from tiloop.scene import SceneError
-
-    return SceneError(message)
+_B = "a positive elasto-gravitation number"
+RANGE: dict[str, Key] = {
+    "start": Key(float, check=positive, rule=_B),
+    "stop": Key(float, check=positive, rule=_B),
+    "num": Key(int, check=lambda n: n >= 1, rule="an integer >= 1"),
+    "spacing": Key(str, default="linear", choices=("linear", "log")),
+}
+"""Schema of a ``B = {start, stop, num, spacing}`` table."""
 
 
 @dataclass(frozen=True)
@@ -126,18 +123,8 @@ class Sweep:
 # sweep file
 
 
-def _unknown(dotted: str, key: str, valid: tuple[str, ...]) -> Exception:
-    close = difflib.get_close_matches(key, valid, n=1)
-    hint = f"; did you mean {close[0]!r}?" if close else ""
-    return _scene_error(f"{dotted}: unknown key (allowed: {', '.join(valid)}){hint}")
-
-
 def _number(dotted: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _scene_error(f"{dotted} = {value!r}: must be a number")
-    if not math.isfinite(value) or value <= 0:
-        raise _scene_error(f"{dotted} = {value!r}: must be a positive elasto-gravitation number")
-    return float(value)
+    return convert(dotted, value, RANGE["start"])
 
 
 def b_values(raw: Any) -> tuple[float, ...]:
@@ -150,27 +137,14 @@ def b_values(raw: Any) -> tuple[float, ...]:
     """
     if isinstance(raw, list):
         if not raw:
-            raise _scene_error("B = []: must list at least one value")
+            raise SceneError("B = []: must list at least one value")
         return tuple(_number(f"B[{k}]", v) for k, v in enumerate(raw))
     if not isinstance(raw, dict):
-        raise _scene_error(
-            f"B = {raw!r}: must be a list of numbers or a table {{start, stop, num}}"
-        )
-    for key in raw:
-        if key not in RANGE_KEYS:
-            raise _unknown(f"B.{key}", key, RANGE_KEYS)
-    for key in ("start", "stop", "num"):
-        if key not in raw:
-            raise _scene_error(f"B.{key}: missing")
-    start, stop = _number("B.start", raw["start"]), _number("B.stop", raw["stop"])
-    num = raw["num"]
-    if isinstance(num, bool) or not isinstance(num, int) or num < 1:
-        raise _scene_error(f"B.num = {num!r}: must be an integer >= 1")
+        raise SceneError(f"B = {raw!r}: must be a list of numbers or a table {{start, stop, num}}")
+    values = parse_table("B", raw, RANGE)
+    start, stop, num, spacing = (values[k] for k in RANGE)
     if num > 1 and stop <= start:
-        raise _scene_error(f"B.stop = {stop:g}: must exceed B.start = {start:g}")
-    spacing = raw.get("spacing", "linear")
-    if spacing not in SPACINGS:
-        raise _scene_error(f"B.spacing = {spacing!r}: allowed values are 'linear', 'log'")
+        raise SceneError(f"B.stop = {stop:g}: must exceed B.start = {start:g}")
     if num == 1:
         return (start,)
     if spacing == "linear":
@@ -187,7 +161,7 @@ def _find_scene(name: str, folder: Path) -> Path:
     for path in (packaged / name, packaged / f"{name}.toml"):
         if path.is_file():
             return path
-    raise _scene_error(f"scene = {name!r}: no such file next to the sweep file or packaged")
+    raise SceneError(f"scene = {name!r}: no such file next to the sweep file or packaged")
 
 
 def _absolute_file(table: dict[str, Any], folder: Path) -> dict[str, Any]:
@@ -202,15 +176,15 @@ def _initials(raw: Any, folder: Path) -> tuple[tuple[str, dict[str, Any] | None]
     if raw is None:
         return (("", None),)
     if not isinstance(raw, list) or not raw or not all(isinstance(e, dict) for e in raw):
-        raise _scene_error("initial: must be a non-empty list of tables like {shape = ...}")
+        raise SceneError("initial: must be a non-empty list of tables like {shape = ...}")
     out, seen = [], set()
     for k, entry in enumerate(raw):
         entry = dict(entry)
         name = entry.pop("name", f"i{k}")
         if not isinstance(name, str) or not name.replace("-", "").replace("_", "").isalnum():
-            raise _scene_error(f"initial[{k}].name = {name!r}: must be letters, digits, - or _")
+            raise SceneError(f"initial[{k}].name = {name!r}: must be letters, digits, - or _")
         if name in seen:
-            raise _scene_error(f"initial[{k}].name = {name!r}: used twice")
+            raise SceneError(f"initial[{k}].name = {name!r}: used twice")
         seen.add(name)
         out.append((name, _absolute_file(entry, folder)))
     return tuple(out)
@@ -228,23 +202,23 @@ def load(path: str | os.PathLike) -> Sweep:
     try:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
-        raise _scene_error(f"{path}: no such sweep file") from None
+        raise SceneError(f"{path}: no such sweep file") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise _scene_error(f"{path}: cannot read sweep file ({exc})") from None
+        raise SceneError(f"{path}: cannot read sweep file ({exc})") from None
     except tomllib.TOMLDecodeError as exc:
-        raise _scene_error(f"{path}: not valid TOML ({exc})") from None
+        raise SceneError(f"{path}: not valid TOML ({exc})") from None
     for key in data:
         if key not in TOP_KEYS:
-            raise _unknown(key, key, TOP_KEYS)
+            raise unknown_key("", key, list(TOP_KEYS))
     title = data.get("title", path.stem)
     if not isinstance(title, str):
-        raise _scene_error(f"title = {title!r}: must be a string")
+        raise SceneError(f"title = {title!r}: must be a string")
     if "scene" not in data:
-        raise _scene_error("scene: missing; must name the base scene file")
+        raise SceneError("scene: missing; must name the base scene file")
     if not isinstance(data["scene"], str):
-        raise _scene_error(f"scene = {data['scene']!r}: must be a string (a path)")
+        raise SceneError(f"scene = {data['scene']!r}: must be a string (a path)")
     if "B" not in data:
-        raise _scene_error("B: missing; must be a list or {start, stop, num, spacing}")
+        raise SceneError("B: missing; must be a list or {start, stop, num, spacing}")
     folder = path.resolve().parent
     scene_path = _find_scene(data["scene"], folder)
     base = tomllib.loads(scene_path.read_text())
@@ -252,9 +226,9 @@ def load(path: str | os.PathLike) -> Sweep:
         base["initial"] = _absolute_file(base["initial"], scene_path.parent)
     overrides = data.get("set", {})
     if not isinstance(overrides, dict) or not all(isinstance(v, dict) for v in overrides.values()):
-        raise _scene_error("set: must hold scene tables, like [set.run] with t_end = ...")
+        raise SceneError("set: must hold scene tables, like [set.run] with t_end = ...")
     if "B" in overrides.get("fibre", {}):
-        raise _scene_error("set.fibre.B: B is set by the sweep's B")
+        raise SceneError("set.fibre.B: B is set by the sweep's B")
     sweep = Sweep(
         title=title,
         source=path.resolve(),
@@ -271,7 +245,7 @@ def load(path: str | os.PathLike) -> Sweep:
             scenes.loads(text)
         except scenes.SceneError as exc:
             where = f"initial {name!r}, " if name else ""
-            raise _scene_error(f"{path}: {where}run scene: {exc}") from None
+            raise SceneError(f"{path}: {where}run scene: {exc}") from None
     return sweep
 
 
@@ -341,14 +315,15 @@ def tasks(
     return result
 
 
-def _done_path(task: Task) -> Path:
-    return Path(task.output).with_suffix(".done")
+def done_path(trajectory: str | os.PathLike) -> Path:
+    """The file beside ``trajectory`` that records its run's outcome (:data:`DONE`)."""
+    return Path(trajectory).with_suffix(DONE)
 
 
 def read_done(task: Task) -> dict[str, Any] | None:
     """The recorded outcome of a run (``status``, ``message``, ...) or None if it never returned."""
     try:
-        return json.loads(_done_path(task).read_text())
+        return json.loads(done_path(task.output).read_text())
     except (OSError, ValueError):
         return None
 
@@ -371,7 +346,7 @@ def _start_of(initial: dict[str, Any] | None, name: str, out: Path) -> dict[str,
     try:
         state = study.load_state(initial["file"])
     except ValueError as exc:
-        raise _scene_error(f"initial {name!r}: file: {exc}") from None
+        raise SceneError(f"initial {name!r}: file: {exc}") from None
     start = out / f"start_{name or 'initial'}.h5"
     if not start.is_file():
         study.write_start(state, start)
@@ -400,7 +375,7 @@ def prepare(
         if path.is_file() and same_but_t_end(path.read_text(), text):
             continue
         if path.is_file() and (read_done(task) or Path(task.output).is_file()):
-            raise _scene_error(
+            raise SceneError(
                 f"{path}: holds a run made from a different scene; use another --out folder"
             )
         path.write_text(text)
@@ -466,7 +441,7 @@ def run_task(task: Task) -> dict[str, Any]:
         "wall_seconds": time.perf_counter() - start,
     }
     if status != INTERRUPTED:  # an interrupted run is resumed when the sweep runs again
-        _done_path(task).write_text(json.dumps(outcome) + "\n")
+        done_path(task.output).write_text(json.dumps(outcome) + "\n")
     return outcome
 
 
@@ -520,14 +495,14 @@ def _dask(pending: list[Task], scheduler: str) -> Iterator[dict[str, Any]]:
     try:
         from distributed import Client, as_completed
     except ImportError:
-        raise _scene_error(
+        raise SceneError(
             f'--scheduler {scheduler}: needs Dask (pip install "dask[distributed]")'
         ) from None
     try:
         client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
     except (OSError, ValueError, TypeError) as exc:  # unreachable, refused, malformed address
         reason = " ".join(str(exc).split()) or type(exc).__name__
-        raise _scene_error(f"--scheduler {scheduler}: cannot connect ({reason})") from None
+        raise SceneError(f"--scheduler {scheduler}: cannot connect ({reason})") from None
     with client:
         futures = client.map(
             run_task, pending, pure=False, key=[f"tiloop-{t.name}" for t in pending]
@@ -578,7 +553,7 @@ def run_sweep(
     sweep = load(path)
     folder = Path(out) if out is not None else sweep.source.with_suffix("")
     if folder.exists() and not folder.is_dir():
-        raise _scene_error(f"--out {folder}: is a file; name a folder")
+        raise SceneError(f"--out {folder}: is a file; name a folder")
     all_tasks = prepare(sweep, folder, runner, None if state is None else Path(state).resolve())
     outcomes: dict[str, dict[str, Any]] = {}
     pending = []
@@ -606,44 +581,6 @@ def run_sweep(
     return [outcomes[t.name] for t in all_tasks]
 
 
-# ---------------------------------------------------------------------------------------------
-# command line
-
-
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("sweep", type=Path, help="sweep TOML file")
-    parser.add_argument(
-        "--out", type=Path, default=None, help="output folder (default: SWEEP without .toml)"
-    )
-    parser.add_argument(
-        "--workers", type=int, default=None, help="local worker processes (default: CPUs)"
-    )
-    parser.add_argument(
-        "--scheduler", default=None, help="Dask scheduler address, e.g. tcp://host:8786"
-    )
-    parser.add_argument(
-        "--state",
-        type=Path,
-        default=None,
-        help="folder of per-run state files (last frame and time): written after every "
-        "segment, continues runs whose trajectories are not in the output folder",
-    )
-    parser.add_argument(
-        "--status",
-        action="store_true",
-        help="run nothing: list each run's state and time (and write its state file with --state)",
-    )
-
-
-def _line(outcome: dict[str, Any]) -> str:
-    state = (
-        "skipped" if outcome.get("skipped") else ("resumed" if outcome.get("resumed") else "ran")
-    )
-    result = "finished" if outcome["status"] == 0 else f"FAILED ({outcome['status']})"
-    message = "" if outcome["message"] == result else f"  {outcome['message']}"
-    return f"{outcome['name']:>24}  B = {outcome['B']:<10g} {state:>8}  {result}{message}"
-
-
 def status(
     path: str | os.PathLike, out: str | os.PathLike | None = None, state: Path | None = None
 ) -> list[dict[str, Any]]:
@@ -660,7 +597,7 @@ def status(
     sweep = load(path)
     folder = Path(out) if out is not None else sweep.source.with_suffix("")
     if not folder.is_dir():
-        raise _scene_error(f"--out {folder}: no such sweep folder")
+        raise SceneError(f"--out {folder}: no such sweep folder")
     rows = []
     for task in tasks(sweep, folder, state=None if state is None else state.resolve()):
         row = study.status_of(task, read_done(task))
@@ -670,37 +607,3 @@ def status(
             study.save_state(task, labels.get(row["state"], "interrupted"))
         rows.append(row)
     return rows
-
-
-def _status_line(row: dict[str, Any]) -> str:
-    t = "-" if row["t"] is None else f"{row['t']:g}"
-    return (
-        f"{row['name']:>24}  B = {row['B']:<10g} {row['state']:>11}  t = {t:>8} of "
-        f"{row['t_end']:g}  ({row['segments']} segment{'s' if row['segments'] > 1 else ''})"
-        + (f"  {row['message']}" if row["message"] else "")
-    )
-
-
-def execute(args: argparse.Namespace) -> int:
-    if args.workers is not None and args.workers < 1:
-        raise _scene_error(f"--workers {args.workers}: must be >= 1")
-    if args.status:
-        rows = status(args.sweep, args.out, args.state)
-        for row in rows:
-            print(_status_line(row))
-        counts: dict[str, int] = {}
-        for row in rows:
-            counts[row["state"]] = counts.get(row["state"], 0) + 1
-        print(", ".join(f"{n} {label}" for label, n in counts.items()) + f" of {len(rows)} runs")
-        return 0
-    outcomes = run_sweep(
-        args.sweep,
-        args.out,
-        args.workers,
-        args.scheduler,
-        report=lambda o: print(_line(o), flush=True),
-        state=args.state,
-    )
-    failed = [o for o in outcomes if o["status"] != 0]
-    print(f"{len(outcomes) - len(failed)} of {len(outcomes)} runs finished")
-    return 1 if failed else 0

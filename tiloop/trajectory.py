@@ -82,7 +82,7 @@ class Trajectory:
     @property
     def title(self) -> str | None:
         """The ``title`` of the scene stored with the trajectory, or None."""
-        from tiloop.scene import tomllib
+        from tiloop.schema import tomllib
 
         text = self.parameters.get("scene")
         if not isinstance(text, str):

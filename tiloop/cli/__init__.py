@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("tiloop.cli.render", "record a trajectory's 3D shapes as a rerun .rrd file"),
     "plot": ("tiloop.cli.plot", "matplotlib PNG figures of a trajectory's observables"),
     "bench": ("tiloop.cli.bench", "measure what accuracy costs in time on this machine"),
-    "sweep": ("tiloop.sweep", "run one scene over a range of B, in parallel, resumable"),
+    "sweep": ("tiloop.cli.sweep", "run one scene over a range of B, in parallel, resumable"),
     "phase-diagram": ("tiloop.phase", "table and figure of B -> mode from a sweep folder"),
 }
 
