@@ -26,17 +26,13 @@ side-by-side table, the fits and the list of runs into ``DIR/README.md`` between
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import sys
 from pathlib import Path
 from typing import Any
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
+from tiloop.schema import SceneError, tomllib
+from tiloop.sweep import MANIFEST, done_path
 
 COLUMNS = (
     "name",
@@ -132,12 +128,6 @@ RESULT_COLUMNS = _result_columns()
 TEXT_COLUMNS = ("start", "model", "mode", "attractor", "status", "reason", "name")
 
 
-def _scene_error(message: str) -> Exception:
-    from tiloop.scene import SceneError
-
-    return SceneError(message)
-
-
 def runs_of(folder: Path) -> list[dict[str, Any]]:
     """Runs of a sweep folder: from ``sweep.json``, else from the scene files with a trajectory.
 
@@ -146,7 +136,7 @@ def runs_of(folder: Path) -> list[dict[str, Any]]:
     list of dict
         ``name``, ``B``, ``initial``, ``trajectory`` (Path), ``done`` (recorded outcome or None).
     """
-    manifest = folder / "sweep.json"
+    manifest = folder / MANIFEST
     runs = []
     if manifest.is_file():
         for run in json.loads(manifest.read_text())["runs"]:
@@ -162,7 +152,7 @@ def runs_of(folder: Path) -> list[dict[str, Any]]:
             )
     for run in runs:
         try:
-            run["done"] = json.loads(run["trajectory"].with_suffix(".done").read_text())
+            run["done"] = json.loads(done_path(run["trajectory"]).read_text())
         except (OSError, ValueError):
             run["done"] = None
     return sorted(runs, key=lambda r: (r["initial"], r["B"]))
@@ -286,10 +276,10 @@ def table(folder: str | Path, after: float | None = None) -> list[dict[str, Any]
     """
     folder = Path(folder)
     if not folder.is_dir():
-        raise _scene_error(f"{folder}: no such sweep folder")
+        raise SceneError(f"{folder}: no such sweep folder")
     runs = runs_of(folder)
     if not runs:
-        raise _scene_error(f"{folder}: no sweep.json and no scene files with B")
+        raise SceneError(f"{folder}: no sweep.json and no scene files with B")
     return [_row(folder, run, after) for run in runs]
 
 
@@ -480,55 +470,32 @@ def _mid(a: float, b: float, log: bool) -> float:
     return math.sqrt(a * b) if log else 0.5 * (a + b)
 
 
-def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "folders",
-        type=Path,
-        nargs="+",
-        metavar="SWEEP_DIR",
-        help="sweep output folder(s) from tiloop sweep (e.g. a flat and a non-planar start), "
-        "or one study folder (with results.csv) to render again",
-    )
-    parser.add_argument(
-        "--study",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="merge the sweeps' runs into DIR/results.csv and render the study there",
-    )
-    parser.add_argument(
-        "-o",
-        "--out",
-        type=Path,
-        default=None,
-        help="output stem for .md, .csv, .json, .png (default: first SWEEP_DIR/phase)",
-    )
-    parser.add_argument(
-        "--after", type=float, default=None, help="start of the analysed window [tau_b]"
-    )
+def write_diagram(
+    folders: list[Path], stem: Path | None = None, after: float | None = None
+) -> tuple[str, Path]:
+    """Table, critical-B fits and figure of B -> mode from sweep folders.
 
+    Writes ``STEM.md``, ``.csv``, ``.json`` and ``.png`` (``stem`` defaults to
+    ``folders[0] / "phase"``); with several folders each gets its own row of the figure.
 
-def execute(args: argparse.Namespace) -> int:
-    if args.study is not None:
-        collect(args.folders, args.study, args.after)
-        print(f"updated {args.study / RESULTS}")
-        return _render(args.study)
-    if len(args.folders) == 1 and is_study(args.folders[0]):
-        return _render(args.folders[0])
+    Returns
+    -------
+    (str, Path)
+        The markdown table and the stem written.
+    """
     rows = []
-    for folder in args.folders:
-        part = table(folder, args.after)
-        if len(args.folders) > 1:  # one row of the figure per folder and initial shape
+    for folder in folders:
+        part = table(folder, after)
+        if len(folders) > 1:  # one row of the figure per folder and initial shape
             for row in part:
                 row["initial"] = (
                     f"{folder.name}: {row['initial']}" if row["initial"] else folder.name
                 )
         rows += part
     fits = critical_fits(rows)
-    stem = args.out if args.out is not None else args.folders[0] / "phase"
+    stem = stem if stem is not None else folders[0] / "phase"
     stem.parent.mkdir(parents=True, exist_ok=True)
     text = markdown(rows, fits)
-    print(text, end="")
     Path(f"{stem}.md").write_text(text)
     Path(f"{stem}.csv").write_text(csv_text(rows))
     from tiloop.modes import jsonable
@@ -537,8 +504,7 @@ def execute(args: argparse.Namespace) -> int:
         json.dumps(jsonable({"rows": rows, "fits": fits}), indent=1, default=str) + "\n"
     )
     figure(rows, fits, f"{stem}.png")
-    print(f"wrote {stem}.md, {stem}.csv, {stem}.json, {stem}.png")
-    return 0
+    return text, stem
 
 
 # ---------------------------------------------------------------------------------------------
@@ -547,7 +513,7 @@ def execute(args: argparse.Namespace) -> int:
 
 def is_study(folder: Path) -> bool:
     """A study folder holds ``results.csv`` and is not a sweep folder."""
-    return (folder / RESULTS).is_file() and not (folder / "sweep.json").is_file()
+    return (folder / RESULTS).is_file() and not (folder / MANIFEST).is_file()
 
 
 def read_results(path: Path) -> list[dict[str, Any]]:
@@ -564,7 +530,7 @@ def read_results(path: Path) -> list[dict[str, Any]]:
         reader = csv.DictReader(fh)
         missing = [c for c in RESULT_COLUMNS[:6] if c not in (reader.fieldnames or [])]
         if missing:
-            raise _scene_error(f"{path}: missing columns {', '.join(missing)}")
+            raise SceneError(f"{path}: missing columns {', '.join(missing)}")
         rows = []
         for raw in reader:
             row: dict[str, Any] = dict.fromkeys(RESULT_COLUMNS)
@@ -616,7 +582,7 @@ def collect(folders: list[Path], study: Path, after: float | None = None) -> lis
         rows = {_key(r): r for r in read_results(path)}
     for folder in folders:
         if not folder.is_dir():
-            raise _scene_error(f"{folder}: no such sweep folder")
+            raise SceneError(f"{folder}: no such sweep folder")
         for run in runs_of(folder):
             row = result_row(folder, run, after)
             if row is not None:
@@ -852,12 +818,3 @@ def render(study: Path) -> dict[str, Any]:
         text = text + ("\n" if text else "") + block + "\n"
     readme.write_text(text)
     return {"rows": rows, "fits": fits, "figures": figures, "agreement": agreement}
-
-
-def _render(study: Path) -> int:
-    out = render(study)
-    for line in out["agreement"]:
-        print(line)
-    names = ", ".join(p.name for p in out["figures"])
-    print(f"wrote {study}: README.md (tables), fits.json, {names}")
-    return 0

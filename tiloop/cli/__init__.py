@@ -21,7 +21,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("tiloop.cli.plot", "matplotlib PNG figures of a trajectory's observables"),
     "bench": ("tiloop.cli.bench", "measure what accuracy costs in time on this machine"),
     "sweep": ("tiloop.cli.sweep", "run one scene over a range of B, in parallel, resumable"),
-    "phase-diagram": ("tiloop.phase", "table and figure of B -> mode from a sweep folder"),
+    "phase-diagram": (
+        "tiloop.cli.phase_diagram",
+        "table and figure of B -> mode from a sweep folder",
+    ),
 }
 
 
