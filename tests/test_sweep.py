@@ -1,4 +1,4 @@
-"""tiloop sweep and tiloop phase-diagram with a synthetic runner (issue 7).
+"""tiloop sweep and tiloop phase-diagram with a synthetic runner.
 
 ``fake_run`` stands in for :func:`tiloop.runner.run`: it writes, in blocks with a checkpoint
 after each, the trajectory of a rigid circle approaching theta_F(B) (vertical below B = 6366,
