@@ -482,3 +482,16 @@ def test_readme_lists_every_parameter():
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     for name, (meaning, unit, symbol) in modes.PARAMETERS.items():
         assert f"| `{name}` | {meaning} | {unit} | {symbol} |" in readme, name
+
+
+def test_a_tilt_that_stopped_moving_is_tilted_not_an_unresolved_approach():
+    """An approach far slower than the window (window fit t_char ~ 1e7) fixes only a slope; a
+    theta steady to 0.002 degrees is tilted at its own value, not transient towards the fit's
+    extrapolated limit."""
+    t = np.arange(0.0, 30001.0, 10.0)
+    rng = np.random.default_rng(1)
+    theta = 53.37 + 3e-7 * t + 0.002 * rng.normal(size=len(t))
+    p = _check(
+        modes.classify(_traj(t, _circle_with_normal(theta, 0.0, _drift(t, 0.157, 1.486)))), "tilted"
+    )
+    assert p.theta_F == pytest.approx(53.379, abs=0.005)

@@ -895,6 +895,10 @@ def _decide(win: _Window, run: _Run, tol: Tolerances) -> ModeResult:
     return _irregular(win, tol, diag)
 
 
+UNRESOLVED_T_CHAR = 10.0
+"""A window fit with t_char above this many window durations has not resolved the approach."""
+
+
 def _steady(
     win: _Window, run: _Run, approach: fitting.FitResult, tol: Tolerances, diag: dict
 ) -> ModeResult:
@@ -914,6 +918,14 @@ def _steady(
         # the tilted loop's one mirror plane holds its normal and the vertical
         mode = "tilted" if len(planes) == 1 and across else ""
         theta_f, theta_f_err = approach.values["theta_F"], approach.errors["theta_F"]
+        drift = abs(diag.get("theta_drift", math.inf))
+        if approach.values["t_char"] > UNRESOLVED_T_CHAR * win.duration and drift < (
+            0.2 * tol.steady_deg
+        ):
+            # an approach far slower than the window fixes only a slope: its limit is not
+            # measured, and theta has stopped moving to within the drift over the window
+            theta_f = float(np.mean(win.theta()[1][-max(len(win.t) // 10, 1) :]))
+            theta_f_err = drift
     p, e = Parameters(), Parameters()
     p.set(theta_F=theta_f, phi_0=phi_end)
     e.set(theta_F=theta_f_err)
