@@ -50,11 +50,12 @@ FINGERPRINTS = {
     "rpy-auto": (39, "a7f6abcbb26ab4fcb79a8907745b6f86b4d3b6258240b6a43cc2fc94ae39f8cb"),
     "rpy-bdf": (133, "d8df0e095d3b9ff1dd0a4783783102de9366e19b59a4d5fd666b7804acd9dd10"),
     "multipole-L2-lubrication": (
-        18,
-        "962d750fddac3cc5668dd38029106a9f81cb6ca7a5229fae43d469b795995a4d",
+        17,
+        "0b568d4c28f23c411a05c60d8e92cb7ad08d27b35ee6cd25e6220c65b2329407",
     ),
 }
-"""Per case: mobility evaluations and the sha256 of the positions (recorded at 267111b)."""
+"""Per case: mobility evaluations and the sha256 of the positions (recorded at 267111b; the
+multipole case again when the configuration derivative was restricted to non-bonded pairs)."""
 
 
 def scene_text(case: str) -> str:

@@ -26,7 +26,6 @@ import scipy.integrate
 from scipy.integrate import BDF
 from scipy.integrate._ivp.bdf import change_D
 
-from tiloop.forces import non_bonded
 from tiloop.hydro import RADIUS
 from tiloop.methods import IMPLICIT, RESTARTED, STEPWISE
 from tiloop.observables import rotate_about_z
@@ -459,7 +458,7 @@ class StepwiseBDF(BDF):
         self.frame = frame
         self._frozen_t: float | None = None
         self._frozen: FrozenMobility | None = None
-        self._pairs = non_bonded(system.n_beads, system.closed)
+        self._pairs = system.non_bonded
         self.gap_rejections = 0
         super().__init__(
             self._rhs, t0, z0, t_bound, rtol=rtol, atol=atol, jac=self._jac, first_step=first_step

@@ -34,7 +34,10 @@ class FrozenMobility:
     ``C = (d mu / d r) . F`` at ``y_p`` (the mobility's configuration derivative contracted with
     the forces; None where the model neglects it). The stiffness of the bonds is in ``F``, and
     the mobility changes on the slow time scale of the shape: one mobility per step keeps the
-    order of the step (the error is of the size of ``|y - y_p|^2``).
+    order of the step (the error is of the size of ``|y - y_p|^2``). ``C`` is taken for the
+    non-bonded pairs only (:meth:`System.freeze`): a bonded pair's gap is held by its spring,
+    whose own stiffness is in ``dF/dr``, while two non-bonded beads pushed together close
+    without limit.
 
     Attributes
     ----------
@@ -78,6 +81,8 @@ class System:
     last_failure : Failure or None
         Set when the right-hand side met a state outside the model (FENE range, NaN); the
         integrator then rejects the step, and reports this if it has to give up.
+    non_bonded : ndarray, shape (M, 2), int32
+        The bead pairs not joined by a bond.
     """
 
     n_beads: int
@@ -87,6 +92,10 @@ class System:
     last_failure: Failure | None = field(default=None)
     rhs_evaluations: int = 0
     jacobian_evaluations: int = 0
+    non_bonded: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.non_bonded = F.non_bonded(self.n_beads, self.closed)
 
     def total_forces(self, r: np.ndarray) -> np.ndarray:
         """Sum of all forces, shape (N, 3), float64 [G/N]."""
@@ -145,7 +154,9 @@ class System:
         try:
             if not np.all(np.isfinite(r)):
                 raise FloatingPointError("non-finite bead position")
-            derivative = self.mobility.velocity_jacobian(r, self.total_forces(r))
+            derivative = self.mobility.velocity_jacobian(
+                r, self.total_forces(r), pairs=self.non_bonded
+            )
             mu = self.mobility.matrix(r)  # evaluated on the way when derivative is not None
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self.last_failure = Failure(float(t), str(exc))

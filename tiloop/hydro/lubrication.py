@@ -84,7 +84,9 @@ class LubricatedMultipole(Multipole):
     def _friction_correction(self, r: np.ndarray) -> np.ndarray:
         return _correction(r, self.order)  # r is validated and checked by Multipole
 
-    def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+    def _velocity_jacobian(
+        self, r: np.ndarray, f: np.ndarray, pairs: np.ndarray | None
+    ) -> np.ndarray | None:
         """The close pairs' lubrication term, :func:`velocity_jacobian`."""
 
         def full_mobility(x: np.ndarray) -> np.ndarray:
@@ -92,7 +94,7 @@ class LubricatedMultipole(Multipole):
             self._remember(x, mob[: 3 * len(x), : 3 * len(x)])
             return mob
 
-        return velocity_jacobian(r, f, self.order, full_mobility)
+        return velocity_jacobian(r, f, self.order, full_mobility, among=pairs)
 
 
 def cache_dir() -> Path:
@@ -427,21 +429,28 @@ def pair_correction(r_vec: Any, order: int) -> tuple[np.ndarray, np.ndarray]:
     return block.reshape(m, 12, 12), derivative.reshape(m, 3, 12, 12)
 
 
-def close_pairs(positions: Any, gap: float = CLOSE_GAP) -> np.ndarray:
+def close_pairs(
+    positions: Any, gap: float = CLOSE_GAP, among: np.ndarray | None = None
+) -> np.ndarray:
     """Pairs of spheres whose surface gap is below ``gap``.
 
     Parameters
     ----------
     positions : array_like, shape (N, 3), float64 [d]
     gap : float [d]
+    among : ndarray, shape (P, 2), int, optional
+        Candidate pairs ``(i, j)``, ``i < j``; default every pair, bonded neighbours included.
 
     Returns
     -------
     ndarray, shape (M, 2), int32
-        ``(i, j)`` with ``i < j``, bonded neighbours included.
+        ``(i, j)`` with ``i < j``.
     """
     r = as_positions(positions)
-    i, j = np.triu_indices(len(r), k=1)
+    if among is None:
+        i, j = np.triu_indices(len(r), k=1)
+    else:
+        i, j = np.sort(np.asarray(among), axis=1).T
     dist = np.linalg.norm(r[j] - r[i], axis=1)
     keep = dist - 1.0 < gap
     return np.stack([i[keep], j[keep]], axis=1).astype(np.int32)
@@ -453,6 +462,7 @@ def velocity_jacobian(
     order: int,
     mobility_6n: Callable[[np.ndarray], np.ndarray],
     gap: float = CLOSE_GAP,
+    among: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The close pairs' part of ``(d mu / d r) . F``: how the torque-free velocities change
     with the positions through the lubrication correction, at fixed forces.
@@ -473,6 +483,8 @@ def velocity_jacobian(
         called only when a pair is close.
     gap : float [d]
         Surface gap below which a pair counts (:data:`CLOSE_GAP`).
+    among : ndarray, shape (P, 2), int, optional
+        The pairs that may count (default every pair).
 
     Returns
     -------
@@ -482,7 +494,7 @@ def velocity_jacobian(
     """
     r = as_positions(positions)
     f = np.asarray(forces, dtype=np.float64).reshape(-1)
-    pairs = close_pairs(r, gap)
+    pairs = close_pairs(r, gap, among)
     if len(pairs) == 0:
         return None
     n = len(r)

@@ -107,7 +107,9 @@ class Mobility(abc.ABC):
             raise ValueError(f"forces must have shape {r.shape} like positions, got {f.shape}")
         return (self.matrix(r) @ f.ravel()).reshape(r.shape)
 
-    def velocity_jacobian(self, positions: Any, forces: Any) -> np.ndarray | None:
+    def velocity_jacobian(
+        self, positions: Any, forces: Any, pairs: Any = None
+    ) -> np.ndarray | None:
         """Configuration derivative of the velocities at fixed forces, ``(d mu / d r) . F``.
 
         The full Jacobian of the right-hand side ``mu(r) F(r)`` is ``mu dF/dr`` plus this term.
@@ -120,6 +122,8 @@ class Mobility(abc.ABC):
         ----------
         positions : array_like, shape (N, 3), float64 [d]
         forces : array_like, shape (N, 3), float64 [G/N]
+        pairs : array_like, shape (M, 2), int, optional
+            Only these pairs of beads may contribute (default: every pair).
 
         Returns
         -------
@@ -136,7 +140,15 @@ class Mobility(abc.ABC):
         f = np.ascontiguousarray(forces, dtype=np.float64)
         if f.shape != r.shape:
             raise ValueError(f"forces must have shape {r.shape} like positions, got {f.shape}")
-        return self._velocity_jacobian(r, f)
+        if pairs is not None:
+            pairs = np.asarray(pairs)
+            if pairs.ndim != 2 or pairs.shape[1] != 2 or not np.issubdtype(pairs.dtype, np.integer):
+                raise ValueError(
+                    f"pairs must be integer bead pairs of shape (M, 2), got {pairs.shape}"
+                )
+            if pairs.size and (pairs.min() < 0 or pairs.max() >= len(r)):
+                raise ValueError(f"pairs must name beads 0 .. {len(r) - 1}")
+        return self._velocity_jacobian(r, f, pairs)
 
     def settings(self) -> dict[str, Any]:
         """Options that define this model, for the trajectory metadata."""
@@ -147,7 +159,9 @@ class Mobility(abc.ABC):
         self.evaluations += 1
         self._cached_r, self._cached_mu = r.copy(), mu
 
-    def _velocity_jacobian(self, r: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+    def _velocity_jacobian(
+        self, r: np.ndarray, f: np.ndarray, pairs: np.ndarray | None
+    ) -> np.ndarray | None:
         return None
 
     @abc.abstractmethod
