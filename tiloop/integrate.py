@@ -259,31 +259,16 @@ def run_segments(
             options["jac"] = frame.jacobian
         solver = solver_cls(frame.rhs, t, frame.local(y), t_bound, first_step=first, **options)
         while solver.status == "running":
-            if should_stop is not None and should_stop():
+            stopping = should_stop is not None and should_stop()
+            if not stopping:
+                with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
+                    message = solver.step()
+                counters["steps"] = counters.get("steps", 0) + 1
+            if stopping or solver.status == "failed":
                 counters.update(_solver_counts(solver, counters))
                 _write_partial(on_block, pending[: len(out)], out, n)
-                return RunResult(
-                    INTERRUPTED,
-                    f"stopped at t = {solver.t:.6g}",
-                    float(solver.t),
-                    frames + len(out),
-                    snapshot(),
-                )
-            with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
-                message = solver.step()
-            counters["steps"] = counters.get("steps", 0) + 1
-            if solver.status == "failed":
-                cause = system.last_failure
-                why = f"{cause.cause} (at t = {cause.time:.6g})" if cause else message
-                counters.update(_solver_counts(solver, counters))
-                _write_partial(on_block, pending[: len(out)], out, n)
-                return RunResult(
-                    FAILED,
-                    f"integration stopped at t = {solver.t:.6g}: {why}; {message}",
-                    float(solver.t),
-                    frames + len(out),
-                    snapshot(),
-                )
+                cause = None if stopping else message
+                return _cut_short(system, solver, cause, frames + len(out), snapshot())
             due = pending[len(out) :]
             due = due[due <= solver.t]
             if len(due):
@@ -354,30 +339,15 @@ def _run_stepwise(
                 out.extend(lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
             if len(out) == len(pending):
                 break
-            if should_stop is not None and should_stop():
+            stopping = should_stop is not None and should_stop()
+            if not stopping:
+                with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
+                    message = solver.step()
+                counters["steps"] = counters.get("steps", 0) + 1
+            if stopping or solver.status == "failed":
                 _write_partial(on_block, pending[: len(out)], out, n)
-                return RunResult(
-                    INTERRUPTED,
-                    f"stopped at t = {solver.t:.6g}",
-                    float(solver.t),
-                    frames + len(out),
-                    snapshot(solver),
-                )
-            with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
-                message = solver.step()
-            counters["steps"] = counters.get("steps", 0) + 1
-            if solver.status == "failed":
-                cause = system.last_failure
-                why = f"{cause.cause} (at t = {cause.time:.6g})" if cause else message
-                why = why if message in why else f"{why}; {message}"
-                _write_partial(on_block, pending[: len(out)], out, n)
-                return RunResult(
-                    FAILED,
-                    f"integration stopped at t = {solver.t:.6g}: {why}",
-                    float(solver.t),
-                    frames + len(out),
-                    snapshot(solver),
-                )
+                cause = None if stopping else message
+                return _cut_short(system, solver, cause, frames + len(out), snapshot(solver))
         frames = last + 1
         if solver.status == "running":
             _refit_frame(solver)
@@ -394,6 +364,21 @@ def _refit_frame(solver: StepwiseBDF) -> None:
     frame, t, z = solver.frame, solver.t, solver.y
     v = frame.lab_velocity(t, z, solver.derivative())
     solver.move_frame(MovingFrame.fit(solver.system, t, frame.lab(t, z), v))
+
+
+def _cut_short(
+    system: System, solver: Any, message: str | None, frames: int, statistics: dict[str, Any]
+) -> RunResult:
+    """The result of a run ended inside a segment with ``frames`` on disk: asked to stop
+    (``message`` None), or its solver failed with ``message`` (the cause the system recorded
+    first)."""
+    t = float(solver.t)
+    if message is None:
+        return RunResult(INTERRUPTED, f"stopped at t = {t:.6g}", t, frames, statistics)
+    cause = system.last_failure
+    why = f"{cause.cause} (at t = {cause.time:.6g})" if cause else message
+    why = why if message in why else f"{why}; {message}"
+    return RunResult(FAILED, f"integration stopped at t = {t:.6g}: {why}", t, frames, statistics)
 
 
 def _solver_counts(solver: Any, before: dict[str, float]) -> dict[str, float]:
