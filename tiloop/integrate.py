@@ -306,6 +306,7 @@ def _run_stepwise(
 
     def snapshot(solver: StepwiseBDF | None) -> dict[str, Any]:
         if solver is not None:
+            counters["gap_rejections"] = int(solver.gap_rejections)
             counters["rhs_evaluations"] = int(solver.nfev)
             counters["jacobian_evaluations"] = int(solver.njev)
             counters["lu_decompositions"] = int(solver.nlu)
@@ -450,6 +451,8 @@ class StepwiseBDF(BDF):
         )
 
     def _freeze(self, t: float, z: np.ndarray) -> FrozenMobility | None:
+        """The step attempt's mobility: every attempt is at a new time ``t_new``, and scipy's
+        first call there (right-hand side or Jacobian) is at the attempt's predictor."""
         if t != self._frozen_t:
             self._frozen_t, self._frozen = t, self.system.freeze(t, z)
         return self._frozen
@@ -567,7 +570,17 @@ class StepwiseBDF(BDF):
         self.frame = new
         self._frozen_t = self._frozen = None
 
-    _SCALARS = ("t", "t_old", "order", "h_abs", "n_equal_steps", "nfev", "njev", "nlu")
+    _SCALARS = (
+        "t",
+        "t_old",
+        "order",
+        "h_abs",
+        "n_equal_steps",
+        "nfev",
+        "njev",
+        "nlu",
+        "gap_rejections",
+    )
 
     def export(self) -> dict[str, np.ndarray]:
         """Everything the next step depends on, as arrays (for a checkpoint)."""
@@ -601,6 +614,7 @@ class StepwiseBDF(BDF):
         solver.t_old = float(state["t_old"])
         for name in ("nfev", "njev", "nlu"):
             setattr(solver, name, int(state[name]))
+        solver.gap_rejections = int(state.get("gap_rejections", 0))
         solver.D = np.array(state["D"], dtype=np.float64)
         solver.J = np.array(state["J"], dtype=np.float64)
         solver.LU = (np.array(state["lu"]), np.array(state["piv"])) if "lu" in state else None

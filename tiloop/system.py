@@ -1,9 +1,10 @@
 """The only place that reads a scene's model choices: builds Forces, one Mobility, initial shape.
 
 The equation of motion (docs/model.md: overdamped Stokes flow, torque-free beads) is
-``dr_i/dt = sum_j mu_ij(r) . F_j(r)``, and the Jacobian the implicit integrators use is
-``mu(r) . dF/dr`` (the derivative of the mobility itself is neglected there: it changes the
-Newton iteration, not the solution).
+``dr_i/dt = sum_j mu_ij(r) . F_j(r)``. The restarted scipy methods use the Jacobian
+``mu(r) . dF/dr`` (the mobility's own derivative left out: it changes the Newton iteration, not
+the solution); the default integrator keeps one mobility per step, linearized
+(:class:`FrozenMobility`), whose Jacobian is exact.
 """
 
 from __future__ import annotations
