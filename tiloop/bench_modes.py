@@ -187,7 +187,7 @@ def integrate_window(
         period=oscillation_period(frames.times, v_z),
         theta_amplitude=float(0.5 * (np.nanmax(theta) - np.nanmin(theta))),
         settling_velocity=float(-(com[-1, 2] - com[0, 2]) / (frames.times[-1] - frames.times[0])),
-        theta_end=float(theta[-1]),
+        theta_end=float(theta[np.isfinite(theta)][-1]),  # the last frame with a defined normal
         com_end=com[-1],
         mobility_per_time=stats["mobility_evaluations"] / t_end,
         cpu_per_time=cpu / t_end,
