@@ -504,3 +504,38 @@ def test_progress_without_a_terminal_is_one_line_per_block(tmp_path, capsys):
     assert len(lines) == 3  # blocks of 4 frames after frame 0: 10 frames
     assert "t = 20," in lines[-1] and "11 frames" in lines[-1]
     assert "mobility evaluations" in lines[-1] and "100.0%" in lines[-1]
+
+
+def test_sigterm_to_a_local_sweep_stops_its_workers_and_starts_no_queued_run(tmp_path):
+    """The parent of a process-pool sweep passes SIGTERM on: the running run stops after its
+    step with its checkpoint, the queued ones never start, and the next sweep resumes."""
+    (tmp_path / "base.toml").write_text(
+        '[fibre]\nbeads = 12\nB = 300\n[hydrodynamics]\nmodel = "rpy"\n'
+        '[run]\nt_end = 400000.0\noutput_every = 1.0\nmethod = "rk45"\n'
+    )
+    (tmp_path / "s.toml").write_text('scene = "base.toml"\nB = [300, 400, 500]\n')
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    command = [sys.executable, "-m", "tiloop.cli", "sweep", str(tmp_path / "s.toml")]
+    proc = subprocess.Popen(
+        [*command, "--out", str(out), "--workers", "1"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        first = next(iter(sorted(out.glob("*.h5"))), None) if out.exists() else None
+        deadline = time.monotonic() + 120
+        while first is None or first.stat().st_size < 50_000:
+            assert time.monotonic() < deadline, "the first run never started"
+            time.sleep(0.5)
+            first = next(iter(sorted(out.glob("*.h5"))), None) if out.exists() else None
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert [p.name for p in out.glob("*.h5")] == [first.name]  # nothing queued started
+    assert checkpoint_path(first).exists()

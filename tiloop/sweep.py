@@ -24,10 +24,13 @@ file per run (its last frame and time, a few kB) that continues it on another ma
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -462,21 +465,51 @@ def _restore(saved: dict[str, str | None]) -> None:
 
 def _local(pending: list[Task], workers: int) -> Iterator[dict[str, Any]]:
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     # spawned children inherit the environment as it is when they start
     saved = _single_threaded_children()
+    terminate = _terminate_as_interrupt()
+    queue = list(pending)
     try:
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
-            futures = {pool.submit(run_task, task): task for task in pending}
-            for future in as_completed(futures):
-                try:
-                    yield future.result()
-                except Exception as exc:  # the worker died (killed, out of memory, crash)
-                    yield _lost(futures[future], exc)
+            running: dict[Any, Task] = {}
+            try:
+                while queue or running:
+                    while queue and len(running) < workers:  # no run waits inside the pool
+                        task = queue.pop(0)
+                        running[pool.submit(run_task, task)] = task
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        task = running.pop(future)
+                        try:
+                            yield future.result()
+                        except Exception as exc:  # the worker died (killed, out of memory)
+                            yield _lost(task, exc)
+            except (KeyboardInterrupt, GeneratorExit):
+                # no queued run starts; the running ones stop after their current step,
+                # keeping their checkpoints, before the pool is left
+                queue.clear()
+                for process in list(getattr(pool, "_processes", {}).values()):
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(process.pid, signal.SIGINT)
+                raise
     finally:
         _restore(saved)
+        if terminate is not None:
+            signal.signal(signal.SIGTERM, terminate)
+
+
+def _terminate_as_interrupt() -> Any:
+    """Make SIGTERM interrupt the sweep like SIGINT (main thread only); the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, interrupt)
 
 
 def _lost(task: Task, exc: BaseException) -> dict[str, Any]:
