@@ -36,10 +36,13 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _line(outcome: dict[str, Any]) -> str:
+    from tiloop.integrate import FINISHED, INTERRUPTED
+
     state = (
         "skipped" if outcome.get("skipped") else ("resumed" if outcome.get("resumed") else "ran")
     )
-    result = "finished" if outcome["status"] == 0 else f"FAILED ({outcome['status']})"
+    results = {FINISHED: "finished", INTERRUPTED: "interrupted"}
+    result = results.get(outcome["status"], f"FAILED ({outcome['status']})")
     message = "" if outcome["message"] == result else f"  {outcome['message']}"
     return f"{outcome['name']:>24}  B = {outcome['B']:<10g} {state:>8}  {result}{message}"
 
