@@ -48,11 +48,14 @@ class FrozenMobility:
         ``mu(y_p)``.
     derivative : ndarray, shape (3N, 3N), float64 [1 / tau_b], or None
         ``C``.
+    forces : ndarray, shape (3N,), float64 [G/N]
+        ``F(y_p)``, which the step's first Newton iteration needs again.
     """
 
     positions: np.ndarray
     matrix: np.ndarray
     derivative: np.ndarray | None
+    forces: np.ndarray
 
     def velocities(self, y: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """``mu_p F + C (y - y_p)`` for state ``y`` (3N,) [d] and forces (3N,) [G/N]."""
@@ -155,14 +158,13 @@ class System:
         try:
             if not np.all(np.isfinite(r)):
                 raise FloatingPointError("non-finite bead position")
-            derivative = self.mobility.velocity_jacobian(
-                r, self.total_forces(r), pairs=self.non_bonded
-            )
+            forces = self.total_forces(r)
+            derivative = self.mobility.velocity_jacobian(r, forces, pairs=self.non_bonded)
             mu = self.mobility.matrix(r)  # evaluated on the way when derivative is not None
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self.last_failure = Failure(float(t), str(exc))
             return None
-        return FrozenMobility(y.copy(), mu, derivative)
+        return FrozenMobility(y.copy(), mu, derivative, forces.ravel())
 
     def frozen_rhs(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
         """Velocities (3N,) [d / tau_b] with the mobility linearized about ``frozen``; NaN where
@@ -172,6 +174,8 @@ class System:
         try:
             if not np.all(np.isfinite(r)):
                 raise FloatingPointError("non-finite bead position")
+            if np.array_equal(y, frozen.positions):  # the attempt's first Newton iterate
+                return frozen.velocities(y, frozen.forces)
             return frozen.velocities(y, self.total_forces(r).ravel())
         except (ValueError, FloatingPointError) as exc:
             self.last_failure = Failure(float(t), str(exc))
