@@ -329,7 +329,27 @@ class KratkyPorod(_Bending):
     choice = "kratky-porod"
 
 
-class SoftRepulsion(Force):
+class _NonBondedPair(Force):
+    """A pair law of the non-bonded beads with a strength and a range, the scene options
+    ``<effect>_strength`` and ``<effect>_range``."""
+
+    local = _PAIR_LOCAL
+
+    @classmethod
+    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
+        strength, reach = effects[f"{cls.effect}_strength"], effects[f"{cls.effect}_range"]
+        return cls(fibre.beads, fibre.closed, strength, reach)
+
+    def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
+        super().__init__(n_beads)
+        self.elements = non_bonded(n_beads, closed)
+        self.strength, self.reach = float(strength), float(reach)
+
+    def settings(self) -> dict[str, Any]:
+        return {"name": self.name, "strength": self.strength, "reach": self.reach}
+
+
+class SoftRepulsion(_NonBondedPair):
     """Soft repulsion ``U = strength (1 - r/reach)^2`` for non-bonded pairs closer than reach.
 
     Its force stays finite at contact (``2 strength (reach - 1) / reach^2`` at ``r = d``), so it
@@ -352,20 +372,6 @@ class SoftRepulsion(Force):
         ),
         "repulsion_range": Key(float, default=1.0, check=positive, rule="a positive distance [d]"),
     }
-    local = _PAIR_LOCAL
-
-    @classmethod
-    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
-        strength, reach = effects["repulsion_strength"], effects["repulsion_range"]
-        return cls(fibre.beads, fibre.closed, strength, reach)
-
-    def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
-        super().__init__(n_beads)
-        self.elements = non_bonded(n_beads, closed)
-        self.strength, self.reach = float(strength), float(reach)
-
-    def settings(self) -> dict[str, Any]:
-        return {"name": self.name, "strength": self.strength, "reach": self.reach}
 
     def _terms(self, r: np.ndarray, want_hess: bool):
         energy, grad, hess, _ = self._pair_terms(
@@ -378,7 +384,7 @@ class ContactOverlapError(ValueError):
     """Two non-bonded beads touch or overlap under the contact model: never a state."""
 
 
-class Contact(Force):
+class Contact(_NonBondedPair):
     """Contact of rough spheres, for non-bonded pairs whose surface gap ``h`` is below ``delta``.
 
     Asperities of height ``delta`` keep the surfaces apart: the pair repels with
@@ -420,20 +426,6 @@ class Contact(Force):
             rule="a surface gap in (0, 0.5) [d]",
         ),
     }
-    local = _PAIR_LOCAL
-
-    @classmethod
-    def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
-        strength, reach = effects["contact_strength"], effects["contact_range"]
-        return cls(fibre.beads, fibre.closed, strength, reach)
-
-    def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
-        super().__init__(n_beads)
-        self.elements = non_bonded(n_beads, closed)
-        self.strength, self.reach = float(strength), float(reach)
-
-    def settings(self) -> dict[str, Any]:
-        return {"name": self.name, "strength": self.strength, "reach": self.reach}
 
     def _terms(self, r: np.ndarray, want_hess: bool):
         energy, grad, hess, status = self._pair_terms(
