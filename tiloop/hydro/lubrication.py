@@ -218,6 +218,14 @@ def cutoff(order: int) -> float:
     return multipole_table(_check_order(order))["r_cut"]
 
 
+def _table_coordinates(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``t = 1/r``, the table piece of each ``t`` and the Chebyshev variable ``x`` in [-1, 1]
+    within it, each of the shape of ``r`` (M,)."""
+    t = 1.0 / r
+    piece = np.minimum((t * PIECES).astype(int), PIECES - 1)
+    return t, piece, 2.0 * (t * PIECES - piece) - 1.0
+
+
 def correction_scalars(r: Any, order: int) -> dict[str, np.ndarray]:
     """Exact minus order-L multipole two-sphere functions, evaluated with numpy (the reference
     of the kernel; zero beyond :func:`cutoff`).
@@ -236,9 +244,7 @@ def correction_scalars(r: Any, order: int) -> dict[str, np.ndarray]:
     table = multipole_table(_check_order(order))
     r = np.atleast_1d(np.asarray(r, dtype=np.float64))
     exact = resistance.scalars(r)
-    t = 1.0 / r
-    piece = np.minimum((t * PIECES).astype(int), PIECES - 1)
-    x = 2.0 * (t * PIECES - piece) - 1.0
+    _, piece, x = _table_coordinates(r)
     out = {}
     for i, name in enumerate(resistance.NAMES):
         coeffs = table["coeffs"][i, piece]  # (M, DEGREE + 1)
@@ -266,9 +272,7 @@ def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
     table = multipole_table(_check_order(order))
     r = np.atleast_1d(np.asarray(r, dtype=np.float64))
     exact = resistance.derivatives(r)
-    t = 1.0 / r
-    piece = np.minimum((t * PIECES).astype(int), PIECES - 1)
-    x = 2.0 * (t * PIECES - piece) - 1.0
+    t, piece, x = _table_coordinates(r)
     d_coeffs = _chebyshev_derivative(order)
     out = {}
     for i, name in enumerate(resistance.NAMES):
