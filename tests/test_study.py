@@ -105,7 +105,7 @@ def test_another_scene_in_the_folder_is_refused(first):
         sweep.prepare(sweep.load(other), out)
 
 
-def test_raising_t_end_continues_in_a_segment_then_moves(first, tmp_path):
+def test_raising_t_end_continues_in_a_segment_then_moves(first, tmp_path, monkeypatch):
     root, path, out, state, folder = first
     copy = tmp_path / "runs"
     shutil.copytree(out, copy)
@@ -155,7 +155,9 @@ def test_raising_t_end_continues_in_a_segment_then_moves(first, tmp_path):
         f'scene = "tiny.toml"\nB = [600]\ninitial = [{{name = "np", shape = "file", '
         f'file = "{start}"}}]\n[set.run]\nt_end = 5.0\n'
     )
-    assert sweep.run_sweep(restart, tmp_path / "np", workers=1)[0]["status"] == 0
+    # with the output folder relative to the working directory, as in the study's commands
+    monkeypatch.chdir(tmp_path)
+    assert sweep.run_sweep(restart, Path("np"), workers=1)[0]["status"] == 0
     first_frame = read(tmp_path / "np" / "np_B000600.h5", frame=0).positions[0]
     at_state = np.asarray(json.loads(start.read_text())["positions"])
     assert np.allclose(first_frame, at_state - at_state.mean(axis=0), atol=1e-12)

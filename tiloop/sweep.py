@@ -353,7 +353,8 @@ def _start_of(initial: dict[str, Any] | None, name: str, out: Path) -> dict[str,
     start = out / f"start_{name or 'initial'}.h5"
     if not start.is_file():
         study.write_start(state, start)
-    return {**initial, "file": str(start)}
+    # the run scenes are written into ``out`` beside it, and a scene's paths are relative to it
+    return {**initial, "file": start.name}
 
 
 def prepare(
