@@ -230,3 +230,37 @@ def test_bad_input_raises():
         lubrication.friction_correction([[0.0, 0.0, 0.0], [0.0, 0.0, 2.0]], 2.0)
     single = lubrication.friction_correction([[0.0, 0.0, 0.0]], 2)
     assert single.shape == (6, 6) and not single.any()
+
+
+def test_finite_range_cuts_the_correction_off_abruptly():
+    """``lubrication_range`` (the switch-off of some multipole codes): pairs closer than it get
+    the continuous correction unchanged, pairs beyond it none, so the two-sphere mobility
+    jumps there; the scene takes it only with lubrication, the model records it."""
+    import tiloop
+    from tiloop import scene
+
+    chain = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.8], [0.0, 1.2, 3.4]])  # r = 1.8, 2.0, 3.4
+    full = lubrication.friction_correction(chain, 2)
+    cut = lubrication.friction_correction(chain, 2, reach=1.9)
+    near = lubrication.friction_correction(chain[:2], 2)
+    # only the pair (0, 1) is inside 1.9 d: its blocks are those of the isolated pair
+    index = np.r_[0:6, 9:12, 12:15]  # U_0, U_1, W_0, W_1
+    np.testing.assert_array_equal(cut[np.ix_(index, index)], near)
+    assert np.abs(full - cut).max() > 1e-4 * np.abs(full).max()
+    assert np.count_nonzero(np.abs(cut) > 0) == np.count_nonzero(np.abs(near) > 0)
+
+    model = tiloop.mobility("multipole", order=2, lubrication=True, lubrication_range=1.9)
+    assert model.settings()["lubrication_range"] == 1.9
+    direction = np.array([0.48, 0.6, 0.64])
+    jump = model.matrix(np.array([[0.0, 0.0, 0.0], 1.9000001 * direction]))
+    jump -= model.matrix(np.array([[0.0, 0.0, 0.0], 1.8999999 * direction]))
+    assert np.abs(jump).max() > 1e-4  # continuous it would be ~1e-8
+
+    with pytest.raises(ValueError, match="needs lubrication"):
+        tiloop.mobility("multipole", order=2, lubrication_range=1.9)
+    base = "[fibre]\nbeads = 6\nB = 100\n[run]\nt_end = 1.0\n[hydrodynamics]\n"
+    with pytest.raises(scene.SceneError, match="> 1 d"):
+        scene.loads(base + 'model = "multipole"\nlubrication_range = 0.9\n')
+    with pytest.raises(scene.SceneError, match="lubrication_range"):
+        scene.loads(base + 'model = "rpy"\nlubrication_range = 1.9\n')
+    assert scene.loads(base + 'model = "multipole"\nlubrication_range = 1.9\n')

@@ -11,6 +11,7 @@ model's options are declared by its class (``Mobility.options``).
 from __future__ import annotations
 
 import importlib
+import math
 from typing import Any
 
 import numpy as np
@@ -103,6 +104,10 @@ def mobility(model: str, **given: Any) -> Mobility:
     lubrication = given.pop("lubrication", False)
     if not isinstance(lubrication, (bool, np.bool_)):
         raise ValueError(f"lubrication must be True or False, got {lubrication!r}")
+    reach = given.pop("lubrication_range", math.inf)
     if lubrication:
         cls = _load(_LUBRICATED[model])
+        given["lubrication_range"] = reach
+    elif reach != math.inf:
+        raise ValueError("lubrication_range needs lubrication = true")
     return cls(**given)

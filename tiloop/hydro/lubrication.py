@@ -32,6 +32,7 @@ single-sphere friction, so dropping it changes nothing representable: no jump at
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import tempfile
 from collections.abc import Callable
@@ -71,18 +72,46 @@ class LubricatedMultipole(Multipole):
     ----------
     order : int
         Multipole order ``L``, ``1 <= L <= MAX_ORDER``.
+    lubrication_range : float [d]
+        Centre distance beyond which the correction is dropped. The default, infinity, keeps it
+        wherever it is representable (:func:`cutoff`), so the friction is continuous in the
+        positions. A finite range switches it off abruptly there, as some multipole codes do
+        (HYDROLIB: 2.0, 1.9, 1.5, 1.3 d for L = 1 .. 4): a model
+        choice to compare with, not an approximation to prefer.
 
     Examples
     --------
     >>> model = LubricatedMultipole(order=2)
     >>> model.settings()
     {'model': 'multipole', 'order': 2, 'lubrication': True}
+    >>> LubricatedMultipole(order=2, lubrication_range=1.9).settings()["lubrication_range"]
+    1.9
     """
 
     lubrication = True
 
+    def __init__(self, order: int = 2, lubrication_range: float = math.inf) -> None:
+        super().__init__(order)
+        if isinstance(lubrication_range, bool) or not isinstance(
+            lubrication_range, (int, float, np.integer, np.floating)
+        ):
+            raise ValueError(f"lubrication_range must be a number > 1, got {lubrication_range!r}")
+        if not lubrication_range > 1.0:
+            raise ValueError(
+                f"lubrication_range must be a centre distance > 1 d, got {lubrication_range}"
+            )
+        self.lubrication_range = float(lubrication_range)
+
+    def settings(self) -> dict[str, Any]:
+        """Options that define this model; ``lubrication_range`` only when it is finite."""
+        out = super().settings()
+        if math.isfinite(self.lubrication_range):
+            out["lubrication_range"] = self.lubrication_range
+        return out
+
     def _friction_correction(self, r: np.ndarray) -> np.ndarray:
-        return _correction(r, self.order)  # r is validated and checked by Multipole
+        # r is validated and checked by Multipole
+        return _correction(r, self.order, self.lubrication_range)
 
     def _velocity_jacobian(
         self, r: np.ndarray, f: np.ndarray, pairs: np.ndarray | None
@@ -94,7 +123,9 @@ class LubricatedMultipole(Multipole):
             self._remember(x, mob[: 3 * len(x), : 3 * len(x)])
             return mob
 
-        return velocity_jacobian(r, f, self.order, full_mobility, among=pairs)
+        # beyond the range the correction, and with it its derivative, is zero
+        gap = min(CLOSE_GAP, self.lubrication_range - 1.0)
+        return velocity_jacobian(r, f, self.order, full_mobility, gap=gap, among=pairs)
 
 
 def cache_dir() -> Path:
@@ -282,7 +313,7 @@ def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
     return out
 
 
-def friction_correction(positions: Any, order: int) -> np.ndarray:
+def friction_correction(positions: Any, order: int, reach: float = math.inf) -> np.ndarray:
     """Lubrication correction to the N-sphere multipole friction of order L.
 
     Parameters
@@ -291,6 +322,8 @@ def friction_correction(positions: Any, order: int) -> np.ndarray:
         Sphere centres, pairwise distances > 1.
     order : int
         Multipole order L, as in :class:`tiloop.hydro.multipole.Multipole`.
+    reach : float [d]
+        Pairs farther apart than this get no correction (default: those beyond :func:`cutoff`).
 
     Returns
     -------
@@ -308,10 +341,10 @@ def friction_correction(positions: Any, order: int) -> np.ndarray:
     r = as_positions(positions)
     order = _check_order(order)
     check_separated(r)
-    return _correction(r, order)
+    return _correction(r, order, reach)
 
 
-def _correction(r: np.ndarray, order: int) -> np.ndarray:
+def _correction(r: np.ndarray, order: int, reach: float = math.inf) -> np.ndarray:
     """:func:`friction_correction` for validated, separated positions ``r`` (N, 3) [d]."""
     from tiloop.kernels import lubrication as kernel
 
@@ -319,7 +352,8 @@ def _correction(r: np.ndarray, order: int) -> np.ndarray:
     out = np.empty((6 * n, 6 * n))  # the kernel writes every entry
     table = multipole_table(order)
     series = resistance.table()
-    kernel.fill(r, series["h"], series["d"], table["coeffs"], table["r_cut"], out)
+    r_cut = min(table["r_cut"], reach)
+    kernel.fill(r, series["h"], series["d"], table["coeffs"], r_cut, out)
     return out
 
 

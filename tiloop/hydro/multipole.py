@@ -52,7 +52,7 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass
 from fractions import Fraction
-from math import comb, factorial, isqrt, sqrt
+from math import comb, factorial, inf, isqrt, sqrt
 from typing import Any, ClassVar
 
 import numpy as np
@@ -515,10 +515,17 @@ class Multipole(Mobility):
             rule=f"an integer in 1..{MAX_ORDER}",
         ),
         "lubrication": Key(bool, default=True),
+        "lubrication_range": Key(
+            float,
+            default=inf,
+            check=lambda x: x > 1.0,
+            rule="a centre distance > 1 d (inf, the default: no cutoff)",
+        ),
     }
     """``order``: ``L``; ``lubrication``: build the lubricated model
     (:class:`~tiloop.hydro.lubrication.LubricatedMultipole`; the scene's default, while
-    :func:`tiloop.hydro.mobility` builds the plain model unless asked)."""
+    :func:`tiloop.hydro.mobility` builds the plain model unless asked); ``lubrication_range``:
+    the lubricated model's abrupt cutoff [d], only with ``lubrication = true``."""
     lubrication: ClassVar[bool] = False
     """Whether the friction carries the pairwise lubrication correction (set by subclasses)."""
 
