@@ -12,8 +12,9 @@ Run from the repository root (resumable; a finished run is only analysed again):
 
     OMP_NUM_THREADS=1 python studies/paper/model_choice.py
 
-It writes ``model_choice.csv`` (one row per run) and ``model_choice.md`` (the table of
-``README.md``) beside this file; the trajectories go to ``runs/models/`` (not committed).
+It writes ``model_choice.csv`` (one row per run) and ``model_choice.md`` beside this file, and
+the same table into ``README.md`` between its ``model_choice.py`` markers; the trajectories go to
+``runs/models/`` (not committed).
 """
 
 from __future__ import annotations
@@ -153,7 +154,17 @@ def _write(records: list[dict[str, object]]) -> None:
         writer = csv.DictWriter(stream, fieldnames=names)
         writer.writeheader()
         writer.writerows(records)
-    (HERE / "model_choice.md").write_text(table(records))
+    text = table(records)
+    (HERE / "model_choice.md").write_text(text)
+    readme = HERE / "README.md"
+    begin, end = (
+        "<!-- begin: written by model_choice.py -->",
+        "<!-- end: written by model_choice.py -->",
+    )
+    old = readme.read_text()
+    if begin in old and end in old:
+        head, rest = old.split(begin, 1)
+        readme.write_text(head + begin + "\n" + text + end + rest.split(end, 1)[1])
 
 
 if __name__ == "__main__":
