@@ -132,7 +132,11 @@ def test_schema_comes_from_the_registries():
     stretching = {cls.choice for cls in forces.REGISTRY if cls.effect == "stretching"}
     assert set(S.SCHEMA["effects"]["stretching"].choices) == stretching | {"none"}
     multipole = with_("hydrodynamics", model="multipole", order=MAX_ORDER)
-    assert S.parse(multipole).hydrodynamics.options() == {"order": MAX_ORDER, "lubrication": True}
+    assert S.parse(multipole).hydrodynamics.options() == {
+        "order": MAX_ORDER,
+        "lubrication": True,
+        "lubrication_range": float("inf"),
+    }
     with pytest.raises(S.SceneError, match=rf"1\.\.{MAX_ORDER}"):
         S.parse(with_("hydrodynamics", model="multipole", order=MAX_ORDER + 1))
 
