@@ -172,6 +172,26 @@ def test_scene_files_carry_b_initial_and_overrides(tmp_path):
     assert [r["B"] for r in manifest["runs"]] == [5000, 13501.5, 5000, 13501.5]
 
 
+PACKAGED = sorted((Path(sweep.__file__).parent / "scenes").glob("sweep_*.toml"))
+
+
+@pytest.mark.parametrize("path", PACKAGED, ids=[p.stem for p in PACKAGED])
+def test_packaged_sweep_files_write_valid_scenes(path):
+    """Every packaged sweep file loads, and every run scene it writes parses (a start from a
+    file is checked where the repository's file is there)."""
+    from tiloop import scene
+
+    loaded = sweep.load(path)
+    assert loaded.b_values and loaded.initials
+    for _, initial in loaded.initials:
+        if initial is not None and initial.get("shape") == "file":
+            assert Path(initial["file"]).is_file(), initial["file"]
+            continue
+        for b in loaded.b_values:
+            parsed = scene.loads(sweep.scene_text(loaded, b, initial))
+            assert parsed.fibre.B == b
+
+
 def test_pool_runs_skips_finished_and_resumes_killed(tmp_path):
     path = _write_sweep(tmp_path, "B = [3000, 9000, 12000]\n")
     out = tmp_path / "out"
