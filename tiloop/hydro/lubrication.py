@@ -76,8 +76,8 @@ class LubricatedMultipole(Multipole):
         Centre distance beyond which the correction is dropped. The default, infinity, keeps it
         wherever it is representable (:func:`cutoff`), so the friction is continuous in the
         positions. A finite range switches it off abruptly there, as some multipole codes do
-        (HYDROLIB: 2.0, 1.9, 1.5, 1.3 d for L = 1 .. 4): a model
-        choice to compare with, not an approximation to prefer.
+        (HYDROLIB: 2.0, 1.9, 1.5, 1.3 d for L = 1 .. 4): a model choice to compare with, not an
+        approximation to prefer.
 
     Examples
     --------
