@@ -50,6 +50,7 @@ ROWS = (
     Row(5000, "vertical", ("v_z",), ("1.631 .. 1.635",)),
     Row(13501, "tilted", ("theta_F", "v_z"), ("53.37", "")),
     Row(22497, "frozen_rotating", ("T_fr", "v_z"), ("205", "1.660 .. 1.664")),
+    Row(37244, "swinging", ("T_swing", "v_z"), ("308", "")),
 )
 
 MODELS = {
@@ -132,7 +133,9 @@ def table(records: list[dict[str, object]]) -> str:
                 if value is None:
                     cells.append("not run" if record is None else "-")
                 elif isinstance(value, float):
-                    cells.append(f"{value:.4g}" if quantity != "T_fr" else f"{value:.1f}")
+                    cells.append(
+                        f"{value:.4g}" if not quantity.startswith("T_") else f"{value:.1f}"
+                    )
                 else:
                     cells.append(str(value))
             lines.append("| " + " | ".join(cells) + " |")
