@@ -259,21 +259,13 @@ def run_segments(
             options["jac"] = frame.jacobian
         solver = solver_cls(frame.rhs, t, frame.local(y), t_bound, first_step=first, **options)
         while solver.status == "running":
-            stopping = should_stop is not None and should_stop()
-            if not stopping:
-                with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
-                    message = solver.step()
-                counters["steps"] = counters.get("steps", 0) + 1
+            stopping, message = _advance(solver, should_stop, counters)
             if stopping or solver.status == "failed":
                 counters.update(_solver_counts(solver, counters))
                 _write_partial(on_block, pending[: len(out)], out, n)
                 cause = None if stopping else message
                 return _cut_short(system, solver, cause, frames + len(out), snapshot())
-            due = pending[len(out) :]
-            due = due[due <= solver.t]
-            if len(due):
-                dense = solver.dense_output()
-                out.extend(frame.lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
+            _collect_due(solver, frame, pending, out)
         counters.update(_solver_counts(solver, counters))
         t, y = float(solver.t), frame.lab(solver.t, solver.y)
         step = float(getattr(solver, "h_abs", None) or solver.step_size or 0.0) or None
@@ -332,19 +324,10 @@ def _run_stepwise(
         pending = times[frames : last + 1]
         out: list[np.ndarray] = []
         while True:
-            due = pending[len(out) :]
-            due = due[due <= solver.t]
-            if len(due):  # a step may pass several frames, or blocks
-                dense = solver.dense_output()
-                lab = solver.frame.lab
-                out.extend(lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
+            _collect_due(solver, solver.frame, pending, out)  # a step may pass several blocks
             if len(out) == len(pending):
                 break
-            stopping = should_stop is not None and should_stop()
-            if not stopping:
-                with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
-                    message = solver.step()
-                counters["steps"] = counters.get("steps", 0) + 1
+            stopping, message = _advance(solver, should_stop, counters)
             if stopping or solver.status == "failed":
                 _write_partial(on_block, pending[: len(out)], out, n)
                 cause = None if stopping else message
@@ -358,6 +341,28 @@ def _run_stepwise(
         )
         on_block(pending, np.asarray(out).reshape(-1, n, 3), new_state)
     return RunResult(FINISHED, "finished", float(solver.t), frames, snapshot(solver))
+
+
+def _advance(
+    solver: Any, should_stop: Callable[[], bool] | None, counters: dict[str, Any]
+) -> tuple[bool, str | None]:
+    """One step of ``solver`` unless a stop is asked for: ``(stopping, the step's message)``."""
+    if should_stop is not None and should_stop():
+        return True, None
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN steps are rejected
+        message = solver.step()
+    counters["steps"] = counters.get("steps", 0) + 1
+    return False, message
+
+
+def _collect_due(solver: Any, frame: MovingFrame, pending: np.ndarray, out: list) -> None:
+    """Append to ``out`` the lab-frame states (3N,) [d] of the ``pending`` output times
+    [tau_b] that the solver has now passed (a step may pass several)."""
+    due = pending[len(out) :]
+    due = due[due <= solver.t]
+    if len(due):
+        dense = solver.dense_output()
+        out.extend(frame.lab(tk, solver.y if tk == solver.t else dense(tk)) for tk in due)
 
 
 def _refit_frame(solver: StepwiseBDF) -> None:
