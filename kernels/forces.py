@@ -57,6 +57,50 @@ def _store_local_hess(e: ti.i32, j: ti.i32, k: ti.i32, hess: ti.template(), h: m
         hess[e, 3 * j + a, 3 * k + b] = h[a, b]
 
 
+vec4 = ti.types.vector(4, ti.f64)
+
+
+@ti.func
+def _radial_law(law: ti.i32, length: ti.f64, p1: ti.f64, p2: ti.f64, p3: ti.f64) -> vec4:
+    """(U, dU/dl, d2U/dl2, 1 if out of the domain else 0) of a radial law at distance l."""
+    u_val = 0.0
+    d1 = 0.0
+    d2 = 0.0
+    bad = 0.0
+    if law == FENE:
+        span = p2 - p3
+        s = (length - p2) / span
+        if ti.abs(s) >= 1.0:
+            bad = 1.0
+            u_val = ti.math.inf
+        else:
+            one_minus = 1.0 - s * s
+            u_val = -0.5 * p1 * span * span * ti.log(one_minus)
+            d1 = p1 * span * s / one_minus
+            d2 = p1 * (1.0 + s * s) / (one_minus * one_minus)
+    elif law == HARMONIC:
+        u_val = 0.5 * p1 * (length - p2) ** 2
+        d1 = p1 * (length - p2)
+        d2 = p1
+    elif law == SOFT:
+        if length < p2:
+            gap = 1.0 - length / p2
+            u_val = p1 * gap * gap
+            d1 = -2.0 * p1 * gap / p2
+            d2 = 2.0 * p1 / (p2 * p2)
+    else:
+        h = length - p3
+        if h <= 0.0:
+            bad = 1.0
+            u_val = ti.math.inf
+        elif h < p2:
+            ratio = p2 / h
+            u_val = p1 * (p2 * ratio - 2.0 * p2 * ti.log(ratio) - h)
+            d1 = -p1 * (ratio - 1.0) ** 2
+            d2 = 2.0 * p1 * (ratio - 1.0) * ratio / h
+    return vec4(u_val, d1, d2, bad)
+
+
 @ti.kernel
 def pair_terms(
     r: arr2,
@@ -83,45 +127,60 @@ def pair_terms(
         x = _pos(r, pairs[e, 1]) - _pos(r, pairs[e, 0])
         length = x.norm()
         u = x / length
-        u_val = 0.0
-        d1 = 0.0  # dU/dl
-        d2 = 0.0  # d2U/dl2
-        status[e] = 0
-        if law == FENE:
-            span = p2 - p3
-            s = (length - p2) / span
-            if ti.abs(s) >= 1.0:
-                status[e] = 1
-                u_val = ti.math.inf
-            else:
-                one_minus = 1.0 - s * s
-                u_val = -0.5 * p1 * span * span * ti.log(one_minus)
-                d1 = p1 * span * s / one_minus
-                d2 = p1 * (1.0 + s * s) / (one_minus * one_minus)
-        elif law == HARMONIC:
-            u_val = 0.5 * p1 * (length - p2) ** 2
-            d1 = p1 * (length - p2)
-            d2 = p1
-        elif law == SOFT:
-            if length < p2:
-                gap = 1.0 - length / p2
-                u_val = p1 * gap * gap
-                d1 = -2.0 * p1 * gap / p2
-                d2 = 2.0 * p1 / (p2 * p2)
-        else:
-            h = length - p3
-            if h <= 0.0:
-                status[e] = 1
-                u_val = ti.math.inf
-            elif h < p2:
-                ratio = p2 / h
-                u_val = p1 * (p2 * ratio - 2.0 * p2 * ti.log(ratio) - h)
-                d1 = -p1 * (ratio - 1.0) ** 2
-                d2 = 2.0 * p1 * (ratio - 1.0) * ratio / h
-        energy[e] = u_val
+        law_terms = _radial_law(law, length, p1, p2, p3)
+        d1 = law_terms[1]
+        energy[e] = law_terms[0]
+        status[e] = ti.cast(law_terms[3], ti.i32)
         _store_local(e, 0, grad, d1 * u)
         if want_hess:
-            _store_local_hess(e, 0, 0, hess, _radial_hessian(u, length, d1, d2))
+            _store_local_hess(e, 0, 0, hess, _radial_hessian(u, length, d1, law_terms[2]))
+
+
+@ti.kernel
+def pair_forces(
+    r: arr2, pairs: iarr2, law: ti.i32, p1: ti.f64, p2: ti.f64, p3: ti.f64, out: arr2
+) -> ti.i32:
+    """Add the forces of the radial pair law (as in :func:`pair_terms`) to ``out`` (N, 3).
+
+    The pairs are visited in order, one at a time (a deterministic sum, no atomics). Returns
+    the first pair out of the law's domain, -1 if none.
+    """
+    first_bad = -1
+    ti.loop_config(serialize=True)
+    for e in range(pairs.shape[0]):
+        i, j = pairs[e, 0], pairs[e, 1]
+        x = _pos(r, j) - _pos(r, i)
+        length = x.norm()
+        law_terms = _radial_law(law, length, p1, p2, p3)
+        if law_terms[3] != 0.0 and first_bad < 0:
+            first_bad = e
+        g = law_terms[1] * (x / length)  # dU/dx: bead i gets +g, bead j gets -g
+        for a in ti.static(range(3)):
+            out[i, a] += g[a]
+            out[j, a] += -g[a]
+    return first_bad
+
+
+@ti.func
+def _bending_law(law: ti.i32, c: ti.f64, kappa: ti.f64) -> vec3:
+    """(U, dU/dc, d2U/dc2) of a bending law at c = cos beta."""
+    beta = ti.acos(c)
+    s = ti.sin(beta)
+    u_val = 0.0
+    u_c = 0.0
+    u_cc = 0.0
+    if law == BEND_HARMONIC:
+        u_val = 0.5 * kappa * beta * beta
+        if beta < 1e-3:  # series of beta/sin(beta) and 1/s^2 - beta c/s^3 (removable 0/0)
+            u_c = -kappa * (1.0 + beta * beta / 6.0)
+            u_cc = kappa * (1.0 / 3.0 + 2.0 * beta * beta / 15.0)
+        else:
+            u_c = -kappa * beta / s
+            u_cc = kappa * (1.0 / (s * s) - beta * c / (s * s * s))
+    else:
+        u_val = kappa * (1.0 - c)
+        u_c = -kappa
+    return vec3(u_val, u_c, u_cc)
 
 
 @ti.kernel
@@ -142,33 +201,17 @@ def angle_terms(
     b = r_{i+1} - r_i, so that grad U = U_c grad c and hess U = U_cc grad c grad c^T + U_c hess c.
     """
     for e in range(angles.shape[0]):
-        p0 = _pos(r, angles[e, 0])
-        p1 = _pos(r, angles[e, 1])
-        p2 = _pos(r, angles[e, 2])
-        a = p1 - p0
-        b = p2 - p1
+        a = _pos(r, angles[e, 1]) - _pos(r, angles[e, 0])
+        b = _pos(r, angles[e, 2]) - _pos(r, angles[e, 1])
         la = a.norm()
         lb = b.norm()
         ua = a / la
         ub = b / lb
         c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
-        beta = ti.acos(c)
-        s = ti.sin(beta)
-        u_val = 0.0
-        u_c = 0.0
-        u_cc = 0.0
-        if law == BEND_HARMONIC:
-            u_val = 0.5 * kappa * beta * beta
-            if beta < 1e-3:  # series of beta/sin(beta) and 1/s^2 - beta c/s^3 (removable 0/0)
-                u_c = -kappa * (1.0 + beta * beta / 6.0)
-                u_cc = kappa * (1.0 / 3.0 + 2.0 * beta * beta / 15.0)
-            else:
-                u_c = -kappa * beta / s
-                u_cc = kappa * (1.0 / (s * s) - beta * c / (s * s * s))
-        else:
-            u_val = kappa * (1.0 - c)
-            u_c = -kappa
-        energy[e] = u_val
+        law_terms = _bending_law(law, c, kappa)
+        u_c = law_terms[1]
+        u_cc = law_terms[2]
+        energy[e] = law_terms[0]
         ga = (ub - c * ua) / la  # dc/da
         gb = (ua - c * ub) / lb  # dc/db
         _store_local(e, 0, grad, u_c * ga)
@@ -183,3 +226,26 @@ def angle_terms(
             cross = u_c * h_ab + u_cc * _outer(ga, gb)
             _store_local_hess(e, 0, 1, hess, cross)
             _store_local_hess(e, 1, 0, hess, cross.transpose())
+
+
+@ti.kernel
+def angle_forces(r: arr2, angles: iarr2, law: ti.i32, kappa: ti.f64, out: arr2):
+    """Add the bending forces (as in :func:`angle_terms`) to ``out`` (N, 3), the angles visited
+    in order, one at a time (a deterministic sum, no atomics)."""
+    ti.loop_config(serialize=True)
+    for e in range(angles.shape[0]):
+        i0, i1, i2 = angles[e, 0], angles[e, 1], angles[e, 2]
+        a = _pos(r, i1) - _pos(r, i0)
+        b = _pos(r, i2) - _pos(r, i1)
+        la = a.norm()
+        lb = b.norm()
+        ua = a / la
+        ub = b / lb
+        c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
+        u_c = _bending_law(law, c, kappa)[1]
+        g_a = u_c * ((ub - c * ua) / la)  # dU/da
+        g_b = u_c * ((ua - c * ub) / lb)  # dU/db; a = r_i1 - r_i0, b = r_i2 - r_i1
+        for k in ti.static(range(3)):
+            out[i0, k] += g_a[k]
+            out[i1, k] += -(g_a[k] - g_b[k])
+            out[i2, k] += -g_b[k]

@@ -1,7 +1,7 @@
 """Short runs whose trajectories must stay bit for bit the same through refactoring.
 
 The hashes are the sha256 of the positions array (frames, N, 3), float64, C order, as read
-back from the trajectory. They were recorded at commit 267111b on the cpu backend with one
+back from the trajectory. They were recorded on the cpu backend with one
 Taichi and one BLAS thread (the settings of this suite). A change of the physics, the
 integrator or the order of floating-point operations changes them: record new ones only when
 that change is intended, and say why in the commit.
@@ -47,15 +47,17 @@ CASES = {
 }
 
 FINGERPRINTS = {
-    "rpy-auto": (39, "a7f6abcbb26ab4fcb79a8907745b6f86b4d3b6258240b6a43cc2fc94ae39f8cb"),
-    "rpy-bdf": (133, "d8df0e095d3b9ff1dd0a4783783102de9366e19b59a4d5fd666b7804acd9dd10"),
+    "rpy-auto": (39, "4f835f84e35a4080c6768e0120230a215b4d8d7608f0a07d5922b9424973eb85"),
+    "rpy-bdf": (133, "b9c11a6d2d6acdf819c394052b05c78c6e01bc19ec1cf6db4a34bc9af07a345b"),
     "multipole-L2-lubrication": (
         17,
-        "0b568d4c28f23c411a05c60d8e92cb7ad08d27b35ee6cd25e6220c65b2329407",
+        "50794d0d2b936ad456002f37c3a2d382ed21d3b38ca3ccec29bbfada6ee19ccc",
     ),
 }
 """Per case: mobility evaluations and the sha256 of the positions (recorded at 267111b; the
-multipole case again when the configuration derivative was restricted to non-bonded pairs)."""
+multipole case again when the configuration derivative was restricted to non-bonded pairs; all
+again when the bead forces came to be summed inside their kernels, which rounds the last bit of
+some forces differently)."""
 
 
 def scene_text(case: str) -> str:

@@ -40,8 +40,11 @@ class Force(abc.ABC):
     2. ``_terms(r, want_hess)``: energy per element (E,), gradient per element (E, V, 3) and,
        when ``want_hess``, Hessian per element (E, 3V, 3V), with respect to the V local vectors
        of elements of P beads listed in ``self.elements`` (E, P), int32; ``local`` (V, P) is
-       the constant derivative of the local vectors by the bead positions. Subclasses without
-       elements (gravity) override ``_energy``, ``_forces`` and ``_jacobian`` instead.
+       the constant derivative of the local vectors by the bead positions; and ``_forces(r)``,
+       the bead forces (N, 3) from one kernel that adds the elements' terms in order (the
+       right-hand side asks for forces most often: one launch, nothing scattered in Python).
+       Subclasses without elements (gravity) override ``_energy``, ``_forces`` and
+       ``_jacobian`` instead.
     3. ``settings()``: the parameters that define the force.
     4. For the registry (:data:`REGISTRY`, from which the scene's ``[effects]`` keys come):
        ``effect``, the ``[effects]`` key that selects it; ``choice``, the value of that key
@@ -135,12 +138,9 @@ class Force(abc.ABC):
     def _energy(self, r: np.ndarray) -> float:
         return float(np.sum(self._terms(r, False)[0]))
 
+    @abc.abstractmethod
     def _forces(self, r: np.ndarray) -> np.ndarray:
-        _, grad, _ = self._terms(r, False)
-        per_bead = np.einsum("vp,eva->epa", self.local, grad)
-        out = np.zeros((self.n_beads, 3))
-        np.add.at(out, self.elements, -per_bead)
-        return out
+        """Forces (N, 3) [G/N] on the beads at positions ``r`` (N, 3) [d]."""
 
     def _jacobian(self, r: np.ndarray) -> np.ndarray:
         _, _, hess = self._terms(r, True)
@@ -157,19 +157,6 @@ class Force(abc.ABC):
         e, v = len(self.elements), len(self.local)
         hess_shape = (e, 3 * v, 3 * v) if want_hess else (1, 1, 1)
         return np.empty(e), np.empty((e, v, 3)), np.empty(hess_shape)
-
-    def _pair_terms(self, r: np.ndarray, law: int, params: tuple, want_hess: bool):
-        """Terms of a radial pair potential (:func:`tiloop.kernels.forces.pair_terms`) for the
-        pairs in ``self.elements``; also returns the per-pair out-of-domain status."""
-        from tiloop.kernels import forces as kern
-
-        energy, grad, hess = self._buffers(want_hess)
-        status = np.zeros(len(self.elements), dtype=np.int32)
-        if len(self.elements):
-            kern.pair_terms(
-                r, self.elements, law, *params, int(want_hess), energy, grad, hess, status
-            )
-        return energy, grad, hess, status
 
 
 def bonds(n_beads: int, closed: bool) -> np.ndarray:
@@ -202,10 +189,50 @@ _ANGLE_LOCAL = np.array(
 )  # a = r_i - r_{i-1}, b = r_{i+1} - r_i
 
 
-class _Stretching(Force):
+class _PairForce(Force):
+    """A radial law of the distance of each pair in ``elements``
+    (:func:`tiloop.kernels.forces.pair_terms`).
+
+    A subclass gives ``_law()``, the law's number and its three parameters, and, where the law
+    has a domain, ``_outside(r, pair)``, the error that names a pair outside it.
+    """
+
+    local = _PAIR_LOCAL
+
+    @abc.abstractmethod
+    def _law(self) -> tuple[int, float, float, float]: ...
+
+    def _outside(self, r: np.ndarray, pair: int) -> Exception:
+        i, j = self.elements[pair]
+        return ValueError(f"{self.name}: beads {i} and {j} are outside the law's domain")
+
+    def _terms(self, r: np.ndarray, want_hess: bool):
+        from tiloop.kernels import forces as kern
+
+        energy, grad, hess = self._buffers(want_hess)
+        status = np.zeros(len(self.elements), dtype=np.int32)
+        if len(self.elements):
+            kern.pair_terms(
+                r, self.elements, *self._law(), int(want_hess), energy, grad, hess, status
+            )
+        if status.any():
+            raise self._outside(r, int(np.flatnonzero(status)[0]))
+        return energy, grad, hess
+
+    def _forces(self, r: np.ndarray) -> np.ndarray:
+        from tiloop.kernels import forces as kern
+
+        out = np.zeros((self.n_beads, 3))
+        if len(self.elements):
+            bad = kern.pair_forces(r, self.elements, *self._law(), out)
+            if bad >= 0:
+                raise self._outside(r, bad)
+        return out
+
+
+class _Stretching(_PairForce):
     law: ClassVar[int]
     effect = "stretching"
-    local = _PAIR_LOCAL
 
     def __init__(self, n_beads: int, closed: bool, k: float, l0: float) -> None:
         super().__init__(n_beads)
@@ -219,16 +246,13 @@ class _Stretching(Force):
     def settings(self) -> dict[str, Any]:
         return {"name": self.name, "k": self.k, "l0": self.l0}
 
-    def _terms(self, r: np.ndarray, want_hess: bool):
-        energy, grad, hess, status = self._pair_terms(
-            r, self.law, (self.k, self.l0, 1.0), want_hess
-        )
-        if status.any():
-            bond = int(np.flatnonzero(status)[0])
-            i, j = self.elements[bond]
-            length = float(np.linalg.norm(r[j] - r[i]))
-            raise FENERangeError(bond, length, 1.0, 2.0 * self.l0 - 1.0)
-        return energy, grad, hess
+    def _law(self) -> tuple[int, float, float, float]:
+        return self.law, self.k, self.l0, 1.0
+
+    def _outside(self, r: np.ndarray, pair: int) -> Exception:
+        i, j = self.elements[pair]
+        length = float(np.linalg.norm(r[j] - r[i]))
+        return FENERangeError(pair, length, 1.0, 2.0 * self.l0 - 1.0)
 
 
 class FENE(_Stretching):
@@ -301,6 +325,14 @@ class _Bending(Force):
             )
         return energy, grad, hess
 
+    def _forces(self, r: np.ndarray) -> np.ndarray:
+        from tiloop.kernels import forces as kern
+
+        out = np.zeros((self.n_beads, 3))
+        if len(self.elements):
+            kern.angle_forces(r, self.elements, self.law, self.A / self.l0, out)
+        return out
+
 
 class HarmonicBending(_Bending):
     """Bending harmonic in the angle, ``U_B = sum_j A / (2 l0) beta_j^2`` (the paper's law).
@@ -329,11 +361,9 @@ class KratkyPorod(_Bending):
     choice = "kratky-porod"
 
 
-class _NonBondedPair(Force):
+class _NonBondedPair(_PairForce):
     """A pair law of the non-bonded beads with a strength and a range, the scene options
     ``<effect>_strength`` and ``<effect>_range``."""
-
-    local = _PAIR_LOCAL
 
     @classmethod
     def from_scene(cls, fibre: Fibre, effects: Mapping[str, Any]) -> Force:
@@ -373,11 +403,8 @@ class SoftRepulsion(_NonBondedPair):
         "repulsion_range": Key(float, default=1.0, check=positive, rule="a positive distance [d]"),
     }
 
-    def _terms(self, r: np.ndarray, want_hess: bool):
-        energy, grad, hess, _ = self._pair_terms(
-            r, laws.SOFT, (self.strength, self.reach, 0.0), want_hess
-        )
-        return energy, grad, hess
+    def _law(self) -> tuple[int, float, float, float]:
+        return laws.SOFT, self.strength, self.reach, 0.0
 
 
 class ContactOverlapError(ValueError):
@@ -427,17 +454,15 @@ class Contact(_NonBondedPair):
         ),
     }
 
-    def _terms(self, r: np.ndarray, want_hess: bool):
-        energy, grad, hess, status = self._pair_terms(
-            r, laws.CONTACT, (self.strength, self.reach, 1.0), want_hess
+    def _law(self) -> tuple[int, float, float, float]:
+        return laws.CONTACT, self.strength, self.reach, 1.0
+
+    def _outside(self, r: np.ndarray, pair: int) -> Exception:
+        i, j = self.elements[pair]
+        dist = float(np.linalg.norm(r[j] - r[i]))
+        return ContactOverlapError(
+            f"beads {i} and {j} touch or overlap (distance {dist:.6g} d <= 1)"
         )
-        if status.any():
-            i, j = self.elements[int(np.flatnonzero(status)[0])]
-            dist = float(np.linalg.norm(r[j] - r[i]))
-            raise ContactOverlapError(
-                f"beads {i} and {j} touch or overlap (distance {dist:.6g} d <= 1)"
-            )
-        return energy, grad, hess
 
     def _energy(self, r: np.ndarray) -> float:
         try:
