@@ -1,13 +1,14 @@
-"""The integrator ladder in the oscillating modes: what each method and tolerance costs and buys.
+"""The integrator ladder in the oscillating and rotating modes: what each method and tolerance
+costs and buys.
 
 Each case starts on (or near) a mode's attractor, from a one-frame shape packaged in
-``tiloop/data`` (the frame at t = 4000 of a flat-start run of the paper's model at rtol 1e-6,
-centred: ``tiloop/data/README.md``),
-and is integrated over a fixed window with the paper's model (multipole L = 2 + lubrication).
-Each rung (method, tolerance) is compared with the same window integrated at rtol 1e-8: the
-errors a user reads off a run (the period of v_CM,z, which is half the mode's period in flapping
-and swinging; theta amplitude; mean settling velocity) and the state at the end (theta, centre of
-mass). Cost is the CPU time of this process per time unit (one thread: robust on a shared
+``tiloop/data`` (a late frame of a flat-start run of the paper's model, centred:
+``tiloop/data/README.md``), and is integrated over a fixed window with the paper's model
+(multipole L = 2 + lubrication). Each rung (method, tolerance) is compared with the same window
+integrated at rtol 1e-8: the errors a user reads off a run (the period: of v_CM,z in flapping and
+swinging, half the mode's period there, and of the shape's rotation, T_fr, in the frozen
+rotating mode; theta amplitude; mean settling velocity) and the state at the end (theta, centre
+of mass). Cost is the CPU time of this process per time unit (one thread: robust on a shared
 machine) and mobility evaluations per time unit. ``write_pareto`` draws the accuracy-versus-cost
 plane.
 """
@@ -50,11 +51,17 @@ class ModeCase:
         Elasto-gravitation number.
     start : str
         File in ``tiloop/data`` holding the start shape, shape (36, 3), float64 [d].
+    signal : str
+        What the period is read from: ``v_z``, the vertical velocity of the centre of mass
+        (its period is half the mode's in flapping and swinging), or ``bead_x``, the x
+        coordinate of bead 0 relative to the centre of mass (the shape's rotation period
+        T_fr in the frozen rotating mode, whose centre of mass settles steadily).
     """
 
     mode: str
     B: float
     start: str
+    signal: str = "v_z"
 
     def positions(self) -> np.ndarray:
         """The start shape, shape (36, 3), float64 [d]."""
@@ -65,6 +72,7 @@ class ModeCase:
 CASES = (
     ModeCase("flapping", 40000.0, "start_B40000_flapping.npy"),
     ModeCase("swinging", 34843.0, "start_B34843_swinging.npy"),
+    ModeCase("frozen_rotating", 22497.0, "start_B22497_frozen_rotating.npy", "bead_x"),
 )
 
 SCENE = """title = "bench: {mode}, B = {B:g}, {method} rtol {rtol:g}"
@@ -181,10 +189,11 @@ def integrate_window(
     obs = observables.compute(frames.times, frames.positions)
     com = obs["com"]
     v_z = np.gradient(com[:, 2], frames.times)
+    signal = v_z if case.signal == "v_z" else frames.positions[:, 0, 0] - com[:, 0]
     stats = result.statistics
     theta = obs["theta"]
     return Window(
-        period=oscillation_period(frames.times, v_z),
+        period=oscillation_period(frames.times, signal),
         theta_amplitude=float(0.5 * (np.nanmax(theta) - np.nanmin(theta))),
         settling_velocity=float(-(com[-1, 2] - com[0, 2]) / (frames.times[-1] - frames.times[0])),
         theta_end=float(theta[np.isfinite(theta)][-1]),  # the last frame with a defined normal
@@ -214,7 +223,7 @@ def ladder_rows(t_end: float, cases=CASES, ladder=LADDER) -> list[dict[str, Any]
                         "status": got.status,
                         "mobility_evals_per_time": got.mobility_per_time,
                         "cpu_ms_per_time": 1e3 * got.cpu_per_time,
-                        "period_v_z": got.period,
+                        "period": got.period,
                         "period_rel_error": abs(got.period / ref.period - 1.0),
                         "theta_amplitude_deg": got.theta_amplitude,
                         "theta_amplitude_error_deg": abs(got.theta_amplitude - ref.theta_amplitude),
