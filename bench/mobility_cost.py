@@ -68,6 +68,9 @@ def load_baseline(commit: str, folder: Path) -> Any:
         "import tiloop.multipole as multipole_module": "import old_multipole as multipole_module",
         "from tiloop.multipole import": "from old_multipole import",
         "from tiloop import lubrication": "import old_lubrication as lubrication",
+        # names the package has moved since
+        "from tiloop.scene import MAX_MULTIPOLE_ORDER": "MAX_MULTIPOLE_ORDER = 6",
+        "from tiloop import resistance": "from tiloop.hydro import resistance",
     }
     for name, path in sources.items():
         text = subprocess.run(
