@@ -114,3 +114,15 @@ def test_bond_length_profile():
     assert set(np.argsort(lengths)[-2:]) == {3, 4}
     np.testing.assert_allclose(np.delete(lengths, [3, 4]), 1.01, rtol=1e-12)
     assert analysis.bond_lengths(circle, closed=False).shape == (N - 1,)
+
+
+def test_closest_approach_is_printed_with_its_surface_gap(tmp_path, capsys):
+    # bead 18 of a circle moved inwards to a centre distance of 1 + 2e-5 d from bead 0
+    times = np.arange(0.0, 10.0)
+    loop = np.stack([RADIUS * np.cos(S), np.zeros(N), RADIUS * np.sin(S)], axis=1)
+    loop[18] = loop[0] - [1.0 + 2e-5, 0.0, 0.0]
+    _write(tmp_path / "x.h5", times, np.repeat(loop[None], len(times), axis=0))
+    assert main(["analyze", str(tmp_path / "x.h5")]) == 0
+    printed = capsys.readouterr().out
+    assert "closest beads >= 3 bonds apart: 0 and 18" in printed
+    assert "(surface gap 2e-05 d)" in printed

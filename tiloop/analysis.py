@@ -279,8 +279,8 @@ def text(report: Report, default_window: bool = True) -> str:
     if s.closest is not None:
         a, b = s.closest.beads
         lines.append(
-            f"  closest beads >= 3 bonds apart: {a} and {b}, {s.closest.distance:.4g} d "
-            f"at t = {s.closest.time:g}"
+            f"  closest beads >= 3 bonds apart: {a} and {b}, centres {s.closest.distance:.6g} d "
+            f"apart (surface gap {s.closest.distance - 1.0:.3g} d) at t = {s.closest.time:g}"
         )
     for c in s.overlaps[:MAX_LISTED_OVERLAPS]:
         lines.append(
