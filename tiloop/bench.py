@@ -345,9 +345,7 @@ def report(out: Path, tables: tuple[str, ...] = TABLES, quick: bool = False) -> 
             cases = bench_modes.CASES[:1] if quick else bench_modes.CASES
             ladder = (("bdf", 1e-4), ("bdf-step", 1e-5)) if quick else bench_modes.LADDER
             rows = bench_modes.ladder_rows(t_window, cases, ladder)
-            header = (
-                f"Oscillating modes, L = 2 + lubrication, t in [0, {t_window:g}] from the attractor"
-            )
+            header = f"Modes, L = 2 + lubrication, t in [0, {t_window:g}] from the attractor"
             texts.append(write_table(rows, out, "modes", header))
             bench_modes.write_pareto(rows, out / "accuracy_cost.png")
             texts.append("Accuracy against cost: accuracy_cost.png\n")
