@@ -257,6 +257,7 @@ def write_pareto(rows: list[dict[str, Any]], path: Path, error_key: str = "com_e
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     modes = list(dict.fromkeys(row["mode"] for row in rows))
     fig, axes = plt.subplots(1, len(modes), figsize=(4.5 * len(modes), 4), squeeze=False)
@@ -272,6 +273,9 @@ def write_pareto(rows: list[dict[str, Any]], path: Path, error_key: str = "com_e
         front = pareto_front(cost, error)
         ax.plot(cost[front], error[front], "k--", lw=0.8, label="Pareto front")
         ax.set(xscale="log", yscale="log", title=f"{mode}, B = {sel[0]['B']:g}")
+        ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda value, _: f"{value:g}"))
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set(xlabel="CPU ms per time unit", ylabel=error_key.replace("_", " ") + " [d]")
         ax.legend(fontsize=7)
     fig.tight_layout()
