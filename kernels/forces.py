@@ -8,6 +8,9 @@ to the local vectors ``grad[e, v, a]`` and (when ``want_hess``) the Hessian
 d(local vectors)/d(bead positions) and scatters in a fixed order, so the result is
 deterministic (no atomic adds) and the kernels stay small (they compile fast). ``status[e]``
 is 1 where the element is outside its domain (a FENE bond outside (d, 2 l0 - d)), else 0.
+The bead forces alone, which every right-hand side asks for, come from ``pair_forces`` and
+``angle_forces``: the same laws (one ``ti.func`` each), summed onto the beads inside the kernel,
+element after element in a serialized loop (deterministic too), in one launch.
 
 No ``from __future__ import annotations`` here: Taichi reads the kernel annotations at run time.
 """
