@@ -4,7 +4,7 @@ Each right-hand side of a run asks every selected force for its bead forces (N, 
 add their elements' terms inside one kernel launch (``Force.forces``); before, one kernel wrote
 per-element gradients and numpy mapped them onto the beads (``einsum`` with the constant
 local-vector matrix, then ``np.add.at``). The old path is rebuilt here from the per-element
-terms that :meth:`tiloop.forces.Force._terms` still provides (they serve the energy and the
+terms that :meth:`tiloop.model.forces.Force._terms` still provides (they serve the energy and the
 Jacobian), so both run in one process, interleaved. The loop is the packaged flapping shape
 (N = 36, B = 40000; bonds within 0.007 d of contact, FENE far from linear).
 
@@ -42,10 +42,10 @@ def main() -> None:
     parser.add_argument("--out", default="bench/results/force_cost.md")
     args = parser.parse_args()
 
-    from tiloop.bench import machine
-    from tiloop.bench_modes import CASES
-    from tiloop.scene import loads
-    from tiloop.system import build
+    from tiloop.bench.ladder import machine
+    from tiloop.bench.modes import CASES
+    from tiloop.model.scene import loads
+    from tiloop.model.system import build
 
     case = CASES[0]
     r = case.positions()

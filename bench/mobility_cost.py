@@ -70,7 +70,7 @@ def load_baseline(commit: str, folder: Path) -> Any:
         "from tiloop import lubrication": "import old_lubrication as lubrication",
         # names the package has moved since
         "from tiloop.scene import MAX_MULTIPOLE_ORDER": "MAX_MULTIPOLE_ORDER = 6",
-        "from tiloop import resistance": "from tiloop.hydro import resistance",
+        "from tiloop import resistance": "from tiloop.model.hydro import resistance",
     }
     for name, path in sources.items():
         text = subprocess.run(
@@ -114,8 +114,8 @@ def new_parts(r: np.ndarray) -> dict[str, Callable[[], Any]]:
     from scipy.linalg import lapack
 
     import tiloop
-    from tiloop.hydro import lubrication, multipole
     from tiloop.kernels import multipole as kernel
+    from tiloop.model.hydro import lubrication, multipole
 
     model = tiloop.mobility("multipole", order=ORDER, lubrication=True)
     tab = multipole.tables(ORDER)
@@ -162,9 +162,9 @@ def measure(
 
 def run(repeats: int, clock_name: str, baseline: str) -> tuple[str, list[dict[str, Any]]]:
     """Interleave old and new for ``repeats`` rounds; the Markdown table and its rows."""
-    from tiloop.bench import LU_SIZE, lu_call, machine
+    from tiloop.bench.ladder import LU_SIZE, lu_call, machine
     from tiloop.kernels import backend
-    from tiloop.system import circle
+    from tiloop.run.initial import circle
 
     backend.get()
     load = os.getloadavg()[0]

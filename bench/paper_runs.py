@@ -56,9 +56,10 @@ def main() -> None:
 
     from threadpoolctl import threadpool_limits
 
-    from tiloop import modes, runner
-    from tiloop.bench import machine
-    from tiloop.trajectory import read
+    from tiloop.analysis import modes
+    from tiloop.bench.ladder import machine
+    from tiloop.io.trajectory import read
+    from tiloop.run import runner
 
     header = (
         "| B | method | rtol | output_every | mobility / time | rhs / step | steps / time "

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tiloop.trajectory import TrajectoryWriter, read
+from tiloop.io.trajectory import TrajectoryWriter, read
 from tiloop.viz.render import render
 
 

@@ -25,11 +25,12 @@ os.environ.setdefault("TILOOP_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from tiloop import scene as scenes  # noqa: E402
-from tiloop.forces import non_bonded  # noqa: E402
-from tiloop.integrate import State, frame_times, run_segments  # noqa: E402
-from tiloop.methods import resolve as resolve_method  # noqa: E402
-from tiloop.system import build, initial_positions  # noqa: E402
+from tiloop.model import scene as scenes  # noqa: E402
+from tiloop.model.forces import non_bonded  # noqa: E402
+from tiloop.model.methods import resolve as resolve_method  # noqa: E402
+from tiloop.model.system import build  # noqa: E402
+from tiloop.run.initial import initial_positions  # noqa: E402
+from tiloop.run.integrate import State, frame_times, run_segments  # noqa: E402
 
 CASE = Path(__file__).resolve().parents[1] / "tests" / "data" / "self_contact_B34843.toml"
 HEADER = (

@@ -1,6 +1,6 @@
 """The force laws the kernels of :mod:`tiloop.kernels.forces` know, by number.
 
-Importing this module does not start Taichi, so that :mod:`tiloop.forces` can name the law of
+Importing this module does not start Taichi, so that :mod:`tiloop.model.forces` can name the law of
 each Force class without compiling anything.
 """
 

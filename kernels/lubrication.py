@@ -2,7 +2,8 @@
 
 For each pair (i, j), i < j, closer than the cutoff, the kernel evaluates the ten scalar
 functions of the exact two-sphere friction (the resummed Jeffrey-Onishi series of
-:mod:`tiloop.hydro.resistance`: five singular functions of t = 1/r and a polynomial in t) and of the
+:mod:`tiloop.model.hydro.resistance`: five singular functions of t = 1/r and a polynomial in t) and
+of the
 order-L two-sphere multipole friction (piecewise Chebyshev in t, Clenshaw), and keeps their
 difference. A second loop, over spheres, builds the 3 x 3 blocks on the unit vector d from i to
 each partner j and writes the rows of sphere i: its pair blocks once each, its self blocks
@@ -17,8 +18,8 @@ import functools
 import numpy as np
 import taichi as ti
 
-from tiloop.hydro import resistance
 from tiloop.kernels import backend
+from tiloop.model.hydro import resistance
 
 backend.get()
 
@@ -173,9 +174,9 @@ def fill(
     r : ndarray, shape (N, 3), float64 [d]
         Sphere centres, pairwise distances > 1 (checked by the caller).
     h : ndarray, shape (10, 5), float64
-        Amplitudes of the singular functions (``tiloop.hydro.resistance.table()["h"]``).
+        Amplitudes of the singular functions (``tiloop.model.hydro.resistance.table()["h"]``).
     series : ndarray, shape (10, K + 1), float64
-        Remainder series coefficients (``tiloop.hydro.resistance.table()["d"]``).
+        Remainder series coefficients (``tiloop.model.hydro.resistance.table()["d"]``).
     cheb : ndarray, shape (10, P, D + 1), float64
         Chebyshev coefficients of the two-sphere multipole functions on P equal intervals of
         t = 1/r in [0, 1].

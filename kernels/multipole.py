@@ -1,6 +1,6 @@
 """Galerkin matrix of the multipole method: all sphere pairs in one kernel launch.
 
-The tables come from :func:`tiloop.hydro.multipole.tables`. For every pair ``i < j`` with
+The tables come from :func:`tiloop.model.hydro.multipole.tables`. For every pair ``i < j`` with
 ``d = r_i - r_j`` the kernel evaluates the functions ``H_n^nu(d) = |d|^n P_n^nu(cos) e^(i nu
 phi) / |d|^(2 n + 1)`` (``nu >= 0``, Condon–Shortley phase) by the standard recurrences, then
 sums the sparse table: each table entry ``(a, b)``, ``a <= b``, gives the even and the odd part
@@ -171,7 +171,7 @@ def galerkin_matrix(
     ----------
     r : ndarray, shape (N, 3), float64 [d]
         Sphere centres; pairs must not overlap (``|r_i - r_j| > 1``).
-    tables : tiloop.hydro.multipole.Tables
+    tables : tiloop.model.hydro.multipole.Tables
         Coefficient tables of the order.
     layout : ndarray, shape (K, 2), int32, optional
         Row and column of basis density ``alpha`` of sphere ``i``: ``layout[alpha, 0] + i *

@@ -24,7 +24,8 @@ OSEEN = 1.0 / 8.0  # 1 / (8 pi eta) with pi eta = 1
 
 
 def basis(normals: np.ndarray, order: int) -> np.ndarray:
-    """Basis densities of ``V_L`` in the order of :func:`tiloop.hydro.multipole.basis_densities`.
+    """Basis densities of ``V_L`` in the order of
+    :func:`tiloop.model.hydro.multipole.basis_densities`.
 
     Parameters
     ----------

@@ -9,9 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from tiloop import analysis
+from tiloop.analysis import report
 from tiloop.cli import main
-from tiloop.trajectory import TrajectoryWriter
+from tiloop.io.trajectory import TrajectoryWriter
 
 N = 36
 RADIUS = 1.01 / (2 * math.sin(math.pi / N))
@@ -60,9 +60,9 @@ def test_packaged_default_run_is_vertical(tmp_path, monkeypatch, capsys):
 def test_after_moves_summary_and_mode_together(tmp_path, capsys):
     times = np.arange(0.0, 201.0)
     path = _write(tmp_path / "v.h5", times, _vertical_circles(times))
-    report = analysis.analyze(path, after=150.0)
-    assert report.summary.window == report.mode.window == (150.0, 200.0)
-    assert report.summary.v_z == pytest.approx(1.63, abs=1e-9)
+    result = report.analyze(path, after=150.0)
+    assert result.summary.window == result.mode.window == (150.0, 200.0)
+    assert result.summary.v_z == pytest.approx(1.63, abs=1e-9)
     assert main(["analyze", str(path), "--after", "150", "--json", "--series"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert len(out["series"]["theta_deg"]) == len(times)
@@ -81,7 +81,7 @@ def test_overlapping_beads_are_flagged_with_time_and_beads(tmp_path, capsys):
         ],
         axis=-1,
     )
-    overlaps, closest = analysis.contacts(times, positions, closed=True)
+    overlaps, closest = report.contacts(times, positions, closed=True)
     pairs = {c.beads: c for c in overlaps}
     # x-distance 2 R squash < 1 from squash < 1 / (2 R) on
     first = times[2 * RADIUS * squash < 1.0][0]
@@ -100,7 +100,7 @@ def test_overlapping_beads_are_flagged_with_time_and_beads(tmp_path, capsys):
 
 def test_a_loop_without_contacts_reports_none():
     times = np.arange(0.0, 10.0)
-    overlaps, closest = analysis.contacts(times, _vertical_circles(times), closed=True)
+    overlaps, closest = report.contacts(times, _vertical_circles(times), closed=True)
     assert overlaps == []
     # beads three bonds apart on the circle: chord 2 R sin(3 pi / N)
     assert closest.distance == pytest.approx(2 * RADIUS * math.sin(3 * math.pi / N))
@@ -109,11 +109,11 @@ def test_a_loop_without_contacts_reports_none():
 def test_bond_length_profile():
     circle = np.stack([RADIUS * np.cos(S), RADIUS * np.sin(S), np.zeros(N)], axis=1)
     circle[4] *= 1.01  # bead 4 pushed outwards: bonds 3 and 4 longer
-    lengths = analysis.bond_lengths(circle, closed=True)
+    lengths = report.bond_lengths(circle, closed=True)
     assert lengths.shape == (N,)
     assert set(np.argsort(lengths)[-2:]) == {3, 4}
     np.testing.assert_allclose(np.delete(lengths, [3, 4]), 1.01, rtol=1e-12)
-    assert analysis.bond_lengths(circle, closed=False).shape == (N - 1,)
+    assert report.bond_lengths(circle, closed=False).shape == (N - 1,)
 
 
 def test_closest_approach_is_printed_with_its_surface_gap(tmp_path, capsys):

@@ -7,31 +7,31 @@ import csv
 import numpy as np
 import pytest
 
-from tiloop import bench
+from tiloop.bench import ladder
 
 
 def test_mobility_ladder_rows_and_reference(tmp_path):
-    models = [bench.Model("free-draining", {}), bench.Model("rpy", {})]
-    rows = bench.mobility_ladder(models, repeats=1)
+    models = [ladder.Model("free-draining", {}), ladder.Model("rpy", {})]
+    rows = ladder.mobility_ladder(models, repeats=1)
     assert [r["model"] for r in rows] == ["free-draining", "rpy"] * 3
     reference = [r for r in rows if r["model"] == "rpy"]
     assert all(r["rel_err_matrix"] == 0 and r["rel_err_velocity"] == 0 for r in reference)
     assert reference[0]["settling_velocity"] == pytest.approx(1.2992, abs=1e-4)
     assert reference[2]["settling_velocity"] == pytest.approx(1.6842, abs=1e-4)
-    text = bench.write_table(rows, tmp_path, "mobility", "ladder")
+    text = ladder.write_table(rows, tmp_path, "mobility", "ladder")
     assert text.startswith("## ladder") and text.count("\n") == len(rows) + 4
     with open(tmp_path / "mobility.csv") as fh:
         assert len(list(csv.DictReader(fh))) == len(rows)
 
 
 def test_ladder_lists_every_multipole_rung():
-    labels = [m.label for m in bench.available_ladder(max_order=2)]
+    labels = [m.label for m in ladder.available_ladder(max_order=2)]
     assert labels[:2] == ["free-draining", "rpy"]
     assert "multipole L=2" in labels and "multipole L=2 + lub" in labels
 
 
 def test_scaling_fits_the_exponent_of_its_rows():
-    rows = bench.scaling(bench.Model("rpy", {}), [36, 72, 144], repeats=1)
+    rows = ladder.scaling(ladder.Model("rpy", {}), [36, 72, 144], repeats=1)
     assert [r["N"] for r in rows] == [36, 72, 144]
     assert rows[-1]["s_per_eval"] > rows[0]["s_per_eval"] > 0  # 16 times the entries
     fitted = float(rows[-1]["exponent"].split()[0])
@@ -42,7 +42,7 @@ def test_scaling_fits_the_exponent_of_its_rows():
 
 @pytest.mark.parametrize("period", [157.0, 303.4])
 def test_oscillation_period_of_a_non_sinusoidal_signal(period):
-    from tiloop.bench_modes import oscillation_period
+    from tiloop.bench.modes import oscillation_period
 
     t = np.arange(0.0, 1000.0, 1.0)
     w = 2 * np.pi / period
@@ -52,7 +52,7 @@ def test_oscillation_period_of_a_non_sinusoidal_signal(period):
 
 
 def test_pareto_front_keeps_the_points_nothing_beats():
-    from tiloop.bench_modes import pareto_front
+    from tiloop.bench.modes import pareto_front
 
     cost = np.array([1.0, 2.0, 3.0, 0.5, 4.0])
     error = np.array([1e-3, 1e-4, 2e-4, 1e-2, 1e-6])

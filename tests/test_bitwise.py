@@ -15,10 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiloop import runner, scene
-from tiloop.simulation import Simulation
-from tiloop.trajectory import read
-from tiloop.writers import Memory
+from tiloop.io.trajectory import read
+from tiloop.model import scene
+from tiloop.run import runner
+from tiloop.run.simulation import Simulation
+from tiloop.run.writers import Memory
 
 SCENE = """
 title = "fingerprint"

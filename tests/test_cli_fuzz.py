@@ -21,9 +21,9 @@ hypothesis = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, event, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from tiloop import scene as scenes  # noqa: E402
-from tiloop import sweep  # noqa: E402
+from tiloop.campaign import sweep  # noqa: E402
 from tiloop.cli import main  # noqa: E402
+from tiloop.model import scene as scenes  # noqa: E402
 
 TINY = {
     "title": "tiny",

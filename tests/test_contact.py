@@ -2,7 +2,7 @@
 
 Near contact the Jacobian of the right-hand side ``mu(r) F(r)`` is not ``mu dF/dr``: the
 lubrication friction of a close pair changes on the scale of its gap, and ``(d mu / d r) . F``
-(:meth:`tiloop.hydro.Mobility.velocity_jacobian`) takes over. These tests compare
+(:meth:`tiloop.model.hydro.Mobility.velocity_jacobian`) takes over. These tests compare
 ``mu dF/dr + C`` with central finite differences of the full right-hand side, for two spheres
 pushed together and for a folding loop near self-contact (``tests/data``); errors are stated
 relative to the largest entry of the finite-difference Jacobian.
@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 import reference_forces as ref
 
-from tiloop import forces as F
-from tiloop import scene as scenes
-from tiloop.hydro import lubrication, mobility, resistance
-from tiloop.system import build
+from tiloop.model import forces as F
+from tiloop.model import scene as scenes
+from tiloop.model.hydro import lubrication, mobility, resistance
+from tiloop.model.system import build
 
 DATA = Path(__file__).parent / "data"
 CASE = DATA / "self_contact_B34843.toml"
@@ -334,8 +334,8 @@ def test_scene_contact_errors_name_the_key(extra, key):
 
 def contact_run(tmp_path: Path, t_end: float, extra: str = ""):
     """The self-contact case from its start frame, optionally with a contact model."""
-    from tiloop import runner
-    from tiloop.trajectory import read
+    from tiloop.io.trajectory import read
+    from tiloop.run import runner
 
     text = CASE.read_text().replace(
         'file = "self_contact_B34843_start.h5"', f'file = "{DATA / "self_contact_B34843_start.h5"}"'

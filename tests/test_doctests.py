@@ -8,17 +8,17 @@ import importlib
 import pytest
 
 MODULES = [
-    "tiloop.hydro",
-    "tiloop.hydro.models",
-    "tiloop.forces",
-    "tiloop.trajectory",
-    "tiloop.hydro.multipole",
-    "tiloop.hydro.lubrication",
-    "tiloop.hydro.resistance",
-    "tiloop.progress",
-    "tiloop.methods",
-    "tiloop.simulation",
-    "tiloop.writers",
+    "tiloop.model.hydro",
+    "tiloop.model.hydro.models",
+    "tiloop.model.forces",
+    "tiloop.io.trajectory",
+    "tiloop.model.hydro.multipole",
+    "tiloop.model.hydro.lubrication",
+    "tiloop.model.hydro.resistance",
+    "tiloop.run.progress",
+    "tiloop.model.methods",
+    "tiloop.run.simulation",
+    "tiloop.run.writers",
     "tiloop.viz.recorder",
 ]
 

@@ -22,11 +22,9 @@ import numpy as np
 import pytest
 
 import tiloop
-from tiloop import runner, sweep
+from tiloop.campaign import sweep
 from tiloop.cli import main
-from tiloop.integrate import INTERRUPTED
-from tiloop.scene import SceneError
-from tiloop.trajectory import (
+from tiloop.io.trajectory import (
     StorageError,
     TrajectoryError,
     TrajectoryWriter,
@@ -34,6 +32,9 @@ from tiloop.trajectory import (
     load_checkpoint,
     read,
 )
+from tiloop.model.scene import SceneError
+from tiloop.run import runner
+from tiloop.run.integrate import INTERRUPTED
 
 SCENE = """
 title = "fault"
@@ -68,8 +69,8 @@ def scene_file(folder: Path, t_end: float = 20.0, output_every: float = 2.0, nam
 @pytest.fixture
 def nothing_starts(monkeypatch):
     """Fail the test if the system is built or Taichi is asked for."""
-    from tiloop import system
     from tiloop.kernels import backend
+    from tiloop.model import system
 
     def refuse(*args, **kwargs):
         raise AssertionError("started building before the input was checked")

@@ -7,7 +7,7 @@ import pytest
 import reference_forces as ref
 from conftest import ring
 
-from tiloop import forces as F
+from tiloop.model import forces as F
 
 N = 8
 K, L0, A = 250.0, 1.01, 3.0

@@ -11,7 +11,7 @@ import reference_forces as ref
 from conftest import ring
 
 import tiloop
-from tiloop.hydro import RPY, FreeDraining, Mobility
+from tiloop.model.hydro import RPY, FreeDraining, Mobility
 
 
 @pytest.mark.parametrize("model", ["free-draining", "rpy"])

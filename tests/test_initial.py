@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from tiloop import observables
-from tiloop import scene as S
-from tiloop.system import circle, initial_positions
-from tiloop.trajectory import TrajectoryWriter
+from tiloop.analysis import observables
+from tiloop.io.trajectory import TrajectoryWriter
+from tiloop.model import scene as S
+from tiloop.run.initial import circle, initial_positions
 
 BASE = {
     "fibre": {"beads": 36, "B": 5000},

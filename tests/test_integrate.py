@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from tiloop import scene as S
-from tiloop.integrate import MovingFrame, StepwiseBDF
-from tiloop.system import build, initial_positions
+from tiloop.model import scene as S
+from tiloop.model.system import build
+from tiloop.run.initial import initial_positions
+from tiloop.run.integrate import MovingFrame, StepwiseBDF
 
 SCENE = """
 [fibre]

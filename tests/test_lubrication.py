@@ -1,4 +1,5 @@
-"""Lubrication correction (tiloop.hydro.lubrication and its kernel) and LubricatedMultipole."""
+"""Lubrication correction (tiloop.model.hydro.lubrication and its kernel) and
+LubricatedMultipole."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ import doctest
 import numpy as np
 import pytest
 
-from tiloop.hydro import lubrication, multipole, resistance
+from tiloop.model.hydro import lubrication, multipole, resistance
 
 ORDERS = (1, 2, 3, 4)
 
@@ -237,7 +238,7 @@ def test_finite_range_cuts_the_correction_off_abruptly():
     the continuous correction unchanged, pairs beyond it none, so the two-sphere mobility
     jumps there; the scene takes it only with lubrication, the model records it."""
     import tiloop
-    from tiloop import scene
+    from tiloop.model import scene
 
     chain = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.8], [0.0, 1.2, 3.4]])  # r = 1.8, 2.0, 3.4
     full = lubrication.friction_correction(chain, 2)

@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from tiloop import fitting, modes, observables
-from tiloop.forces import bonds
-from tiloop.trajectory import Trajectory
+from tiloop.analysis import fitting, modes, observables
+from tiloop.io.trajectory import Trajectory
+from tiloop.model.forces import bonds
 
 N = 36
 RADIUS = 1.01 / (2 * math.sin(math.pi / N))

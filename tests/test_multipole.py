@@ -11,7 +11,7 @@ import pytest
 import reference_multipole as reference
 
 import tiloop
-from tiloop.hydro import multipole
+from tiloop.model.hydro import multipole
 
 REF_DIR = Path(__file__).resolve().parent / "data"
 
@@ -248,7 +248,7 @@ def test_order_and_options_are_validated():
 
 
 def test_registry_builds_the_lubricated_model_on_top():
-    from tiloop.hydro.lubrication import LubricatedMultipole
+    from tiloop.model.hydro.lubrication import LubricatedMultipole
 
     model = tiloop.mobility("multipole", order=2, lubrication=True)
     assert type(model) is LubricatedMultipole and isinstance(model, multipole.Multipole)
@@ -284,15 +284,18 @@ def test_friction_correction_hook_is_added_to_friction():
 def test_multipole_does_not_import_lubrication():
     """The dependency is one way: the lubricated model builds on the multipole method."""
     code = (
-        "import sys, numpy as np, tiloop.hydro.multipole as m\n"
+        "import sys, numpy as np, tiloop.model.hydro.multipole as m\n"
         "m.Multipole(2).matrix(np.array([[0.0, 0, 0], [0, 0, 2.0]]))\n"
-        "print('tiloop.hydro.lubrication' in sys.modules)"
+        "print('tiloop.model.hydro.lubrication' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split()[-1] == "False"  # last line: after Taichi's banner
 
 
 def test_hydro_does_not_import_multipole():
-    code = "import sys, tiloop, tiloop.hydro; print('tiloop.hydro.multipole' in sys.modules)"
+    code = (
+        "import sys, tiloop, tiloop.model.hydro; "
+        "print('tiloop.model.hydro.multipole' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import ring
 
-from tiloop import observables as O
+from tiloop.analysis import observables as O
 
 
 def rotation_y(deg: float) -> np.ndarray:

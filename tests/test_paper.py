@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import tiloop
-from tiloop import analysis, runner
-from tiloop.scene import default_scene_path, load
+from tiloop.analysis import report
+from tiloop.model.scene import default_scene_path, load
+from tiloop.run import runner
 
 
 @pytest.fixture(scope="module")
@@ -26,14 +27,14 @@ def test_default_scene_is_the_papers_vertical_case():
 
 def test_rpy_reaches_the_vertical_mode(vertical_run):
     out, result = vertical_run
-    report = analysis.analyze(out, after=10000.0)
-    s = report.summary
+    result = report.analyze(out, after=10000.0)
+    s = result.summary
     assert s.theta_final > 89.0
     assert abs(s.theta_mean - 90.0) < 1.0
     assert s.v_h < 0.01
     # RPY (the cheap model) settles faster than the multipole + lubrication value 1.606 .. 1.635
     assert 1.63 < s.v_z < 1.70
-    assert report.mode.mode == "vertical"
+    assert result.mode.mode == "vertical"
 
 
 def test_run_budget(vertical_run):

@@ -1,10 +1,10 @@
-"""The stderr progress bar (tiloop.progress)."""
+"""The stderr progress bar (tiloop.run.progress)."""
 
 from __future__ import annotations
 
 import io
 
-from tiloop.progress import Progress
+from tiloop.run.progress import Progress
 
 
 class FakeTerminal(io.StringIO):

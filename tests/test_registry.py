@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from tiloop import forces, hydro, methods, scene, system
+from tiloop.model import forces, hydro, methods, scene, system
 
 BASE = """
 [fibre]
@@ -46,6 +46,6 @@ def test_every_model_takes_the_options_it_declares(model):
 
 def test_every_method_resolves_to_a_solver_name():
     for method in methods.CHOICES:
-        assert methods.solver_name(method).startswith(("scipy.integrate.", "tiloop.integrate."))
+        assert methods.solver_name(method).startswith(("scipy.integrate.", "tiloop.run.integrate."))
     with pytest.raises(ValueError, match="unknown method"):
         methods.resolve("euler")

@@ -1,4 +1,4 @@
-"""Exact two-sphere resistance functions (tiloop.hydro.resistance) against exact solutions and
+"""Exact two-sphere resistance functions (tiloop.model.hydro.resistance) against exact solutions and
 references.
 
 Independent checks, each with its own tolerance:
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiloop.hydro import resistance
+from tiloop.model.hydro import resistance
 
 DATA = Path(resistance.TABLE_PATH).parent
 
@@ -229,7 +229,7 @@ def test_bad_input_raises():
 def test_high_order_multipole_converges_to_the_series():
     """Multipole at its highest order agrees with the series at r = 3 (measured at L = 6: 9e-9
     relative for Y^B_11, the slowest; each order gains a factor of about 30)."""
-    from tiloop.hydro.multipole import MAX_ORDER, Multipole
+    from tiloop.model.hydro.multipole import MAX_ORDER, Multipole
 
     if MAX_ORDER < 6:
         pytest.skip(f"needs multipole order 6, MAX_ORDER is {MAX_ORDER}")

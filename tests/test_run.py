@@ -14,9 +14,9 @@ import h5py
 import numpy as np
 import pytest
 
-from tiloop import runner
 from tiloop.cli import main
-from tiloop.trajectory import TrajectoryError, TrajectoryWriter, load_checkpoint, read
+from tiloop.io.trajectory import TrajectoryError, TrajectoryWriter, load_checkpoint, read
+from tiloop.run import runner
 
 SMALL = """
 title = "small loop"

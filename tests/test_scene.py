@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from tiloop import scene as S
+from tiloop.model import scene as S
 
 BASE = {
     "title": "t",
@@ -124,8 +124,8 @@ def test_invalid_toml_and_missing_file(tmp_path):
 
 def test_schema_comes_from_the_registries():
     """Model, force and method choices, and the multipole order range, are the registries'."""
-    from tiloop import forces, hydro, methods
-    from tiloop.hydro.multipole import MAX_ORDER
+    from tiloop.model import forces, hydro, methods
+    from tiloop.model.hydro.multipole import MAX_ORDER
 
     assert S.SCHEMA["hydrodynamics"]["model"].choices == hydro.MODELS
     assert S.SCHEMA["run"]["method"].choices == methods.CHOICES
@@ -143,7 +143,7 @@ def test_schema_comes_from_the_registries():
 
 def test_scene_import_starts_neither_taichi_nor_scipy():
     code = (
-        "import sys, tiloop.scene\n"
+        "import sys, tiloop.model.scene\n"
         "bad = [m for m in sys.modules if m.split('.')[0] in ('taichi', 'scipy', 'h5py')]\n"
         "assert not bad, bad\n"
     )

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tiloop import scene
-from tiloop.simulation import Simulation
-from tiloop.trajectory import StorageError
-from tiloop.writers import Block, Memory, Writer
+from tiloop.io.trajectory import StorageError
+from tiloop.model import scene
+from tiloop.run.simulation import Simulation
+from tiloop.run.writers import Block, Memory, Writer
 
 SCENE = """
 [fibre]
@@ -75,7 +75,7 @@ def test_writer_contract_refuses_writes_after_close_and_closes_once():
 
 def test_no_writer_overrides_the_public_methods():
     """STYLE rule 1 for every writer class."""
-    from tiloop import writers
+    from tiloop.run import writers
 
     classes = [c for c in vars(writers).values() if isinstance(c, type) and issubclass(c, Writer)]
     assert len(classes) >= 6

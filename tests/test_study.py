@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiloop import cli, phase, study, sweep
-from tiloop.scene import SceneError
-from tiloop.trajectory import read
+from tiloop import cli
+from tiloop.campaign import chain, phase, sweep
+from tiloop.io.trajectory import read
+from tiloop.model.scene import SceneError
 
 SCENE = """\
 title = "tiny loop"
@@ -68,7 +69,7 @@ def first(tmp_path_factory):
 
 def test_runs_leave_a_state_and_a_results_row(first):
     root, path, out, state, folder = first
-    saved = study.read_state(state, "flat_B000300")
+    saved = chain.read_state(state, "flat_B000300")
     assert saved["t"] == 40.0 and saved["status"] == "finished" and saved["B"] == 300
     traj = read(out / "flat_B000300.h5")
     assert np.array_equal(np.asarray(saved["positions"]), traj.positions[-1])
@@ -112,25 +113,25 @@ def test_raising_t_end_continues_in_a_segment_then_moves(first, tmp_path, monkey
     longer = _sweep_file(tmp_path, 60.0)
     outcomes = sweep.run_sweep(longer, copy, workers=1, state=state)
     assert [o["status"] for o in outcomes] == [0, 0] and outcomes[0]["resumed"]
-    segments = study.read_segments(copy, "flat_B000300")
+    segments = chain.read_segments(copy, "flat_B000300")
     assert [(s.trajectory, s.t_start) for s in segments] == [
         ("flat_B000300.h5", 0.0),
         ("flat_B000300.from40.h5", 40.0),
     ]
-    joined = study.read_run(copy, "flat_B000300")
+    joined = chain.read_run(copy, "flat_B000300")
     assert np.allclose(joined.times, np.arange(0.0, 60.25, 0.5))
     # the restart centres the loop: joined, the centre of mass moves on smoothly
     com = joined.positions.mean(axis=1)
     step = np.linalg.norm(np.diff(com, axis=0), axis=1)
     assert abs(step[80] - step[79]) < 0.05 * step[79]
-    assert study.read_state(state, "flat_B000300")["t"] == 60.0
+    assert chain.read_state(state, "flat_B000300")["t"] == 60.0
 
     # moved: an empty folder and the state files only; t_end raised again
     moved = tmp_path / "moved"
     further = _sweep_file(tmp_path, 70.0)
     outcomes = sweep.run_sweep(further, moved, workers=1, state=state)
     assert [o["status"] for o in outcomes] == [0, 0]
-    again = study.read_run(moved, "flat_B000300")
+    again = chain.read_run(moved, "flat_B000300")
     assert again.times[0] == 60.0 and again.times[-1] == 70.0
     saved = np.asarray(json.loads((state / "flat_B000300.json").read_text())["positions"])
     assert saved.shape == (12, 3)

@@ -1,6 +1,6 @@
 """tiloop sweep and tiloop phase-diagram with a synthetic runner.
 
-``fake_run`` stands in for :func:`tiloop.runner.run`: it writes, in blocks with a checkpoint
+``fake_run`` stands in for :func:`tiloop.run.runner.run`: it writes, in blocks with a checkpoint
 after each, the trajectory of a rigid circle approaching theta_F(B) (vertical below B = 6366,
 tilted above), so that the sweep's pool, skip and resume logic and the phase diagram can be
 checked in seconds.
@@ -18,9 +18,10 @@ import numpy as np
 import pytest
 import tomllib
 
-from tiloop import cli, sweep
-from tiloop.scene import SceneError
-from tiloop.trajectory import TrajectoryWriter, load_checkpoint, read, save_checkpoint
+from tiloop import cli
+from tiloop.campaign import sweep
+from tiloop.io.trajectory import TrajectoryWriter, load_checkpoint, read, save_checkpoint
+from tiloop.model.scene import SceneError
 
 RUNNER = "test_sweep:fake_run"
 N = 36
@@ -73,7 +74,7 @@ def _frames(b: float, times: np.ndarray) -> np.ndarray:
 
 
 def fake_run(scene_path, output_path, resume=False, arch=None, progress=False, stop_after=None):
-    """Synthetic stand-in for tiloop.runner.run (same signature); ``stop_after`` blocks
+    """Synthetic stand-in for tiloop.run.runner.run (same signature); ``stop_after`` blocks
     simulates a kill: it returns leaving the trajectory and checkpoint of a running run."""
     data = tomllib.loads(Path(scene_path).read_text())
     b = float(data["fibre"]["B"])
@@ -161,7 +162,7 @@ def test_scene_files_carry_b_initial_and_overrides(tmp_path):
     tasks = sweep.prepare(sweep.load(path), tmp_path / "out")
     names = [t.name for t in tasks]
     assert names == ["flat_B005000", "flat_B013501p5000", "curved_B005000", "curved_B013501p5000"]
-    from tiloop import scene as scenes
+    from tiloop.model import scene as scenes
 
     curved = scenes.load(tasks[3].scene)
     assert curved.fibre.B == 13501.5
@@ -172,14 +173,14 @@ def test_scene_files_carry_b_initial_and_overrides(tmp_path):
     assert [r["B"] for r in manifest["runs"]] == [5000, 13501.5, 5000, 13501.5]
 
 
-PACKAGED = sorted((Path(sweep.__file__).parent / "scenes").glob("sweep_*.toml"))
+PACKAGED = sorted((Path(sweep.__file__).parents[1] / "scenes").glob("sweep_*.toml"))
 
 
 @pytest.mark.parametrize("path", PACKAGED, ids=[p.stem for p in PACKAGED])
 def test_packaged_sweep_files_write_valid_scenes(path):
     """Every packaged sweep file loads, and every run scene it writes parses (a start from a
     file is checked where the repository's file is there)."""
-    from tiloop import scene
+    from tiloop.model import scene
 
     loaded = sweep.load(path)
     assert loaded.b_values and loaded.initials
@@ -263,7 +264,7 @@ def test_phase_diagram_of_a_synthetic_sweep(tmp_path, capsys):
 
 
 def _rows(entries):
-    from tiloop.phase import COLUMNS
+    from tiloop.campaign.phase import COLUMNS
 
     rows = []
     for entry in entries:
@@ -274,7 +275,7 @@ def _rows(entries):
 
 
 def test_critical_fits_recover_known_b_crit():
-    from tiloop import phase
+    from tiloop.campaign import phase
 
     rocking = [
         {"B": b, "mode": "rocking", "theta_2": 0.004 * (b - 13877)} for b in (13950, 14050, 14150)
@@ -297,7 +298,7 @@ def test_critical_fits_recover_known_b_crit():
 
 
 def test_oscillation_growth_rate_of_a_destabilising_frozen_mode():
-    from tiloop.modes import oscillation_growth_rate
+    from tiloop.analysis.modes import oscillation_growth_rate
 
     t = np.arange(0.0, 20000.0)
     theta = 90.0 - 0.02 * np.exp(4.28e-4 * t) * np.abs(np.sin(2 * np.pi * t / 205.0))

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tiloop import observables
+from tiloop.analysis import observables
 from tiloop.cli import main
-from tiloop.trajectory import TrajectoryError, TrajectoryWriter, read
+from tiloop.io.trajectory import TrajectoryError, TrajectoryWriter, read
 from tiloop.viz import frames
 from tiloop.viz import recorder as R
 from tiloop.viz.recorder import RerunRecorder

@@ -3,7 +3,7 @@
 Paper units throughout (docs/model.md): length d, force G/N, time tau_b = pi eta d^2 N / G.
 """
 
-from tiloop.hydro import Mobility, mobility
+from tiloop.model.hydro import Mobility, mobility
 
 __version__ = "0.1.0"
 __all__ = ["Mobility", "mobility", "__version__"]

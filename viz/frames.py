@@ -12,7 +12,8 @@ Three frames (the paper's appendix A uses the last two):
     projection of the normal then always points along +x: a frozen-rotating loop stands still,
     and a loop that tank-treads or gyrates shows only the motion relative to the rotating shape
     (beads travelling along the loop). Where the azimuth is undefined (NaN: the loop nearly
-    horizontal or its normal ill-defined, see :mod:`tiloop.observables`) the frame keeps the
+    horizontal or its normal ill-defined, see :mod:`tiloop.analysis.observables`) the frame keeps
+    the
     last defined angle (:func:`hold_angle`). The ``phi`` oscillation of the rocking mode is
     removed by this frame, its ``theta`` oscillation is not -- use ``com`` to see rocking in full.
 """
@@ -23,7 +24,7 @@ import colorsys
 
 import numpy as np
 
-from tiloop.observables import rotate_about_z
+from tiloop.analysis.observables import rotate_about_z
 
 __all__ = [
     "FRAMES",

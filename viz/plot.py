@@ -10,7 +10,7 @@ velocities [d/tau_b])::
     curvature.png    local curvature at two beads against t
     shapes.png       3D shapes at chosen times, centre of mass subtracted
 
-theta and phi have gaps where they are undefined (NaN, see :mod:`tiloop.observables`).
+theta and phi have gaps where they are undefined (NaN, see :mod:`tiloop.analysis.observables`).
 
 Examples
 --------
@@ -90,7 +90,7 @@ def plot(
 
     Parameters
     ----------
-    trajectory : tiloop.trajectory.Trajectory
+    trajectory : tiloop.io.trajectory.Trajectory
     outdir : path-like
         Folder for the figures (created if missing).
     beads : pair of int, optional
@@ -114,7 +114,7 @@ def plot(
     import matplotlib
 
     matplotlib.use("Agg")
-    from tiloop import observables
+    from tiloop.analysis import observables
 
     from . import frames
 

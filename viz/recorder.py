@@ -17,7 +17,7 @@ Timelines: ``t [τ_b]`` is the simulated time as a sequence in units of tau_b (o
 or 0.001 tau_b where the frames' times need it, named so, e.g. ``t [0.01 τ_b]``; see
 :func:`time_unit`), played back at 100 tau_b per second by default; ``frame`` is the frame index.
 The time series show the whole run. theta and phi have gaps where the loop normal or its
-azimuth is undefined (NaN, see :mod:`tiloop.observables`).
+azimuth is undefined (NaN, see :mod:`tiloop.analysis.observables`).
 
 The layout is stored twice: a provisional one when the file is opened (so that a recording cut
 short still opens with it), and at :meth:`RerunRecorder.close` the final one, which knows the
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from tiloop import observables
+from tiloop.analysis import observables
 
 from . import frames
 

@@ -35,7 +35,7 @@ def render(
 
     Parameters
     ----------
-    trajectory : tiloop.trajectory.Trajectory
+    trajectory : tiloop.io.trajectory.Trajectory
     path : path-like
         Output ``.rrd`` file (overwritten).
     frame : {"lab", "com", "corotating"}
@@ -50,7 +50,7 @@ def render(
     int
         Number of frames written.
     """
-    from tiloop.progress import Progress
+    from tiloop.run.progress import Progress
 
     from .recorder import RerunRecorder
 

@@ -27,8 +27,10 @@ from pathlib import Path
 
 import tomllib
 
-from tiloop import analysis, runner, study
-from tiloop.sweep import dumps
+from tiloop.analysis import report
+from tiloop.campaign import chain
+from tiloop.campaign.sweep import dumps
+from tiloop.run import runner
 
 HERE = Path(__file__).resolve().parent
 RUNS = HERE / "runs" / "models"
@@ -79,7 +81,7 @@ def _slug(name: str) -> str:
 
 def _scene(row: Row, model: str, start: Path) -> str:
     """The row's flat-run scene, restarted from ``start`` with ``model`` for ``T_RUN``."""
-    state = study.load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
+    state = chain.load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
     data = tomllib.loads(state["scene"])
     data["title"] = f"B = {row.B} restarted at t = {state['t']:g} with {model}"
     data["initial"] = {"shape": "file", "file": start.name}
@@ -93,21 +95,21 @@ def run_one(row: Row, model: str) -> dict[str, object]:
     RUNS.mkdir(parents=True, exist_ok=True)
     start = RUNS / f"start_B{row.B:06d}.h5"
     if not start.is_file():
-        state = study.load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
-        study.write_start(state, start)
+        state = chain.load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
+        chain.write_start(state, start)
     stem = f"B{row.B:06d}_{_slug(model)}"
     scene, out = RUNS / f"{stem}.toml", RUNS / f"{stem}.h5"
     scene.write_text(_scene(row, model, start))
     clock = time.process_time()
     result = runner.run(scene, out, resume=out.is_file())
     cpu = time.process_time() - clock
-    report = analysis.analyze(out)
-    found = report.mode.parameters.defined()
+    result = report.analyze(out)
+    found = result.mode.parameters.defined()
     record: dict[str, object] = {
         "B": row.B,
         "model": model,
         "t_run": T_RUN,
-        "mode": report.mode.mode,
+        "mode": result.mode.mode,
         "status": result.message,
         "evaluations": result.statistics.get("mobility_evaluations"),
         "cpu_s_this_call": round(cpu, 1),

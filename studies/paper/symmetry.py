@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.trajectory import read
+from tiloop.io.trajectory import read
 
 HERE = Path(__file__).resolve().parent
 FOLDERS = ("flat", "boundary", "perturbation", "symmetric")

@@ -53,8 +53,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tiloop`` console script; returns the exit status."""
+    from tiloop.io.trajectory import StorageError
     from tiloop.kernels.backend import BackendError
-    from tiloop.trajectory import StorageError
 
     args = _parser().parse_args(argv)
     from tiloop.kernels import backend

@@ -1,11 +1,12 @@
-"""``tiloop analyze``: observables and dynamical mode of a trajectory (:mod:`tiloop.analysis`)."""
+"""``tiloop analyze``: observables and dynamical mode of a trajectory
+(:mod:`tiloop.analysis.report`)."""
 
 from __future__ import annotations
 
 import argparse
 import json
 
-from tiloop import analysis, modes
+from tiloop.analysis import modes, report
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -25,9 +26,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def execute(args: argparse.Namespace) -> int:
-    report = analysis.analyze(args.trajectory, after=args.after, series=args.series)
+    result = report.analyze(args.trajectory, after=args.after, series=args.series)
     if args.json:
-        print(json.dumps(modes.jsonable(report), allow_nan=False))
+        print(json.dumps(modes.jsonable(result), allow_nan=False))
     else:
-        print(analysis.text(report, default_window=args.after is None))
+        print(report.text(result, default_window=args.after is None))
     return 0

@@ -1,11 +1,12 @@
-"""``tiloop bench``: measure what accuracy costs in time on this machine (:mod:`tiloop.bench`)."""
+"""``tiloop bench``: measure what accuracy costs in time on this machine
+(:mod:`tiloop.bench.ladder`)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from tiloop import bench
+from tiloop.bench import ladder
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -13,7 +14,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="bench/results", help="folder for the tables")
     parser.add_argument(
         "--only",
-        choices=bench.TABLES,
+        choices=ladder.TABLES,
         action="append",
         help="run only these tables (repeatable)",
     )
@@ -21,6 +22,6 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     out = Path(args.out)
-    print(bench.report(out, tuple(args.only or bench.TABLES), quick=args.quick))
+    print(ladder.report(out, tuple(args.only or ladder.TABLES), quick=args.quick))
     print(f"wrote {out}")
     return 0

@@ -1,11 +1,12 @@
-"""``tiloop phase-diagram``: table and figure of B -> mode from sweep folders (tiloop.phase)."""
+"""``tiloop phase-diagram``: table and figure of B -> mode from sweep folders
+(tiloop.campaign.phase)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
-from tiloop import phase
+from tiloop.campaign import phase
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

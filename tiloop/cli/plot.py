@@ -40,7 +40,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     """Run ``tiloop plot``; prints the files written and returns the exit status."""
-    from tiloop.trajectory import read
+    from tiloop.io.trajectory import read
 
     output = args.output or args.trajectory.with_name(args.trajectory.stem + "_figures")
     if output.exists() and not output.is_dir():

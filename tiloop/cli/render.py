@@ -37,7 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     """Run ``tiloop render``; returns the exit status."""
-    from tiloop.trajectory import TrajectoryError, read
+    from tiloop.io.trajectory import TrajectoryError, read
 
     output = args.output or args.trajectory.with_suffix(".rrd")
     if args.every < 1:

@@ -1,4 +1,4 @@
-"""``tiloop run``: simulate a scene and write its trajectory (:func:`tiloop.runner.run`)."""
+"""``tiloop run``: simulate a scene and write its trajectory (:func:`tiloop.run.runner.run`)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from tiloop import runner
-from tiloop import scene as scenes
-from tiloop.integrate import INTERRUPTED
+from tiloop.model import scene as scenes
+from tiloop.run import runner
+from tiloop.run.integrate import INTERRUPTED
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

@@ -1,4 +1,5 @@
-"""``tiloop sweep``: run one scene over a range of B, in parallel, resumable (tiloop.sweep)."""
+"""``tiloop sweep``: run one scene over a range of B, in parallel, resumable
+(tiloop.campaign.sweep)."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from tiloop import sweep
-from tiloop.schema import SceneError
+from tiloop.campaign import sweep
+from tiloop.model.schema import SceneError
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -36,7 +37,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _line(outcome: dict[str, Any]) -> str:
-    from tiloop.integrate import FINISHED, INTERRUPTED
+    from tiloop.run.integrate import FINISHED, INTERRUPTED
 
     state = (
         "skipped" if outcome.get("skipped") else ("resumed" if outcome.get("resumed") else "ran")

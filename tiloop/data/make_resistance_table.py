@@ -2,7 +2,8 @@
 
 Run ``python tiloop/data/make_resistance_table.py`` (3 to 10 minutes, 1.6 GB of memory at the
 default order 400) to rebuild the table that
-:mod:`tiloop.hydro.resistance` reads. It is written for two equal spheres (size ratio lambda = 1) in
+:mod:`tiloop.model.hydro.resistance` reads. It is written for two equal spheres (size ratio lambda
+= 1) in
 the convention of Jeffrey & Onishi, J. Fluid Mech. 139, 261 (1984), "JO" below.
 
 What is computed
@@ -22,7 +23,8 @@ is a power series ``F(t) = sum_m b_m t^m`` over even or odd m, ``b_m = f_m / 4^m
 The near-contact behaviour ``F = h1 / xi + h2 ln(1/xi) + A + h3 xi ln(1/xi) + O(xi)``
 (``xi = s - 2 = gap / a``; JO 3.17, 4.15-4.16, 5.6, 7.9-7.10 with Townsend's corrections) is
 subtracted from the series with closed-form functions ``S1, S2, S3`` of t that have exactly
-these singularities and known Taylor coefficients ``beta_jm`` (see :mod:`tiloop.hydro.resistance`).
+these singularities and known Taylor coefficients ``beta_jm`` (see
+:mod:`tiloop.model.hydro.resistance`).
 The remainder coefficients ``c_m = b_m - h1 beta1_m - h2 beta2_m - h3 beta3_m`` then decay like
 ``m^-3`` (with an oscillating factor except for X^C, see :data:`TAIL_FUNCTIONS`). For X^C two
 further singular terms ``eps^2 ln eps`` and ``eps^3 ln eps`` (``eps = 1 - t``), with amplitudes
@@ -274,7 +276,8 @@ def _binom_real(x: float, j: int) -> float:
 
 
 def singular_coefficients(order: int, parity: int) -> np.ndarray:
-    """Taylor coefficients of the five singular basis functions of :mod:`tiloop.hydro.resistance`.
+    """Taylor coefficients of the five singular basis functions of
+    :mod:`tiloop.model.hydro.resistance`.
 
     ``S1 = P[1 / (1 - t)]``, ``S2 = 2 P[-ln(1 - t)]``, ``S3 = 4 P[-(1 - t) ln(1 - t)]``,
     ``S4 = P[-(1 - t)^2 ln(1 - t)]``, ``S5 = P[-(1 - t)^3 ln(1 - t)]``, where P takes the even

@@ -1,4 +1,4 @@
-"""Writers: what a :class:`~tiloop.simulation.Simulation` hands each block of frames to.
+"""Writers: what a :class:`~tiloop.run.simulation.Simulation` hands each block of frames to.
 
 A simulation integrates in blocks of frames (``run.block``) and after each block calls
 ``write(block)`` on every writer, in the order given; at the end of the run it calls
@@ -27,15 +27,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tiloop.trajectory import (
+from tiloop.io.trajectory import (
     TrajectoryWriter,
     discard_checkpoint,
     save_checkpoint,
 )
 
 if TYPE_CHECKING:
-    from tiloop.integrate import RunResult, State
-    from tiloop.scene import Scene
+    from tiloop.model.scene import Scene
+    from tiloop.run.integrate import RunResult, State
 
 
 @dataclass(frozen=True)
@@ -72,11 +72,11 @@ class Writer(abc.ABC):
 
     1. ``_write(block)``: take a :class:`Block` (frames in time order, each block following
        the previous one without gaps). When it returns, what it wrote must survive a kill of
-       the process (files flushed); raise :class:`~tiloop.trajectory.StorageError` when it
+       the process (files flushed); raise :class:`~tiloop.io.trajectory.StorageError` when it
        cannot write, having kept what was written before.
     2. optionally ``_flush()``: push out what a writer holds back across blocks (default: none).
     3. optionally ``_close(result)``: finish. ``result`` is the run's
-       :class:`~tiloop.integrate.RunResult` when the run ended (finished, failed or
+       :class:`~tiloop.run.integrate.RunResult` when the run ended (finished, failed or
        interrupted between steps), or None when it was abandoned by an exception: then write
        nothing that could break what is on disk (default: nothing to do).
 
@@ -147,7 +147,7 @@ STATUS = {0: "finished", -1: "failed", 1: "interrupted"}
 
 
 class Trajectory(Writer):
-    """Append every block to an H5MD file (:class:`~tiloop.trajectory.TrajectoryWriter`).
+    """Append every block to an H5MD file (:class:`~tiloop.io.trajectory.TrajectoryWriter`).
 
     At the end of the run the final status, message and statistics go into ``/parameters``,
     and a finished run's last checkpoint (that of ``checkpoint``) into ``/checkpoint``.
@@ -278,7 +278,7 @@ class ProgressLine(Writer):
     """
 
     def __init__(self, t_end: float) -> None:
-        from tiloop.progress import Progress
+        from tiloop.run.progress import Progress
 
         super().__init__()
         self.bar = Progress(t_end, "run", lines=True)

@@ -1,7 +1,8 @@
 """``tiloop phase-diagram``: B -> dynamical mode from sweep folders, as a table and a figure.
 
 Every trajectory of one or more sweep folders (``tiloop sweep``) is classified by
-:func:`tiloop.modes.classify`; the table of B, mode and key parameters is printed as Markdown
+:func:`tiloop.analysis.modes.classify`; the table of B, mode and key parameters is printed as
+Markdown
 and written as ``OUT.md`` and ``OUT.csv``, and ``OUT.png`` shows the modes against B for each
 initial shape (the paper's figures for the flat start, section 3.6, and the non-planar start,
 section 4) with the key angle and periods. Where the data allow, the critical values of B are
@@ -11,12 +12,12 @@ fitted as the paper does:
 - the rocking amplitude theta_2 vanishing linearly at B_crit (section 3.3);
 - the gyration period T_g ~ |B - B_crit|^-chi diverging at B_crit (section 3.3, appendix C);
 - the growth rate lambda of the theta oscillation amplitude (``growth_rate`` of
-  :class:`tiloop.modes.Parameters`), linear in B, vanishing at B_crit (section 4:
+  :class:`tiloop.analysis.modes.Parameters`), linear in B, vanishing at B_crit (section 4:
   A_o(t) ~ exp(lambda t)).
 
 A study folder (``--study DIR``) keeps what the sweeps produced, small enough to commit:
 ``results.csv`` (one row per run and model: :data:`RESULT_COLUMNS`, the mode's parameters in
-the names of :data:`tiloop.modes.PARAMETERS`), merged run by run each time sweeps are
+the names of :data:`tiloop.analysis.modes.PARAMETERS`), merged run by run each time sweeps are
 collected; ``paper.csv``, the paper's values (``start, B, quantity, paper, note``; a quantity is
 ``mode``, a parameter name or ``fit:<fit>:<value>``). From these two files alone
 ``tiloop phase-diagram DIR`` draws ``phase_<model>.png``, fits ``fits.json`` and writes the
@@ -31,8 +32,8 @@ import math
 from pathlib import Path
 from typing import Any
 
-from tiloop.schema import SceneError, tomllib
-from tiloop.sweep import MANIFEST, done_path
+from tiloop.campaign.sweep import MANIFEST, done_path
+from tiloop.model.schema import SceneError, tomllib
 
 COLUMNS = (
     "name",
@@ -114,7 +115,7 @@ COLOURS = {
 
 
 def _result_columns() -> tuple[str, ...]:
-    from tiloop.modes import PARAMETERS
+    from tiloop.analysis.modes import PARAMETERS
 
     head = ("B", "start", "model", "t_end", "window_start", "mode")
     return head + tuple(PARAMETERS) + RESULT_EXTRAS
@@ -123,7 +124,7 @@ def _result_columns() -> tuple[str, ...]:
 RESULT_COLUMNS = _result_columns()
 """Columns of ``results.csv``: ``B, start, model, t_end`` (the time the run reached [tau_b]),
 ``window_start`` (of the classified window [tau_b]), ``mode``, the mode parameters
-(:data:`tiloop.modes.PARAMETERS`, empty where not defined), then :data:`RESULT_EXTRAS`."""
+(:data:`tiloop.analysis.modes.PARAMETERS`, empty where not defined), then :data:`RESULT_EXTRAS`."""
 
 TEXT_COLUMNS = ("start", "model", "mode", "attractor", "status", "reason", "name")
 
@@ -180,7 +181,8 @@ def _statistics(segments: list[dict[str, Any]]) -> tuple[float | None, float | N
 
 
 def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[str, Any] | None:
-    """Classify one run of a sweep folder (all its segments, :func:`tiloop.study.read_run`).
+    """Classify one run of a sweep folder (all its segments,
+    :func:`tiloop.campaign.chain.read_run`).
 
     Returns
     -------
@@ -188,11 +190,12 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         The :data:`RESULT_COLUMNS` of the run, plus ``classification`` (the ModeResult);
         None if the run has no trajectory here.
     """
-    from tiloop import modes, study
-    from tiloop.trajectory import TrajectoryError
+    from tiloop.analysis import modes
+    from tiloop.campaign import chain
+    from tiloop.io.trajectory import TrajectoryError
 
     try:
-        traj = study.read_run(folder, run["name"])
+        traj = chain.read_run(folder, run["name"])
     except TrajectoryError:
         return None
     scene = tomllib.loads((folder / f"{run['name']}.toml").read_text())
@@ -204,7 +207,7 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
     t_end = float(traj.times[-1])
     if done is not None and done["status"] < 0:
         status = "failed"
-    elif study.reached(t_end, target):
+    elif chain.reached(t_end, target):
         status = "finished"
     elif done is not None and traj.parameters["segments"][-1]["status"] != "running":
         status = "to continue"  # finished below a raised t_end
@@ -328,7 +331,7 @@ def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
         ``rocking theta_2 -> 0`` (line, >= 2 points), ``T_g divergence`` (power law, >= 3
         points), ``growth rate lambda -> 0`` (line, >= 2 points).
     """
-    from tiloop import fitting
+    from tiloop.analysis import fitting
 
     out: dict[str, Any] = {}
 
@@ -498,7 +501,7 @@ def write_diagram(
     text = markdown(rows, fits)
     Path(f"{stem}.md").write_text(text)
     Path(f"{stem}.csv").write_text(csv_text(rows))
-    from tiloop.modes import jsonable
+    from tiloop.analysis.modes import jsonable
 
     Path(f"{stem}.json").write_text(
         json.dumps(jsonable({"rows": rows, "fits": fits}), indent=1, default=str) + "\n"
@@ -766,7 +769,7 @@ def render(study: Path) -> dict[str, Any]:
     dict
         ``rows``, ``fits``, ``figures`` (paths), ``agreement`` (one line per model).
     """
-    from tiloop.modes import jsonable
+    from tiloop.analysis.modes import jsonable
 
     rows = read_results(study / RESULTS)
     paper = read_paper(study / PAPER)

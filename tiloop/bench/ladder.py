@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.system import circle
+from tiloop.run.initial import circle
 
 LU_SIZE = 864
 """Size of the yardstick LU factorization: the L = 2 multipole system of 36 spheres."""
@@ -114,7 +114,7 @@ def paired_ratio(fn: Callable[[], Any], repeats: int, budget: float = 5.0) -> tu
 def available_ladder(max_order: int) -> list[Model]:
     """Free-draining, RPY and every multipole order up to ``max_order``, with and without
     lubrication."""
-    from tiloop.hydro.multipole import MAX_ORDER
+    from tiloop.model.hydro.multipole import MAX_ORDER
 
     models = [Model("free-draining", {}), Model("rpy", {})]
     for order in range(1, min(max_order, MAX_ORDER) + 1):
@@ -173,10 +173,10 @@ atol = {atol}
 
 def _run(model: Model, B: float, t_end: float, method: str, rtol: float):
     """One run in memory; its result, and theta and the centre of mass at the end."""
-    from tiloop import observables
-    from tiloop.scene import loads
-    from tiloop.simulation import Simulation
-    from tiloop.writers import Memory
+    from tiloop.analysis import observables
+    from tiloop.model.scene import loads
+    from tiloop.run.simulation import Simulation
+    from tiloop.run.writers import Memory
 
     text = SCENE.format(
         B=B,
@@ -339,7 +339,7 @@ def report(out: Path, tables: tuple[str, ...] = TABLES, quick: bool = False) -> 
                 write_table(rows, out, "integrators", f"Integrator ladder, t in [0, {t_end:g}]")
             )
         if "modes" in tables:
-            from tiloop import bench_modes
+            from tiloop.bench import modes as bench_modes
 
             t_window = 200.0 if quick else 1000.0
             cases = bench_modes.CASES[:1] if quick else bench_modes.CASES

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.schema import tomllib
+from tiloop.model.schema import tomllib
 
 STATE_FORMAT = "tiloop sweep state 1"
 """``format`` of a state file."""
@@ -92,7 +92,7 @@ def _write_segments(folder: Path, name: str, segments: list[Segment]) -> None:
 def last_frame(path: Path) -> tuple[float, np.ndarray, dict[str, Any]] | None:
     """Time [tau_b] (in the file), positions, shape (N, 3), float64 [d], and parameters of the
     last complete frame of a trajectory; None if it is missing or unreadable."""
-    from tiloop.trajectory import TrajectoryError, read
+    from tiloop.io.trajectory import TrajectoryError, read
 
     if not path.is_file():
         return None
@@ -110,7 +110,7 @@ def _time_label(t: float) -> str:
 def _continuation(folder: Path, name: str, t_start: float, start: Path, target: float) -> str:
     """Write the scene of a segment of run ``name`` from frame -1 of ``start`` at ``t_start``;
     return its stem."""
-    from tiloop.sweep import dumps
+    from tiloop.campaign.sweep import dumps
 
     data = tomllib.loads((folder / f"{name}.toml").read_text())
     stem = f"{name}.from{_time_label(t_start)}"
@@ -124,7 +124,7 @@ def _continuation(folder: Path, name: str, t_start: float, start: Path, target: 
 
 def write_start(state: dict[str, Any], path: Path) -> Path:
     """Write a state's frame as a one-frame trajectory, usable as a scene's ``initial.file``."""
-    from tiloop.trajectory import TrajectoryWriter
+    from tiloop.io.trajectory import TrajectoryWriter
 
     positions = np.asarray(state["positions"], dtype=np.float64)
     writer = TrajectoryWriter(path, positions.shape[0], True, {"scene": state["scene"]})
@@ -269,8 +269,8 @@ def _state_of(task: Any) -> dict[str, Any] | None:
     SceneError
         If the state file holds a run of another scene.
     """
-    from tiloop.scene import SceneError
-    from tiloop.sweep import same_but_t_end
+    from tiloop.campaign.sweep import same_but_t_end
+    from tiloop.model.scene import SceneError
 
     state = read_state(task.state, task.name)
     if state is not None and not same_but_t_end(state["scene"], Path(task.scene).read_text()):
@@ -285,7 +285,7 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
 
     Parameters
     ----------
-    task : tiloop.sweep.Task
+    task : tiloop.campaign.sweep.Task
     run_one : callable
         ``run_one(scene, output, resume=bool) -> RunResult`` (status, message).
 
@@ -295,7 +295,7 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
         Status of the last segment run (0 finished), its message, and whether a segment was
         resumed or continued rather than started afresh.
     """
-    from tiloop.trajectory import TrajectoryError, load_checkpoint
+    from tiloop.io.trajectory import TrajectoryError, load_checkpoint
 
     folder = Path(task.scene).parent
     segments = read_segments(folder, task.name)
@@ -357,7 +357,7 @@ def read_run(folder: str | os.PathLike, name: str) -> Any:
 
     Returns
     -------
-    tiloop.trajectory.Trajectory
+    tiloop.io.trajectory.Trajectory
         ``times`` shape (F,) [tau_b], ``positions`` shape (F, N, 3) [d]; ``parameters`` those
         of the first present segment plus ``segments`` (per segment: trajectory, t_start,
         status, run_statistics, duration [tau_b]).
@@ -367,7 +367,7 @@ def read_run(folder: str | os.PathLike, name: str) -> Any:
     TrajectoryError
         If no segment of the run can be read.
     """
-    from tiloop.trajectory import Trajectory, TrajectoryError, read
+    from tiloop.io.trajectory import Trajectory, TrajectoryError, read
 
     folder = Path(folder)
     times: list[np.ndarray] = []

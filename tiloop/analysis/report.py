@@ -1,7 +1,8 @@
 """``tiloop analyze``: observables of a trajectory, a summary and its dynamical mode.
 
 The summary and the mode use one window, ``t >= after`` (default the second half of the run,
-:func:`tiloop.modes.default_after`), and the report says which. It also flags non-bonded beads
+:func:`tiloop.analysis.modes.default_after`), and the report says which. It also flags non-bonded
+beads
 that overlap (centres closer than one bead diameter): a loop passing through itself.
 """
 
@@ -15,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from tiloop import fitting, modes, observables
-from tiloop.trajectory import Trajectory, TrajectoryError, read, write_observables
+from tiloop.analysis import fitting, modes, observables
+from tiloop.io.trajectory import Trajectory, TrajectoryError, read, write_observables
 
 MAX_LISTED_OVERLAPS = 5
 """Overlapping bead pairs printed in the text report (all are in the JSON report)."""

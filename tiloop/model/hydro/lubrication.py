@@ -1,16 +1,18 @@
 """Pairwise lubrication correction of the multipole friction (Cichocki et al. 1994, 1999).
 
 For every pair of spheres the correction is the exact two-sphere friction (Jeffrey & Onishi
-1984, :mod:`tiloop.hydro.resistance`) minus the two-sphere friction of the multipole method
+1984, :mod:`tiloop.model.hydro.resistance`) minus the two-sphere friction of the multipole method
 truncated at the same order L, both at the pair's separation and orientation. Added to the N-sphere
 multipole friction it makes two spheres exact at every L and carries the near-contact
 singularities (1/gap, log gap) into the many-sphere problem, pair by pair.
 
 How the two parts are evaluated
 -------------------------------
-- The exact part comes from the packaged twin-multipole series of :mod:`tiloop.hydro.resistance`.
+- The exact part comes from the packaged twin-multipole series of
+:mod:`tiloop.model.hydro.resistance`.
 - The two-sphere multipole part, ten scalar functions of r like the exact ones, is computed once
-  per L from :class:`tiloop.hydro.multipole.Multipole` for two spheres on the z axis, at Chebyshev
+  per L from :class:`tiloop.model.hydro.multipole.Multipole` for two spheres on the z axis, at
+  Chebyshev
   nodes of ``PIECES`` equal intervals of ``t = 1 / r`` in [0, 1], and stored as piecewise
   Chebyshev coefficients. It is analytic in t (no contact singularity), so the interpolant is
   smooth; its error against the direct evaluation is 1e-14 for L <= 3 and 8e-13 for L = 4 next
@@ -42,9 +44,9 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.hydro import resistance
-from tiloop.hydro.models import as_positions
-from tiloop.hydro.multipole import MAX_ORDER, Multipole, check_separated
+from tiloop.model.hydro import resistance
+from tiloop.model.hydro.models import as_positions
+from tiloop.model.hydro.multipole import MAX_ORDER, Multipole, check_separated
 
 PIECES = 16
 """Number of equal intervals of t = 1/r in [0, 1] of the multipole table."""
@@ -66,7 +68,7 @@ class LubricatedMultipole(Multipole):
 
     The friction is the N-sphere multipole friction plus :func:`friction_correction`; the
     mobility is its inverse, computed without inverting a friction matrix explicitly
-    (:class:`tiloop.hydro.multipole.Multipole` does the linear algebra).
+    (:class:`tiloop.model.hydro.multipole.Multipole` does the linear algebra).
 
     Parameters
     ----------
@@ -151,7 +153,8 @@ def multipole_pair_scalars(order: int, r: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape (10, M), float64, dimensionless
-        In the order of :data:`tiloop.hydro.resistance.NAMES`, normalised like the exact functions.
+        In the order of :data:`tiloop.model.hydro.resistance.NAMES`, normalised like the exact
+        functions.
     """
     model = Multipole(order=order)
     out = np.empty((len(resistance.NAMES), len(r)))
@@ -171,7 +174,8 @@ def scalars_from_friction(zeta: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray, shape (10,), float64, dimensionless, in :data:`tiloop.hydro.resistance.NAMES` order
+    ndarray, shape (10,), float64, dimensionless, in :data:`tiloop.model.hydro.resistance.NAMES`
+    order
     """
     a_norm = 3.0  # 6 pi eta a with pi eta = 1, a = 1/2; B and C norms are 1
     return np.array(
@@ -192,8 +196,8 @@ def scalars_from_friction(zeta: np.ndarray) -> np.ndarray:
 
 def _source_key(order: int) -> str:
     """Hash of everything the multipole table depends on."""
-    import tiloop.hydro.multipole as multipole_module
     import tiloop.kernels.multipole as kernel_module
+    import tiloop.model.hydro.multipole as multipole_module
 
     digest = hashlib.sha256()
     for module in (multipole_module, kernel_module):
@@ -286,7 +290,7 @@ def correction_scalars(r: Any, order: int) -> dict[str, np.ndarray]:
 
 def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
     """Derivatives by r of :func:`correction_scalars`: the exact functions' closed forms
-    (:func:`tiloop.hydro.resistance.derivatives`) minus the derivative of the Chebyshev table.
+    (:func:`tiloop.model.hydro.resistance.derivatives`) minus the derivative of the Chebyshev table.
 
     Parameters
     ----------
@@ -321,7 +325,7 @@ def friction_correction(positions: Any, order: int, reach: float = math.inf) -> 
     positions : array_like, shape (N, 3), float64 [d]
         Sphere centres, pairwise distances > 1.
     order : int
-        Multipole order L, as in :class:`tiloop.hydro.multipole.Multipole`.
+        Multipole order L, as in :class:`tiloop.model.hydro.multipole.Multipole`.
     reach : float [d]
         Pairs farther apart than this get no correction (default: those beyond :func:`cutoff`).
 

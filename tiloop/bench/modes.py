@@ -167,11 +167,11 @@ def integrate_window(
     folder: Path, case: ModeCase, method: str, rtol: float, t_end: float
 ) -> Window:
     """Run one rung from the case's start over [0, t_end] and read off the window."""
-    from tiloop import observables
-    from tiloop.scene import loads
-    from tiloop.simulation import Simulation
-    from tiloop.trajectory import TrajectoryWriter
-    from tiloop.writers import Memory
+    from tiloop.analysis import observables
+    from tiloop.io.trajectory import TrajectoryWriter
+    from tiloop.model.scene import loads
+    from tiloop.run.simulation import Simulation
+    from tiloop.run.writers import Memory
 
     start = folder / f"start_B{case.B:g}.h5"
     if not start.exists():

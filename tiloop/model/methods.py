@@ -1,7 +1,7 @@
 """Integration methods: the registry of what a scene's ``run.method`` names, and their options.
 
 Importing this module imports neither scipy nor Taichi, so that the scene schema can list the
-methods cheaply; :mod:`tiloop.integrate` holds the solvers themselves. Every method takes the
+methods cheaply; :mod:`tiloop.run.integrate` holds the solvers themselves. Every method takes the
 same options (``rtol``, ``atol`` and ``block``, the frames per segment and per checkpoint):
 :class:`Integrator` holds them.
 
@@ -22,12 +22,12 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     import numpy as np
 
-    from tiloop.integrate import RunResult, State
-    from tiloop.system import System
+    from tiloop.model.system import System
+    from tiloop.run.integrate import RunResult, State
 
 STEPWISE = "bdf-step"
 """BDF with one mobility per step, one solver for the whole run
-(:class:`tiloop.integrate.StepwiseBDF`)."""
+(:class:`tiloop.run.integrate.StepwiseBDF`)."""
 
 RESTARTED = {"rk45": "RK45", "dop853": "DOP853", "bdf": "BDF", "radau": "Radau", "lsoda": "LSODA"}
 """scipy.integrate's solvers by scene name, restarted at every block, the mobility evaluated
@@ -60,7 +60,7 @@ def solver_name(method: str) -> str:
     """The class that integrates a run of ``method`` (stored in trajectories)."""
     method = resolve(method)
     if method == STEPWISE:
-        return "tiloop.integrate.StepwiseBDF (scipy.integrate.BDF)"
+        return "tiloop.run.integrate.StepwiseBDF (scipy.integrate.BDF)"
     return f"scipy.integrate.{RESTARTED[method]}"
 
 
@@ -95,7 +95,7 @@ class Integrator:
         should_stop: Callable[[], bool] | None = None,
     ) -> RunResult:
         """Integrate ``system`` from ``state`` through ``times`` (see ``run_segments``)."""
-        from tiloop.integrate import run_segments  # scipy, imported when a run starts
+        from tiloop.run.integrate import run_segments  # scipy, imported when a run starts
 
         return run_segments(
             system,

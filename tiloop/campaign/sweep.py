@@ -17,7 +17,8 @@ For every (initial shape, B) the output folder gets ``<name>.toml`` (the scene),
 folder a ``sweep.json`` manifest. Runs go to a local pool of spawned processes (forking after
 Taichi has started hangs), one thread each, or to a Dask distributed cluster. Running the sweep
 again skips finished runs and resumes killed ones from their checkpoints; raising ``t_end``
-continues finished runs in further segments (:mod:`tiloop.study`). ``--state DIR`` keeps a state
+continues finished runs in further segments (:mod:`tiloop.campaign.chain`). ``--state DIR`` keeps a
+state
 file per run (its last frame and time, a few kB) that continues it on another machine, and
 ``--status`` lists where every run stands.
 """
@@ -37,9 +38,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from tiloop.schema import Key, SceneError, convert, parse_table, positive, tomllib, unknown_key
+from tiloop.model.schema import (
+    Key,
+    SceneError,
+    convert,
+    parse_table,
+    positive,
+    tomllib,
+    unknown_key,
+)
 
-DEFAULT_RUNNER = "tiloop.runner:run"
+DEFAULT_RUNNER = "tiloop.run.runner:run"
 """The function that runs one scene: ``run(scene_path, output_path, resume=...) -> RunResult``."""
 
 THREAD_VARIABLES = ("TILOOP_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -160,7 +169,7 @@ def _find_scene(name: str, folder: Path) -> Path:
     candidate = (folder / name).expanduser()
     if candidate.is_file():
         return candidate.resolve()
-    packaged = Path(__file__).with_name("scenes")
+    packaged = Path(__file__).parents[1] / "scenes"
     for path in (packaged / name, packaged / f"{name}.toml"):
         if path.is_file():
             return path
@@ -240,7 +249,7 @@ def load(path: str | os.PathLike) -> Sweep:
         initials=_initials(data.get("initial"), folder),
         overrides=overrides,
     )
-    from tiloop import scene as scenes
+    from tiloop.model import scene as scenes
 
     for name, initial in sweep.initials:
         text = scene_text(sweep, sweep.b_values[0], initial)
@@ -344,15 +353,15 @@ def _start_of(initial: dict[str, Any] | None, name: str, out: Path) -> dict[str,
     reached) points at a one-frame trajectory written from it into ``out``."""
     if initial is None or not str(initial.get("file", "")).endswith(".json"):
         return initial
-    from tiloop import study
+    from tiloop.campaign import chain
 
     try:
-        state = study.load_state(initial["file"])
+        state = chain.load_state(initial["file"])
     except ValueError as exc:
         raise SceneError(f"initial {name!r}: file: {exc}") from None
     start = out / f"start_{name or 'initial'}.h5"
     if not start.is_file():
-        study.write_start(state, start)
+        chain.write_start(state, start)
     # the run scenes are written into ``out`` beside it, and a scene's paths are relative to it
     return {**initial, "file": start.name}
 
@@ -363,7 +372,7 @@ def prepare(
     """Write the run scenes and the manifest into ``out``; return all tasks.
 
     A run's scene that differs from the sweep's only in ``t_end`` is kept: the run is continued
-    to the new ``t_end`` in segments (:mod:`tiloop.study`).
+    to the new ``t_end`` in segments (:mod:`tiloop.campaign.chain`).
 
     Raises
     ------
@@ -416,7 +425,8 @@ def run_task(task: Task) -> dict[str, Any]:
 
     Resumes from the checkpoint when a trajectory and its checkpoint exist (a killed run),
     else starts afresh; continues the run in segments to ``task.t_end`` and from its state file
-    when nothing of it is here (:func:`tiloop.study.run_chain`). Writes ``<name>.done`` once
+    when nothing of it is here (:func:`tiloop.campaign.chain.run_chain`). Writes ``<name>.done``
+    once
     the runner returns.
 
     Returns
@@ -425,15 +435,15 @@ def run_task(task: Task) -> dict[str, Any]:
         ``name``, ``B``, ``status`` (0 finished, < 0 failed), ``message``, ``resumed``,
         ``wall_seconds``.
     """
-    from tiloop import study
-    from tiloop.integrate import INTERRUPTED
+    from tiloop.campaign import chain
+    from tiloop.run.integrate import INTERRUPTED
 
     for variable in THREAD_VARIABLES:
         os.environ[variable] = "1"
     start = time.perf_counter()
     resumed = False
     try:
-        status, message, resumed = study.run_chain(task, _resolve(task.runner))
+        status, message, resumed = chain.run_chain(task, _resolve(task.runner))
     except Exception as exc:  # a worker reports every failure as a result
         status, message = -2, f"{type(exc).__name__}: {exc}"
     outcome = {
@@ -591,11 +601,11 @@ def run_sweep(
     all_tasks = prepare(sweep, folder, runner, None if state is None else Path(state).resolve())
     outcomes: dict[str, dict[str, Any]] = {}
     pending = []
-    from tiloop import study
+    from tiloop.campaign import chain
 
     for task in all_tasks:
         done = read_done(task)
-        if study.complete(task, done):
+        if chain.complete(task, done):
             elsewhere = {"name": task.name, "B": task.b, "status": 0, "message": "in its state"}
             outcomes[task.name] = {**(done or elsewhere), "skipped": True}
             if report:
@@ -618,7 +628,7 @@ def run_sweep(
 def status(
     path: str | os.PathLike, out: str | os.PathLike | None = None, state: Path | None = None
 ) -> list[dict[str, Any]]:
-    """Where every run of a sweep stands (:func:`tiloop.study.status_of`), without running
+    """Where every run of a sweep stands (:func:`tiloop.campaign.chain.status_of`), without running
     anything; with ``state``, each run's state file is written from its last local frame.
 
     Raises
@@ -626,7 +636,7 @@ def status(
     SceneError
         If the output folder does not exist.
     """
-    from tiloop import study
+    from tiloop.campaign import chain
 
     sweep = load(path)
     folder = Path(out) if out is not None else sweep.source.with_suffix("")
@@ -634,10 +644,10 @@ def status(
         raise SceneError(f"--out {folder}: no such sweep folder")
     rows = []
     for task in tasks(sweep, folder, state=None if state is None else state.resolve()):
-        row = study.status_of(task, read_done(task))
+        row = chain.status_of(task, read_done(task))
         if state is not None and row["state"] not in ("missing", "elsewhere"):
             labels = {"finished": "finished", "to continue": "finished", "failed": "failed"}
             labels["running"] = "running"
-            study.save_state(task, labels.get(row["state"], "interrupted"))
+            chain.save_state(task, labels.get(row["state"], "interrupted"))
         rows.append(row)
     return rows

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.hydro.models import RADIUS
+from tiloop.model.hydro.models import RADIUS
 
 NAMES = ("XA11", "XA12", "YA11", "YA12", "YB11", "YB12", "XC11", "XC12", "YC11", "YC12")
 """The ten scalar functions, in the order used by :func:`scalars` and the lubrication kernel."""
@@ -46,7 +46,7 @@ NAMES = ("XA11", "XA12", "YA11", "YA12", "YB11", "YB12", "XC11", "XC12", "YC11",
 PARITY = {name: (0 if name in ("XA11", "YA11", "YB12", "XC11", "YC11") else 1) for name in NAMES}
 """0 where the series has only even powers of t, 1 where only odd."""
 
-TABLE_PATH = Path(__file__).parents[1] / "data" / "resistance_series.npz"
+TABLE_PATH = Path(__file__).parents[2] / "data" / "resistance_series.npz"
 
 
 @cache

@@ -1,9 +1,9 @@
 """Hydrodynamics: positions -> torque-free translational mobility of the beads, in paper units.
 
-Every model is a :class:`Mobility` (:mod:`tiloop.hydro.models`: the base, free-draining, RPY).
-The multipole method (:mod:`tiloop.hydro.multipole`) builds on its two-sphere tables, and the
-lubricated model (:mod:`tiloop.hydro.lubrication`) on the multipole method and the exact
-two-sphere resistance functions (:mod:`tiloop.hydro.resistance`). The registry below names the
+Every model is a :class:`Mobility` (:mod:`tiloop.model.hydro.models`: the base, free-draining, RPY).
+The multipole method (:mod:`tiloop.model.hydro.multipole`) builds on its two-sphere tables, and the
+lubricated model (:mod:`tiloop.model.hydro.lubrication`) on the multipole method and the exact
+two-sphere resistance functions (:mod:`tiloop.model.hydro.resistance`). The registry below names the
 models a scene may choose; a model's module is imported only when it is asked for, and a
 model's options are declared by its class (``Mobility.options``).
 """
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.hydro.models import (
+from tiloop.model.hydro.models import (
     RADIUS,
     RPY,
     SELF_MOBILITY,
@@ -24,7 +24,7 @@ from tiloop.hydro.models import (
     Mobility,
     as_positions,
 )
-from tiloop.schema import Key
+from tiloop.model.schema import Key
 
 __all__ = [
     "MODELS",
@@ -40,14 +40,14 @@ __all__ = [
 ]
 
 _REGISTRY: dict[str, str] = {
-    "free-draining": "tiloop.hydro.models:FreeDraining",
-    "rpy": "tiloop.hydro.models:RPY",
-    "multipole": "tiloop.hydro.multipole:Multipole",
+    "free-draining": "tiloop.model.hydro.models:FreeDraining",
+    "rpy": "tiloop.model.hydro.models:RPY",
+    "multipole": "tiloop.model.hydro.multipole:Multipole",
 }
 MODELS = tuple(_REGISTRY)
 """The models a scene's ``hydrodynamics.model`` may name."""
 
-_LUBRICATED: dict[str, str] = {"multipole": "tiloop.hydro.lubrication:LubricatedMultipole"}
+_LUBRICATED: dict[str, str] = {"multipole": "tiloop.model.hydro.lubrication:LubricatedMultipole"}
 """Models whose option ``lubrication = True`` builds this subclass, which adds the pairwise
 lubrication correction on top of the model."""
 

@@ -1,7 +1,7 @@
 """Multipole method of order L for N equal rigid spheres.
 
-The lubrication correction is built on top of this model, in :mod:`tiloop.hydro.lubrication`
-(:class:`~tiloop.hydro.lubrication.LubricatedMultipole`); this module knows nothing of it.
+The lubrication correction is built on top of this model, in :mod:`tiloop.model.hydro.lubrication`
+(:class:`~tiloop.model.hydro.lubrication.LubricatedMultipole`); this module knows nothing of it.
 
 The method of Cichocki, Felderhof, Hinsen, Wajnryb and Bławzdziewicz, J. Chem. Phys. 100, 3780
 (1994) truncates the induced force density on every sphere at force multipoles of order
@@ -57,8 +57,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from tiloop.hydro.models import RADIUS, Mobility, as_positions
-from tiloop.schema import Key
+from tiloop.model.hydro.models import RADIUS, Mobility, as_positions
+from tiloop.model.schema import Key
 
 MAX_ORDER = 6
 """Largest multipole order ``L`` accepted (scenes validate against this value)."""
@@ -490,7 +490,7 @@ class Multipole(Mobility):
     """Multipole method of order ``L`` (Cichocki et al. 1994).
 
     Subclasses may add a correction to the friction through :meth:`_friction_correction`
-    (the lubricated model, :class:`tiloop.hydro.lubrication.LubricatedMultipole`, does).
+    (the lubricated model, :class:`tiloop.model.hydro.lubrication.LubricatedMultipole`, does).
 
     Parameters
     ----------
@@ -523,8 +523,8 @@ class Multipole(Mobility):
         ),
     }
     """``order``: ``L``; ``lubrication``: build the lubricated model
-    (:class:`~tiloop.hydro.lubrication.LubricatedMultipole`; the scene's default, while
-    :func:`tiloop.hydro.mobility` builds the plain model unless asked); ``lubrication_range``:
+    (:class:`~tiloop.model.hydro.lubrication.LubricatedMultipole`; the scene's default, while
+    :func:`tiloop.model.hydro.mobility` builds the plain model unless asked); ``lubrication_range``:
     the lubricated model's abrupt cutoff [d], only with ``lubrication = true``."""
     lubrication: ClassVar[bool] = False
     """Whether the friction carries the pairwise lubrication correction (set by subclasses)."""

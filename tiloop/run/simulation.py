@@ -1,12 +1,12 @@
 """Simulation: a system, an integrator and the state of the run, in memory; writers see each block.
 
-A simulation needs no file: its writers (:mod:`tiloop.writers`) decide what is kept. ``tiloop
-run`` (:func:`tiloop.runner.run`) adds the H5MD trajectory, the checkpoint, the rerun
+A simulation needs no file: its writers (:mod:`tiloop.run.writers`) decide what is kept. ``tiloop
+run`` (:func:`tiloop.run.runner.run`) adds the H5MD trajectory, the checkpoint, the rerun
 recording and the progress line.
 
 Examples
 --------
->>> from tiloop import scene
+>>> from tiloop.model import scene
 >>> text = '''
 ... [fibre]
 ... beads = 6
@@ -28,12 +28,13 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from tiloop.integrate import FAILED, INTERRUPTED, RunResult, State, frame_times
-from tiloop.methods import Integrator
-from tiloop.scene import Scene
-from tiloop.system import System
-from tiloop.trajectory import StorageError
-from tiloop.writers import Block, Writer
+from tiloop.io.trajectory import StorageError
+from tiloop.model.methods import Integrator
+from tiloop.model.scene import Scene
+from tiloop.model.system import System, build
+from tiloop.run.initial import initial_positions
+from tiloop.run.integrate import FAILED, INTERRUPTED, RunResult, State, frame_times
+from tiloop.run.writers import Block, Writer
 
 
 class Simulation:
@@ -82,10 +83,8 @@ class Simulation:
     @classmethod
     def from_scene(cls, scene: Scene, writers: Sequence[Writer] = ()) -> Simulation:
         """A new run of ``scene``: its system, integrator, output times and initial shape."""
-        from tiloop import system as systems
-
-        system = systems.build(scene)
-        y0 = systems.initial_positions(scene).ravel()
+        system = build(scene)
+        y0 = initial_positions(scene).ravel()
         return cls(
             system, integrator_of(scene), times_of(scene), State(0.0, y0, None, 0, {}), writers
         )
@@ -95,7 +94,7 @@ class Simulation:
 
         The writers stay open, for the caller to complete the result's message before
         :meth:`close`. When an exception ends the run, the writers are closed first (a
-        :class:`~tiloop.trajectory.StorageError` abandons them: nothing more is written) and
+        :class:`~tiloop.io.trajectory.StorageError` abandons them: nothing more is written) and
         the exception propagates.
 
         Parameters
@@ -131,7 +130,7 @@ class Simulation:
     def close_on_error(self, exc: BaseException) -> None:
         """Close every writer on the way out of exception ``exc``, which no other may replace.
 
-        After a :class:`~tiloop.trajectory.StorageError` the writers are abandoned (an ordinary
+        After a :class:`~tiloop.io.trajectory.StorageError` the writers are abandoned (an ordinary
         write on a full disk breaks files); after any other, they record the run as failed
         (interrupted for ``KeyboardInterrupt``) with the exception as its message.
         """

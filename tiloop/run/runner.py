@@ -22,18 +22,19 @@ from typing import Any
 
 import numpy as np
 
-from tiloop import integrate, methods
-from tiloop import scene as scenes
-from tiloop import system as systems
-from tiloop.integrate import FINISHED, RunResult, State
-from tiloop.trajectory import (
+from tiloop.io.trajectory import (
     StorageError,
     TrajectoryError,
     TrajectoryWriter,
     checkpoint_path,
     load_checkpoint,
 )
-from tiloop.writers import Checkpoint, ProgressLine, Rerun, Trajectory, solver_state
+from tiloop.model import methods
+from tiloop.model import scene as scenes
+from tiloop.model import system as systems
+from tiloop.run import integrate
+from tiloop.run.integrate import FINISHED, RunResult, State
+from tiloop.run.writers import Checkpoint, ProgressLine, Rerun, Trajectory, solver_state
 
 MAX_FRAMES = 10**8
 """Most frames a run may write (``t_end / output_every``); more is a scene error."""
@@ -105,7 +106,7 @@ def run(
     Returns
     -------
     RunResult
-        Status :data:`~tiloop.integrate.INTERRUPTED` after SIGINT or SIGTERM; its message
+        Status :data:`~tiloop.run.integrate.INTERRUPTED` after SIGINT or SIGTERM; its message
         says where the run stopped and how to continue it.
 
     Raises
@@ -134,7 +135,7 @@ def run(
         return RunResult(FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats)
     again = resume_command(path, output, arch)
 
-    from tiloop.simulation import Simulation, integrator_of, times_of
+    from tiloop.run.simulation import Simulation, integrator_of, times_of
 
     if ckpt is None:
         sim = Simulation.from_scene(scene)

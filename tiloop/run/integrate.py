@@ -1,10 +1,11 @@
 """Time integration with scipy's ODE solvers, in checkpointed segments of ``block`` frames.
 
-The default method (``auto``, :data:`tiloop.methods.AUTO`) is :class:`StepwiseBDF`: scipy's BDF
+The default method (``auto``, :data:`tiloop.model.methods.AUTO`) is :class:`StepwiseBDF`: scipy's
+BDF
 with the Jacobian ``mu(r) . dF/dr`` (the bonds are stiff, FENE near full extension, and an
 explicit method is limited by stability to small steps), one mobility per step and one solver
 for the whole run, whose state is exported into every checkpoint. The other methods
-(:data:`tiloop.methods.RESTARTED`) are integrated by a fresh scipy ``OdeSolver`` per segment,
+(:data:`tiloop.model.methods.RESTARTED`) are integrated by a fresh scipy ``OdeSolver`` per segment,
 started from the state and step size at the end of the previous one. Either way a resumed run
 performs exactly the computation of an uninterrupted one.
 
@@ -26,13 +27,13 @@ import scipy.integrate
 from scipy.integrate import BDF
 from scipy.integrate._ivp.bdf import change_D
 
-from tiloop.hydro import RADIUS
-from tiloop.methods import IMPLICIT, RESTARTED, STEPWISE
-from tiloop.observables import rotate_about_z
-from tiloop.system import Failure, FrozenMobility, System
+from tiloop.analysis.observables import rotate_about_z
+from tiloop.model.hydro import RADIUS
+from tiloop.model.methods import IMPLICIT, RESTARTED, STEPWISE
+from tiloop.model.system import Failure, FrozenMobility, System
 
 METHODS = {name: getattr(scipy.integrate, cls) for name, cls in RESTARTED.items()}
-"""scipy's solver classes of the restarted methods (:data:`tiloop.methods.RESTARTED`)."""
+"""scipy's solver classes of the restarted methods (:data:`tiloop.model.methods.RESTARTED`)."""
 
 FINISHED, FAILED = 0, -1
 INTERRUPTED = 1
@@ -414,7 +415,7 @@ class StepwiseBDF(BDF):
 
     Each step attempt at a new time ``t_new`` evaluates the mobility at the step's predictor
     ``y_p`` (the first point scipy's Newton iteration visits) and keeps it, linearized
-    (:class:`tiloop.system.FrozenMobility`), for all the Newton iterations of that attempt and
+    (:class:`tiloop.model.system.FrozenMobility`), for all the Newton iterations of that attempt and
     for the Jacobian. The Newton iteration then solves its own equations exactly with that
     Jacobian, the step's error estimate still measures the BDF truncation error, and the
     mobility's change within a step enters at second order in ``|y - y_p|``. A rejected step

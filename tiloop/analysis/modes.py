@@ -29,8 +29,10 @@ transient       not converged, not stationary, too few periods, or a state that 
 
 Frames where the loop normal is undefined (theta or phi NaN) take no part in the rules or fits
 that use the angles. Periods come from an FFT of the observables
-(:func:`tiloop.fitting.dominant_frequency`) refined by least-squares fits of the paper's fitting
-forms (appendix B, :mod:`tiloop.fitting`); uncertainties are one standard deviation from the fit
+(:func:`tiloop.analysis.fitting.dominant_frequency`) refined by least-squares fits of the paper's
+fitting
+forms (appendix B, :mod:`tiloop.analysis.fitting`); uncertainties are one standard deviation from
+the fit
 covariance. Every parameter is a field of :class:`Parameters`, documented in :data:`PARAMETERS`.
 """
 
@@ -42,8 +44,8 @@ from typing import Any
 
 import numpy as np
 
-from tiloop import fitting, observables
-from tiloop.fitting import Signal
+from tiloop.analysis import fitting, observables
+from tiloop.analysis.fitting import Signal
 
 MODES = (
     "vertical",
@@ -780,7 +782,7 @@ def classify(
 
     Parameters
     ----------
-    traj : tiloop.trajectory.Trajectory
+    traj : tiloop.io.trajectory.Trajectory
         ``times`` shape (F,) [tau_b], ``positions`` shape (F, N, 3) [d], ``closed``.
     after : float, optional [tau_b]
         Start of the analysed window; default :func:`default_after` (the middle of the run).

@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from tiloop.schema import Key
+from tiloop.model.schema import Key
 
 SELF_MOBILITY = 1.0 / 3.0
 """Translational mobility of an isolated bead, 1 / (3 pi eta d), in paper units."""
@@ -41,7 +41,7 @@ class Mobility(abc.ABC):
        [1 / (pi eta d)], flat index ``3 * i + a``.
     3. optionally ``_velocities(r, f)`` when a matrix-free product is cheaper than the matrix.
     4. ``settings()``: a dict of the options that define the model (stored in trajectories).
-    5. ``options``: the class attribute declaring, as :class:`~tiloop.schema.Key` by name, the
+    5. ``options``: the class attribute declaring, as :class:`~tiloop.model.schema.Key` by name, the
        keyword options its constructor takes (the scene's ``[hydrodynamics]`` keys besides
        ``model``); none by default.
     5. optionally ``_velocity_jacobian(r, f)``: for validated ``r`` and ``f`` of shape (N, 3),

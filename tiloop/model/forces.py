@@ -13,12 +13,12 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from tiloop.hydro import as_positions
 from tiloop.kernels import laws
-from tiloop.schema import Key, positive
+from tiloop.model.hydro import as_positions
+from tiloop.model.schema import Key, positive
 
 if TYPE_CHECKING:
-    from tiloop.scene import Fibre
+    from tiloop.model.scene import Fibre
 
 
 class FENERangeError(ValueError):

@@ -13,14 +13,14 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from tiloop import forces, hydro, methods
-from tiloop.schema import Key, SceneError, parse_table, positive, tomllib, unknown_key
+from tiloop.model import forces, hydro, methods
+from tiloop.model.schema import Key, SceneError, parse_table, positive, tomllib, unknown_key
 
 __all__ = ["SCHEMA", "Key", "Scene", "SceneError", "default_scene_path", "load", "loads", "parse"]
 
 
 def _hydrodynamics_schema() -> dict[str, Key]:
-    """``model`` from the registry of :mod:`tiloop.hydro`, then the options of every model,
+    """``model`` from the registry of :mod:`tiloop.model.hydro`, then the options of every model,
     each allowed only with the models that take it."""
     keys = {"model": Key(str, default="rpy", choices=hydro.MODELS)}
     takers: dict[str, list[str]] = {}
@@ -173,11 +173,11 @@ class Section(Mapping):
 
 
 class Effects(Section):
-    """``[effects]``: which forces act (:data:`tiloop.forces.REGISTRY`) and their options."""
+    """``[effects]``: which forces act (:data:`tiloop.model.forces.REGISTRY`) and their options."""
 
 
 class Hydrodynamics(Section):
-    """``[hydrodynamics]``: the mobility model (:mod:`tiloop.hydro`) and its options."""
+    """``[hydrodynamics]``: the mobility model (:mod:`tiloop.model.hydro`) and its options."""
 
     def options(self) -> dict[str, Any]:
         """Keyword options for :func:`tiloop.mobility` (only those the model takes)."""
@@ -314,4 +314,4 @@ def load(path: str | Path) -> Scene:
 
 def default_scene_path() -> Path:
     """The packaged default scene (``tiloop/scenes/default.toml``)."""
-    return Path(__file__).with_name("scenes") / "default.toml"
+    return Path(__file__).parents[1] / "scenes" / "default.toml"

@@ -1,7 +1,9 @@
 """The declarative schema of scene keys: one :class:`Key` per TOML key, and its conversion.
 
-The registries (:mod:`tiloop.hydro`, :mod:`tiloop.forces`, :mod:`tiloop.methods`) declare the
-options of their classes with it, and :mod:`tiloop.scene` assembles the scene schema from them.
+The registries (:mod:`tiloop.model.hydro`, :mod:`tiloop.model.forces`, :mod:`tiloop.model.methods`)
+declare the
+options of their classes with it, and :mod:`tiloop.model.scene` assembles the scene schema from
+them.
 Nothing here imports numpy, scipy or Taichi. ``tomllib`` (``tomli`` before Python 3.11) is
 imported from here by every module that reads TOML.
 """

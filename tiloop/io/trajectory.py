@@ -43,7 +43,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from tiloop.forces import bonds as fibre_bonds
+from tiloop.model.forces import bonds as fibre_bonds
 
 H5MD_VERSION = (1, 1)
 POSITION = "particles/fibre/position"
@@ -82,7 +82,7 @@ class Trajectory:
     @property
     def title(self) -> str | None:
         """The ``title`` of the scene stored with the trajectory, or None."""
-        from tiloop.schema import tomllib
+        from tiloop.model.schema import tomllib
 
         text = self.parameters.get("scene")
         if not isinstance(text, str):
