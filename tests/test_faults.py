@@ -34,7 +34,7 @@ from tiloop.io.trajectory import (
 )
 from tiloop.model.scene import SceneError
 from tiloop.run import runner
-from tiloop.run.integrate import INTERRUPTED
+from tiloop.run.integrate import Status
 
 SCENE = """
 title = "fault"
@@ -122,7 +122,7 @@ def test_existing_trajectory_is_not_overwritten(tmp_path, capsys):
 def test_rerun_over_an_interrupted_run_says_resume(tmp_path, capsys, monkeypatch):
     scene, out = scene_file(tmp_path), tmp_path / "run.h5"
     stop_after(monkeypatch, 3)
-    assert runner.run(scene, out).status == INTERRUPTED
+    assert runner.run(scene, out).status == Status.INTERRUPTED
     monkeypatch.undo()
     frames = read(out).positions.shape[0]
     assert main(["run", str(scene), "-o", str(out)]) == 2
@@ -229,7 +229,7 @@ def test_sweep_out_that_is_a_file_is_one_line(tmp_path, capsys):
 def interrupted_run(scene_path, output_path, resume=False):
     """A sweep runner that is interrupted (as by Ctrl-C in the sweep's terminal)."""
     Path(output_path).write_bytes(b"")
-    return SimpleNamespace(status=INTERRUPTED, message="interrupted by SIGINT")
+    return SimpleNamespace(status=Status.INTERRUPTED, message="interrupted by SIGINT")
 
 
 def test_interrupted_sweep_run_is_resumed_next_time(tmp_path):
@@ -242,7 +242,7 @@ def test_interrupted_sweep_run_is_resumed_next_time(tmp_path):
         runner="test_faults:interrupted_run",
     )
     outcome = sweep.run_task(task)
-    assert outcome["status"] == INTERRUPTED
+    assert outcome["status"] == Status.INTERRUPTED
     assert sweep.read_done(task) is None  # no .done: the next sweep runs it again
 
 
@@ -260,7 +260,7 @@ def test_mobility_option_of_another_model_is_named():
 def test_resume_with_a_checkpoint_but_no_trajectory_exits_2(tmp_path, capsys, monkeypatch):
     scene, out = scene_file(tmp_path), tmp_path / "gone.h5"
     stop_after(monkeypatch, 3)
-    assert runner.run(scene, out).status == INTERRUPTED
+    assert runner.run(scene, out).status == Status.INTERRUPTED
     monkeypatch.undo()
     out.unlink()
     assert main(["run", str(scene), "-o", str(out), "--resume"]) == 2
@@ -303,7 +303,7 @@ def test_sigint_stops_after_the_current_step_marked_interrupted(tmp_path, monkey
     monkeypatch.setattr(TrajectoryWriter, "append", append_then_interrupt)
     handler = signal.getsignal(signal.SIGINT)
     result = runner.run(scene, out)
-    assert result.status == INTERRUPTED
+    assert result.status == Status.INTERRUPTED
     assert "SIGINT" in result.message and f"-o {out} --resume" in result.message
     assert signal.getsignal(signal.SIGINT) is handler  # restored
     traj = read(out)

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from tiloop.model.schema import tomllib
+from tiloop.run.integrate import Status
 
 STATE_FORMAT = "tiloop sweep state 1"
 """``format`` of a state file."""
@@ -318,9 +319,9 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
                 output.unlink()  # killed before its first checkpoint: start it again
         continued = continued or resume
         result = run_one(str(folder / segment.scene), str(output), resume=resume)
-        status, message = int(result.status), str(result.message)
-        if status != 0:
-            save_state(task, "interrupted" if status > 0 else "failed")
+        status, message = Status(result.status), str(result.message)
+        if status != Status.FINISHED:
+            save_state(task, status.label)
             return status, message, continued
         now = progress(folder, task.name)
         save_state(task, "finished")

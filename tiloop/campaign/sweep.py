@@ -436,7 +436,7 @@ def run_task(task: Task) -> dict[str, Any]:
         ``wall_seconds``.
     """
     from tiloop.campaign import chain
-    from tiloop.run.integrate import INTERRUPTED
+    from tiloop.run.integrate import Status
 
     for variable in THREAD_VARIABLES:
         os.environ[variable] = "1"
@@ -454,7 +454,7 @@ def run_task(task: Task) -> dict[str, Any]:
         "resumed": resumed,
         "wall_seconds": time.perf_counter() - start,
     }
-    if status != INTERRUPTED:  # an interrupted run is resumed when the sweep runs again
+    if status != Status.INTERRUPTED:  # an interrupted run is resumed when the sweep runs again
         done_path(task.output).write_text(json.dumps(outcome) + "\n")
     return outcome
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from tiloop.model import scene as scenes
 from tiloop.run import runner
-from tiloop.run.integrate import INTERRUPTED
+from tiloop.run.integrate import Status
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -34,7 +34,7 @@ def execute(args: argparse.Namespace) -> int:
         rrd=args.rrd,
         overwrite=args.overwrite,
     )
-    if result.status == INTERRUPTED:
+    if result.status == Status.INTERRUPTED:
         print(f"tiloop run: {result.message}", file=sys.stderr)
         return runner.EXIT_INTERRUPTED
     stats = result.statistics

@@ -37,12 +37,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def _line(outcome: dict[str, Any]) -> str:
-    from tiloop.run.integrate import FINISHED, INTERRUPTED
+    from tiloop.run.integrate import Status
 
     state = (
         "skipped" if outcome.get("skipped") else ("resumed" if outcome.get("resumed") else "ran")
     )
-    results = {FINISHED: "finished", INTERRUPTED: "interrupted"}
+    results = {Status.FINISHED: "finished", Status.INTERRUPTED: "interrupted"}
     result = results.get(outcome["status"], f"FAILED ({outcome['status']})")
     message = "" if outcome["message"] == result else f"  {outcome['message']}"
     return f"{outcome['name']:>24}  B = {outcome['B']:<10g} {state:>8}  {result}{message}"

@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import IntEnum
 from math import comb
 from typing import Any
 
@@ -35,9 +36,22 @@ from tiloop.model.system import Failure, FrozenMobility, System
 METHODS = {name: getattr(scipy.integrate, cls) for name, cls in RESTARTED.items()}
 """scipy's solver classes of the restarted methods (:data:`tiloop.model.methods.RESTARTED`)."""
 
-FINISHED, FAILED = 0, -1
-INTERRUPTED = 1
-"""Status of a run that ``should_stop`` ended between two solver steps."""
+
+class Status(IntEnum):
+    """How a run ended: negative for a failure, zero for reaching ``t_end``, positive for a
+    run that ended early on purpose (stored as its lower-case name in trajectories)."""
+
+    FAILED = -1
+    """The model could not be evaluated or the solver gave up; the message names time and cause."""
+    FINISHED = 0
+    """Reached ``t_end``."""
+    INTERRUPTED = 1
+    """``should_stop`` ended the run between two solver steps (a signal, a requested stop)."""
+
+    @property
+    def label(self) -> str:
+        """The name written into trajectories and tables: ``finished``, ``failed``..."""
+        return self.name.lower()
 
 
 @dataclass
@@ -46,8 +60,7 @@ class RunResult:
 
     Attributes
     ----------
-    status : int
-        0 finished, -1 failed (the message names time and cause), 1 interrupted.
+    status : Status
     message : str
     t : float
         Time reached [tau_b].
@@ -58,7 +71,7 @@ class RunResult:
         ``jacobian_evaluations``, ``lu_decompositions``, ``steps``, ``method``.
     """
 
-    status: int
+    status: Status
     message: str
     t: float
     frames: int
@@ -66,7 +79,7 @@ class RunResult:
 
     @property
     def success(self) -> bool:
-        return self.status == FINISHED
+        return self.status == Status.FINISHED
 
 
 def frame_times(t_end: float, output_every: float) -> np.ndarray:
@@ -220,7 +233,7 @@ def run_segments(
     should_stop : callable, optional
         Asked before every solver step; when it returns True the frames of the unfinished
         segment are handed to ``on_block`` (state None: no checkpoint) and the result is
-        :data:`INTERRUPTED`, at the solver's time.
+        :data:`Status.INTERRUPTED`, at the solver's time.
     """
     if method == STEPWISE:
         return _run_stepwise(system, state, times, rtol, atol, block, on_block, should_stop)
@@ -249,7 +262,7 @@ def run_segments(
         if frame is None:
             cause = system.last_failure.cause if system.last_failure else "non-finite velocities"
             return RunResult(
-                FAILED,
+                Status.FAILED,
                 f"cannot go on at t = {t:.6g}: {cause}",
                 t,
                 frames,
@@ -273,7 +286,7 @@ def run_segments(
         frames = last + 1
         state = State(t, y, step, frames, snapshot())
         on_block(pending, np.asarray(out).reshape(-1, n, 3), state)
-    return RunResult(FINISHED, "finished", t, frames, snapshot())
+    return RunResult(Status.FINISHED, "finished", t, frames, snapshot())
 
 
 def _run_stepwise(
@@ -317,7 +330,7 @@ def _run_stepwise(
         if frame is None:
             cause = system.last_failure.cause if system.last_failure else "non-finite velocities"
             message = f"cannot go on at t = {state.t:.6g}: {cause}"
-            return RunResult(FAILED, message, state.t, frames, snapshot(None))
+            return RunResult(Status.FAILED, message, state.t, frames, snapshot(None))
         first = None if state.step is None else min(state.step, t_end - state.t)
         solver = StepwiseBDF(system, frame, state.t, frame.local(state.y), t_end, rtol, atol, first)
     while frames < len(times):
@@ -341,7 +354,7 @@ def _run_stepwise(
             float(solver.t), y, float(solver.h_abs), frames, snapshot(solver), solver.export()
         )
         on_block(pending, np.asarray(out).reshape(-1, n, 3), new_state)
-    return RunResult(FINISHED, "finished", float(solver.t), frames, snapshot(solver))
+    return RunResult(Status.FINISHED, "finished", float(solver.t), frames, snapshot(solver))
 
 
 def _advance(
@@ -381,11 +394,13 @@ def _cut_short(
     first)."""
     t = float(solver.t)
     if message is None:
-        return RunResult(INTERRUPTED, f"stopped at t = {t:.6g}", t, frames, statistics)
+        return RunResult(Status.INTERRUPTED, f"stopped at t = {t:.6g}", t, frames, statistics)
     cause = system.last_failure
     why = f"{cause.cause} (at t = {cause.time:.6g})" if cause else message
     why = why if message in why else f"{why}; {message}"
-    return RunResult(FAILED, f"integration stopped at t = {t:.6g}: {why}", t, frames, statistics)
+    return RunResult(
+        Status.FAILED, f"integration stopped at t = {t:.6g}: {why}", t, frames, statistics
+    )
 
 
 def _solver_counts(solver: Any, before: dict[str, float]) -> dict[str, float]:

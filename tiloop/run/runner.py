@@ -32,8 +32,7 @@ from tiloop.io.trajectory import (
 from tiloop.model import methods
 from tiloop.model import scene as scenes
 from tiloop.model import system as systems
-from tiloop.run import integrate
-from tiloop.run.integrate import FINISHED, RunResult, State
+from tiloop.run.integrate import RunResult, State, Status
 from tiloop.run.writers import Checkpoint, ProgressLine, Rerun, Trajectory, solver_state
 
 MAX_FRAMES = 10**8
@@ -132,7 +131,9 @@ def run(
     backend.request(arch)
     if ckpt is not None and bool(ckpt["finished"]):
         stats = json.loads(str(ckpt["counters"]))
-        return RunResult(FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats)
+        return RunResult(
+            Status.FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats
+        )
     again = resume_command(path, output, arch)
 
     from tiloop.run.simulation import Simulation, integrator_of, times_of
@@ -184,7 +185,7 @@ def run(
             if progress:
                 sim.writers.append(ProgressLine(scene.run.t_end))
             result = sim.run(should_stop=stop)
-            if result.status == integrate.INTERRUPTED:
+            if result.status == Status.INTERRUPTED:
                 name = signal.Signals(stop.received).name if stop.received else "request"
                 result.message = (
                     f"interrupted by {name} at t = {result.t:.6g}; "

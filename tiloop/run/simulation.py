@@ -33,7 +33,7 @@ from tiloop.model.methods import Integrator
 from tiloop.model.scene import Scene
 from tiloop.model.system import System, build
 from tiloop.run.initial import initial_positions
-from tiloop.run.integrate import FAILED, INTERRUPTED, RunResult, State, frame_times
+from tiloop.run.integrate import RunResult, State, Status, frame_times
 from tiloop.run.writers import Block, Writer
 
 
@@ -100,7 +100,7 @@ class Simulation:
         Parameters
         ----------
         should_stop : callable, optional
-            Asked before every solver step; True ends the run :data:`INTERRUPTED`.
+            Asked before every solver step; True ends the run :data:`Status.INTERRUPTED`.
 
         Returns
         -------
@@ -136,7 +136,7 @@ class Simulation:
         """
         result = None
         if not isinstance(exc, StorageError):
-            status = INTERRUPTED if isinstance(exc, KeyboardInterrupt) else FAILED
+            status = Status.INTERRUPTED if isinstance(exc, KeyboardInterrupt) else Status.FAILED
             result = RunResult(status, f"{type(exc).__name__}: {exc}", self.time, self.frames)
         for writer in self.writers:
             _close_quietly(writer, result)

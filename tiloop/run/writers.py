@@ -32,10 +32,10 @@ from tiloop.io.trajectory import (
     discard_checkpoint,
     save_checkpoint,
 )
+from tiloop.run.integrate import RunResult, State, Status
 
 if TYPE_CHECKING:
     from tiloop.model.scene import Scene
-    from tiloop.run.integrate import RunResult, State
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,6 @@ class Memory(Writer):
         return np.concatenate(self._positions) if self._positions else np.zeros((0, 0, 3))
 
 
-STATUS = {0: "finished", -1: "failed", 1: "interrupted"}
 """``/parameters`` status of a run that ended with each :class:`RunResult` status."""
 
 
@@ -172,7 +171,7 @@ class Trajectory(Writer):
         if result is None:
             self.file.close()
             return
-        final = {"status": STATUS.get(result.status, "failed"), "message": result.message}
+        final = {"status": Status(result.status).label, "message": result.message}
         if result.statistics:
             final = {"run_statistics": result.statistics, **final}
         finished = None

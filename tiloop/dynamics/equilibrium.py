@@ -1,0 +1,305 @@
+"""Relative equilibria: shapes that translate (vertical, tilted) or also turn about the vertical
+(frozen rotating), found by Newton's method in the frame of the loop.
+
+Unknowns: the bead positions ``r`` (3N) [d], the translation velocity ``U`` (3) [d / tau_b] and
+the rotation rate ``omega`` [1 / tau_b] about the vertical through the centre of mass. Equations:
+
+- ``v_i(r) = U + omega e_z x (r_i - r_cm)`` for every bead (3N);
+- phase conditions for the rigid motions the dynamics is invariant under: the centre of mass
+  stays at the origin (3), and the shape does not turn about the vertical against the start,
+  ``sum_i (e_z x r0_i) . (r_i - r0_i) = 0`` (1).
+
+The bordered system is square, ``3N + 4``; the kind ``translating`` adds ``omega = 0`` and is
+solved in the least-squares sense (it is consistent there). The Newton matrix is ``mu dF/dr``
+at the iterate plus the mobility's derivative ``C`` of the start (chord in ``C``), which changes
+little over the few iterations a run's frame needs; the full Jacobian at the solution is
+computed once for the spectrum (:mod:`tiloop.dynamics.spectrum`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from tiloop.dynamics import jacobian as jac
+from tiloop.model.system import System
+
+KINDS = ("auto", "translating", "rotating")
+"""Kinds a caller may ask for; ``auto`` decides from the rotation rate found."""
+
+ROTATION_TOL = 1e-7
+"""Rotation rate [1 / tau_b] below which ``auto`` calls a state translating."""
+
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+class NewtonError(RuntimeError):
+    """Newton's method did not converge from the given start."""
+
+
+@dataclass(frozen=True)
+class RelativeEquilibrium:
+    """A shape that moves rigidly: translates at ``velocity`` and turns at ``omega``.
+
+    Attributes
+    ----------
+    positions : ndarray, shape (N, 3), float64 [d]
+        The shape, centre of mass at the origin.
+    velocity : ndarray, shape (3,), float64 [d / tau_b]
+        Velocity of the centre of mass (lab frame, at this instant).
+    omega : float [1 / tau_b]
+        Rotation rate about +z through the centre of mass (0 for ``translating``).
+    kind : str
+        ``translating`` or ``rotating``.
+    residual : float [d / tau_b]
+        ``max |v_i - U - omega e_z x r_i|`` over beads and components.
+    iterations : int
+        Newton iterations taken.
+    jacobian : Jacobian
+        The full Jacobian of the velocities at ``positions``.
+    cpu_seconds : float
+        Process CPU time of the solve, the final Jacobian included [s].
+    """
+
+    positions: np.ndarray
+    velocity: np.ndarray
+    omega: float
+    kind: str
+    residual: float
+    iterations: int
+    jacobian: jac.Jacobian
+    cpu_seconds: float
+
+    @property
+    def period(self) -> float | None:
+        """Rotation period ``2 pi / |omega|`` [tau_b], None for a translating state."""
+        return 2.0 * np.pi / abs(self.omega) if self.kind == "rotating" else None
+
+
+def ring(n: int, spacing: float, normal: str = "z") -> np.ndarray:
+    """A flat ring of ``n`` beads at centre spacing ``spacing`` [d], centred at the origin.
+
+    Parameters
+    ----------
+    n : int
+    spacing : float [d]
+    normal : {"z", "y", "x"}
+        The ring's normal: ``z`` a horizontal ring, ``y`` a vertical one in the x-z plane.
+
+    Returns
+    -------
+    ndarray, shape (n, 3), float64 [d]
+
+    Examples
+    --------
+    >>> ring(4, 1.0).round(6).tolist()[1]
+    [0.0, 0.707107, 0.0]
+    """
+    angle = 2.0 * np.pi * np.arange(n) / n
+    radius = spacing / (2.0 * np.sin(np.pi / n))
+    a, b = radius * np.cos(angle), radius * np.sin(angle)
+    zero = np.zeros(n)
+    columns = {"z": (a, b, zero), "y": (a, zero, b), "x": (zero, a, b)}
+    if normal not in columns:
+        raise ValueError(f"normal must be 'x', 'y' or 'z', got {normal!r}")
+    return np.stack(columns[normal], axis=1)
+
+
+def rotation_generator(r: np.ndarray) -> np.ndarray:
+    """``e_z x (r_i - r_cm)`` for every bead, shape (N, 3), float64 [d].
+
+    Parameters
+    ----------
+    r : ndarray, shape (N, 3), float64 [d]
+    """
+    rel = r - r.mean(axis=0)
+    return np.cross(E_Z, rel)
+
+
+def comoving_residual(
+    system: System, r: np.ndarray, velocity: np.ndarray, omega: float
+) -> np.ndarray:
+    """``v_i(r) - U - omega e_z x (r_i - r_cm)``, shape (N, 3), float64 [d / tau_b].
+
+    Parameters
+    ----------
+    system : System
+    r : ndarray, shape (N, 3), float64 [d]
+    velocity : ndarray, shape (3,), float64 [d / tau_b]
+    omega : float [1 / tau_b]
+    """
+    v = system.mobility.velocities(r, system.total_forces(r))
+    return v - velocity - omega * rotation_generator(r)
+
+
+def rotation_matrix(r: np.ndarray) -> np.ndarray:
+    """``d/dr [e_z x (r_i - r_cm)]``, shape (3N, 3N), float64, dimensionless.
+
+    Parameters
+    ----------
+    r : ndarray, shape (N, 3), float64 [d]
+    """
+    n = len(r)
+    cross = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    centring = np.eye(n) - np.full((n, n), 1.0 / n)
+    return np.kron(centring, cross)
+
+
+def _bordered(
+    system: System,
+    r: np.ndarray,
+    derivative: np.ndarray,
+    omega: float,
+    r0: np.ndarray,
+    fixed_omega: bool,
+) -> np.ndarray:
+    """The Newton matrix of the bordered system at ``r`` (chord in the mobility's derivative)."""
+    n3 = r.size
+    n = len(r)
+    top = jac.force_part(system, r) + derivative - omega * rotation_matrix(r)
+    rows = n3 + 4 + (1 if fixed_omega else 0)
+    m = np.zeros((rows, n3 + 4))
+    m[:n3, :n3] = top
+    m[:n3, n3 : n3 + 3] = -np.tile(np.eye(3), (n, 1))
+    m[:n3, n3 + 3] = -rotation_generator(r).ravel()
+    m[n3 : n3 + 3, :n3] = np.tile(np.eye(3), n) / n
+    m[n3 + 3, :n3] = rotation_generator(r0).ravel()
+    if fixed_omega:
+        m[n3 + 4, n3 + 3] = 1.0
+    return m
+
+
+def _equations(
+    system: System,
+    r: np.ndarray,
+    velocity: np.ndarray,
+    omega: float,
+    r0: np.ndarray,
+    fixed_omega: bool,
+) -> np.ndarray:
+    res = comoving_residual(system, r, velocity, omega).ravel()
+    phase = [*r.mean(axis=0), float(np.sum(rotation_generator(r0) * (r - r0)))]
+    extra = [omega] if fixed_omega else []
+    return np.concatenate([res, phase, extra])
+
+
+def solve(
+    system: System,
+    positions: np.ndarray,
+    kind: str = "auto",
+    tol: float = 1e-10,
+    max_iterations: int = 30,
+    derivative: np.ndarray | None = None,
+    step: float = jac.DEFAULT_STEP,
+) -> RelativeEquilibrium:
+    """Newton's method for a relative equilibrium near ``positions``.
+
+    Parameters
+    ----------
+    system : System
+    positions : ndarray, shape (N, 3), float64 [d]
+        Start: a frame of a run, a state file's positions, or an equilibrium at a nearby B.
+    kind : {"auto", "translating", "rotating"}
+        ``translating`` fixes ``omega = 0``; ``rotating`` and ``auto`` solve for it, and
+        ``auto`` calls the state translating (and solves again with ``omega = 0``) when
+        ``|omega| < ROTATION_TOL``.
+    tol : float [d / tau_b]
+        Convergence: largest co-moving velocity residual.
+    max_iterations : int
+    derivative : ndarray, shape (3N, 3N), float64 [1 / tau_b], optional
+        The mobility's derivative ``C`` to use in the Newton matrix (for instance that of the
+        previous state of a continuation); default: computed at the start.
+    step : float [d]
+        Central-difference step of ``C``.
+
+    Returns
+    -------
+    RelativeEquilibrium
+
+    Raises
+    ------
+    ValueError
+        For an unknown kind or a start of the wrong shape.
+    NewtonError
+        When the iteration does not reach ``tol``.
+    """
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {', '.join(KINDS)}, got {kind!r}")
+    start = time.process_time()
+    r0 = np.array(positions, dtype=np.float64).reshape(-1, 3)
+    if len(r0) != system.n_beads:
+        raise ValueError(f"positions: {len(r0)} beads, the system has {system.n_beads}")
+    r0 -= r0.mean(axis=0)
+    if derivative is None:
+        derivative = jac.mobility_derivative(system, r0, step=step, check=False)[0]
+    fixed = kind == "translating"
+    r, velocity, omega, its = _newton(system, r0, derivative, fixed, tol, max_iterations)
+    if kind == "auto" and abs(omega) < ROTATION_TOL:
+        fixed = True
+        r, velocity, omega, more = _newton(system, r, derivative, True, tol, max_iterations)
+        its += more
+    found = "translating" if fixed else "rotating"
+    full = jac.jacobian(system, r, step=step)
+    residual = float(np.abs(comoving_residual(system, r, velocity, omega)).max())
+    return RelativeEquilibrium(
+        positions=r,
+        velocity=velocity,
+        omega=0.0 if fixed else float(omega),
+        kind=found,
+        residual=residual,
+        iterations=its,
+        jacobian=full,
+        cpu_seconds=time.process_time() - start,
+    )
+
+
+def _newton(
+    system: System,
+    r0: np.ndarray,
+    derivative: np.ndarray,
+    fixed_omega: bool,
+    tol: float,
+    max_iterations: int,
+) -> tuple[np.ndarray, np.ndarray, float, int]:
+    n3 = r0.size
+    r = r0.copy()
+    v = system.mobility.velocities(r, system.total_forces(r))
+    velocity = v.mean(axis=0)
+    omega = 0.0
+    if not fixed_omega:  # least-squares rotation rate of the start
+        g = rotation_generator(r)
+        omega = float(np.sum(g * (v - velocity)) / max(np.sum(g * g), 1e-300))
+    g_now = _equations(system, r, velocity, omega, r0, fixed_omega)
+    norm = float(np.abs(g_now[:n3]).max())
+    for iteration in range(1, max_iterations + 1):
+        if norm < tol:
+            return r, velocity, omega, iteration - 1
+        m = _bordered(system, r, derivative, omega, r0, fixed_omega)
+        delta = np.linalg.lstsq(m, -g_now, rcond=None)[0]
+        scale = 1.0
+        for _ in range(12):  # backtrack on a step that leaves the model or gets worse
+            r_try = r + scale * delta[:n3].reshape(r.shape)
+            u_try = velocity + scale * delta[n3 : n3 + 3]
+            w_try = omega + scale * delta[n3 + 3]
+            try:
+                g_try = _equations(system, r_try, u_try, w_try, r0, fixed_omega)
+                n_try = float(np.abs(g_try[:n3]).max())
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+                n_try = np.inf
+            if np.isfinite(n_try) and (n_try < norm or n_try < tol):
+                break
+            scale /= 2.0
+        else:
+            raise NewtonError(
+                f"Newton for a relative equilibrium stalled at residual {norm:.3g} "
+                f"(iteration {iteration}): the start is too far from a steady state"
+            )
+        r, velocity, omega, g_now, norm = r_try, u_try, float(w_try), g_try, n_try
+    if norm < tol:
+        return r, velocity, omega, max_iterations
+    raise NewtonError(
+        f"Newton for a relative equilibrium reached residual {norm:.3g} > tol {tol:g} "
+        f"after {max_iterations} iterations"
+    )

@@ -1,0 +1,180 @@
+"""Eigenvalues of the co-moving linearization of a relative equilibrium, rigid modes removed.
+
+In the frame that translates with the centre of mass and turns at ``omega`` about the vertical,
+a perturbation ``x`` (3N) [d] of the shape obeys ``dx/dt = L x`` with
+``L = J - omega d/dr [e_z x (r_i - r_cm)]``, ``J`` the full Jacobian of the velocities
+(:mod:`tiloop.dynamics.jacobian`). The rigid motions the dynamics is invariant under (three
+translations, the rotation about the vertical) span a subspace ``R`` that ``L`` maps into
+itself: translations to zero, the rotation to the translation ``e_z x U``. With ``Q`` an
+orthonormal basis of the orthogonal complement of ``R``, ``Q^T L Q`` carries every other
+eigenvalue (``L`` is block triangular in ``(R, Q)``). Where the shape has vertical mirror
+planes (:mod:`tiloop.dynamics.symmetry`) the complement is split into symmetric and
+antisymmetric subspaces first, and each block is solved on its own, so every eigenvalue comes
+with the parity of its subspace rather than one guessed from an eigenvector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+
+from tiloop.dynamics import symmetry
+from tiloop.dynamics.equilibrium import RelativeEquilibrium, rotation_generator, rotation_matrix
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """Eigenvalues of the co-moving linearization with the rigid modes removed.
+
+    Attributes
+    ----------
+    eigenvalues : ndarray, shape (3N - 4,), complex128 [1 / tau_b]
+        Sorted by real part, largest first.
+    parities : list of str or None
+        For each eigenvalue, ``symmetric`` or ``antisymmetric`` about the first mirror plane
+        (:func:`tiloop.dynamics.symmetry.mirror_planes`), None without one.
+    signs : list of tuple of int
+        For each eigenvalue its sign (+1, -1) about every commuting mirror used.
+    vectors : ndarray, shape (3N, 3N - 4), complex128 [d]
+        Unit eigenvectors, columns in the order of ``eigenvalues``, orthogonal to the rigid
+        modes.
+    rigid : ndarray, shape (4,), complex128 [1 / tau_b]
+        Eigenvalues of ``L`` on the rigid subspace (zero up to the Jacobian's error).
+    mirrors : list of Mirror
+        The commuting vertical mirror planes used to split the spectrum.
+    symmetry_error : float
+        ``max |S L - L S| / max |L|`` over the mirrors used (0 without one): how well the
+        state and its Jacobian keep the mirror.
+    operator : ndarray, shape (3N, 3N), float64 [1 / tau_b]
+        ``L``.
+    """
+
+    eigenvalues: np.ndarray
+    parities: list[str | None]
+    signs: list[tuple[int, ...]]
+    vectors: np.ndarray
+    rigid: np.ndarray
+    mirrors: list[symmetry.Mirror] = field(default_factory=list)
+    symmetry_error: float = 0.0
+    operator: np.ndarray | None = None
+
+    def leading(self) -> complex:
+        """The eigenvalue of largest real part [1 / tau_b]."""
+        return complex(self.eigenvalues[0])
+
+    def table(self, count: int = 8) -> list[dict]:
+        """The first ``count`` eigenvalues as ``{"re", "im", "parity"}`` [1 / tau_b]."""
+        return [
+            {"re": float(v.real), "im": float(v.imag), "parity": p}
+            for v, p in zip(self.eigenvalues[:count], self.parities[:count], strict=True)
+        ]
+
+
+def rigid_basis(positions: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of the rigid motions: x, y, z translations and the turn about z.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3), float64 [d]
+
+    Returns
+    -------
+    ndarray, shape (3N, 4), float64
+    """
+    r = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    n = len(r)
+    cols = [np.tile(e, n) / np.sqrt(n) for e in np.eye(3)]
+    g = rotation_generator(r).ravel()
+    cols.append(g / np.linalg.norm(g))
+    return np.stack(cols, axis=1)
+
+
+def comoving_operator(jacobian: np.ndarray, positions: np.ndarray, omega: float) -> np.ndarray:
+    """``L = J - omega d/dr [e_z x (r_i - r_cm)]``, shape (3N, 3N), float64 [1 / tau_b].
+
+    Parameters
+    ----------
+    jacobian : ndarray, shape (3N, 3N), float64 [1 / tau_b]
+    positions : ndarray, shape (N, 3), float64 [d]
+    omega : float [1 / tau_b]
+    """
+    if omega == 0.0:
+        return np.array(jacobian, dtype=np.float64)
+    return jacobian - omega * rotation_matrix(np.asarray(positions).reshape(-1, 3))
+
+
+def _parity(signs: tuple[int, ...]) -> str | None:
+    if not signs:
+        return None
+    return "symmetric" if signs[0] > 0 else "antisymmetric"
+
+
+def spectrum(
+    jacobian: np.ndarray,
+    positions: np.ndarray,
+    omega: float = 0.0,
+    mirror_tol: float = symmetry.DEFAULT_TOL,
+) -> Spectrum:
+    """The spectrum of the co-moving linearization, rigid modes removed, split by parity.
+
+    Parameters
+    ----------
+    jacobian : ndarray, shape (3N, 3N), float64 [1 / tau_b]
+        Full Jacobian of the velocities at ``positions``.
+    positions : ndarray, shape (N, 3), float64 [d]
+        The relative equilibrium.
+    omega : float [1 / tau_b]
+        Its rotation rate about the vertical (a turning shape has no vertical mirror plane,
+        so then no parity).
+    mirror_tol : float [d]
+        Tolerance of the mirror planes (:func:`tiloop.dynamics.symmetry.mirror_planes`).
+
+    Returns
+    -------
+    Spectrum
+    """
+    r = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    op = comoving_operator(jacobian, r, omega)
+    rb = rigid_basis(r)
+    rigid = np.linalg.eigvals(rb.T @ op @ rb)
+    q = sla.null_space(rb.T)
+    mirrors = symmetry.commuting(symmetry.mirror_planes(r, mirror_tol)) if omega == 0.0 else []
+    scale = max(float(np.abs(op).max()), 1e-300)
+    sym_error = 0.0
+    for m in mirrors:
+        s = m.matrix()
+        sym_error = max(sym_error, float(np.abs(s @ op - op @ s).max()) / scale)
+    values, vectors, signs = [], [], []
+    for basis, sign in symmetry.symmetry_blocks(q, mirrors):
+        w, v = np.linalg.eig(basis.T @ op @ basis)
+        values.append(w)
+        vectors.append(basis @ v)
+        signs.extend([sign] * len(w))
+    w = np.concatenate(values)
+    v = np.concatenate(vectors, axis=1)
+    order = np.lexsort((-w.imag, -w.real))
+    v = v[:, order] / np.linalg.norm(v[:, order], axis=0)
+    signs = [signs[k] for k in order]
+    return Spectrum(
+        eigenvalues=w[order],
+        parities=[_parity(s) for s in signs],
+        signs=signs,
+        vectors=v,
+        rigid=rigid,
+        mirrors=mirrors,
+        symmetry_error=sym_error,
+        operator=op,
+    )
+
+
+def of_equilibrium(state: RelativeEquilibrium, mirror_tol: float = symmetry.DEFAULT_TOL) -> Spectrum:
+    """:func:`spectrum` of a relative equilibrium with its own full Jacobian.
+
+    Parameters
+    ----------
+    state : RelativeEquilibrium
+    mirror_tol : float [d]
+    """
+    return spectrum(state.jacobian.matrix, state.positions, state.omega, mirror_tol)
