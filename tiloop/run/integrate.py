@@ -210,10 +210,15 @@ def run_segments(
     rtol: float,
     atol: float,
     block: int,
-    on_block: Callable[[np.ndarray, np.ndarray, State], None],
+    on_block: Callable[[np.ndarray, np.ndarray, State | None], None],
     should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
     """Integrate from ``state`` through all output ``times`` not yet written.
+
+    One driver for every method: blocks of ``block`` frames, each handed to ``on_block`` with
+    the state a checkpoint needs. How a solver lives across blocks is the method's policy
+    (:class:`_Stepwise`: one :class:`StepwiseBDF` for the whole run; :class:`_Restarted`: a new
+    scipy solver per block, started from the last state and step size).
 
     Parameters
     ----------
@@ -222,8 +227,7 @@ def run_segments(
         ``state.frames`` frames (``times[:frames]``) are on disk, the last one at ``state.t``.
     times : ndarray, shape (F,), float64 [tau_b]
     method : str
-        :data:`STEPWISE` (one solver for the whole run) or a key of :data:`METHODS` (a new
-        solver per block, started from the last state and step size).
+        :data:`STEPWISE` or a key of :data:`METHODS`.
     rtol, atol : float
     block : int
         Frames per segment.
@@ -235,15 +239,15 @@ def run_segments(
         segment are handed to ``on_block`` (state None: no checkpoint) and the result is
         :data:`Status.INTERRUPTED`, at the solver's time.
     """
+    policy: _Stepwise | _Restarted
     if method == STEPWISE:
-        return _run_stepwise(system, state, times, rtol, atol, block, on_block, should_stop)
-    solver_cls = METHODS[method]
-    options: dict[str, Any] = {"rtol": rtol, "atol": atol}
+        policy = _Stepwise(system, rtol, atol, float(times[-1]))
+    else:
+        policy = _Restarted(system, method, rtol, atol)
     counters = dict(state.counters)
     wall0 = time.perf_counter() - counters.get("wall_seconds", 0.0)
     mob0 = system.mobility.evaluations - counters.get("mobility_evaluations", 0)
-    t, y, step, frames = state.t, state.y.copy(), state.step, state.frames
-    n = system.n_beads
+    frames, n = state.frames, system.n_beads
 
     def snapshot() -> dict[str, Any]:
         return {
@@ -253,108 +257,134 @@ def run_segments(
             "method": method,
         }
 
+    policy.start(state)
     while frames < len(times):
         last = min(frames + block, len(times)) - 1
-        t_bound = float(times[last])
         pending = times[frames : last + 1]
         out: list[np.ndarray] = []
-        frame = MovingFrame.at(system, t, y)
-        if frame is None:
+        if not policy.begin_block(float(times[last])):
             cause = system.last_failure.cause if system.last_failure else "non-finite velocities"
-            return RunResult(
-                Status.FAILED,
-                f"cannot go on at t = {t:.6g}: {cause}",
-                t,
-                frames,
-                snapshot(),
-            )
-        first = None if step is None else min(step, t_bound - t)
-        if method in IMPLICIT:
-            options["jac"] = frame.jacobian
-        solver = solver_cls(frame.rhs, t, frame.local(y), t_bound, first_step=first, **options)
-        while solver.status == "running":
+            message = f"cannot go on at t = {policy.t:.6g}: {cause}"
+            return RunResult(Status.FAILED, message, policy.t, frames, snapshot())
+        solver = policy.solver
+        if policy.collects_first:
+            _collect_due(solver, policy.frame, pending, out)  # a step may pass several blocks
+        while len(out) < len(pending):
             stopping, message = _advance(solver, should_stop, counters)
             if stopping or solver.status == "failed":
-                counters.update(_solver_counts(solver, counters))
+                policy.count(counters)
                 _write_partial(on_block, pending[: len(out)], out, n)
                 cause = None if stopping else message
                 return _cut_short(system, solver, cause, frames + len(out), snapshot())
-            _collect_due(solver, frame, pending, out)
-        counters.update(_solver_counts(solver, counters))
-        t, y = float(solver.t), frame.lab(solver.t, solver.y)
-        step = float(getattr(solver, "h_abs", None) or solver.step_size or 0.0) or None
+            _collect_due(solver, policy.frame, pending, out)
         frames = last + 1
-        state = State(t, y, step, frames, snapshot())
-        on_block(pending, np.asarray(out).reshape(-1, n, 3), state)
-    return RunResult(Status.FINISHED, "finished", t, frames, snapshot())
+        policy.count(counters)
+        on_block(pending, np.asarray(out).reshape(-1, n, 3), policy.end_block(frames, snapshot))
+    return RunResult(Status.FINISHED, "finished", policy.t, frames, snapshot())
 
 
-def _run_stepwise(
-    system: System,
-    state: State,
-    times: np.ndarray,
-    rtol: float,
-    atol: float,
-    block: int,
-    on_block: Callable[[np.ndarray, np.ndarray, State | None], None],
-    should_stop: Callable[[], bool] | None = None,
-) -> RunResult:
-    """:func:`run_segments` with one :class:`StepwiseBDF` for the whole run.
+class _Restarted:
+    """A fresh scipy ``OdeSolver`` per block, in a frame fitted at the block's start, started
+    with the step size the last one ended with; its counters are added per block."""
+
+    collects_first = False
+
+    def __init__(self, system: System, method: str, rtol: float, atol: float) -> None:
+        self.system, self.solver_cls = system, METHODS[method]
+        self.options: dict[str, Any] = {"rtol": rtol, "atol": atol}
+        self.implicit = method in IMPLICIT
+        self.solver: Any = None
+
+    def start(self, state: State) -> None:
+        self.t, self.y, self.step = state.t, state.y.copy(), state.step
+
+    def begin_block(self, t_bound: float) -> bool:
+        frame = MovingFrame.at(self.system, self.t, self.y)
+        if frame is None:
+            return False
+        first = None if self.step is None else min(self.step, t_bound - self.t)
+        if self.implicit:
+            self.options["jac"] = frame.jacobian
+        self.frame = frame
+        self.solver = self.solver_cls(
+            frame.rhs, self.t, frame.local(self.y), t_bound, first_step=first, **self.options
+        )
+        return True
+
+    def count(self, counters: dict[str, Any]) -> None:
+        solver = self.solver
+        counters["rhs_evaluations"] = counters.get("rhs_evaluations", 0) + int(solver.nfev)
+        counters["jacobian_evaluations"] = counters.get("jacobian_evaluations", 0) + int(
+            solver.njev
+        )
+        counters["lu_decompositions"] = counters.get("lu_decompositions", 0) + int(solver.nlu)
+
+    def end_block(self, frames: int, snapshot: Callable[[], dict[str, Any]]) -> State:
+        solver = self.solver
+        self.t, self.y = float(solver.t), self.frame.lab(solver.t, solver.y)
+        self.step = float(getattr(solver, "h_abs", None) or solver.step_size or 0.0) or None
+        return State(self.t, self.y, self.step, frames, snapshot())
+
+
+class _Stepwise:
+    """One :class:`StepwiseBDF` for the whole run (restored from a checkpoint if it holds one).
 
     At the end of every block the frame is re-fitted to the loop's motion at that time (its
     velocities from the solver's history, no extra evaluation) and the solver's history is
     moved into it; the checkpoint then holds the solver as it continues.
     """
-    counters = dict(state.counters)
-    wall0 = time.perf_counter() - counters.get("wall_seconds", 0.0)
-    mob0 = system.mobility.evaluations - counters.get("mobility_evaluations", 0)
-    frames, n, t_end = state.frames, system.n_beads, float(times[-1])
 
-    def snapshot(solver: StepwiseBDF | None) -> dict[str, Any]:
-        if solver is not None:
-            counters["gap_rejections"] = int(solver.gap_rejections)
-            counters["rhs_evaluations"] = int(solver.nfev)
-            counters["jacobian_evaluations"] = int(solver.njev)
-            counters["lu_decompositions"] = int(solver.nlu)
-        return {
-            **counters,
-            "wall_seconds": time.perf_counter() - wall0,
-            "mobility_evaluations": system.mobility.evaluations - mob0,
-            "method": STEPWISE,
-        }
+    collects_first = True
 
-    if state.solver:
-        solver = StepwiseBDF.restore(system, state.solver, t_end, rtol, atol)
-    else:
-        frame = MovingFrame.at(system, state.t, state.y)
-        if frame is None:
-            cause = system.last_failure.cause if system.last_failure else "non-finite velocities"
-            message = f"cannot go on at t = {state.t:.6g}: {cause}"
-            return RunResult(Status.FAILED, message, state.t, frames, snapshot(None))
-        first = None if state.step is None else min(state.step, t_end - state.t)
-        solver = StepwiseBDF(system, frame, state.t, frame.local(state.y), t_end, rtol, atol, first)
-    while frames < len(times):
-        last = min(frames + block, len(times)) - 1
-        pending = times[frames : last + 1]
-        out: list[np.ndarray] = []
-        while True:
-            _collect_due(solver, solver.frame, pending, out)  # a step may pass several blocks
-            if len(out) == len(pending):
-                break
-            stopping, message = _advance(solver, should_stop, counters)
-            if stopping or solver.status == "failed":
-                _write_partial(on_block, pending[: len(out)], out, n)
-                cause = None if stopping else message
-                return _cut_short(system, solver, cause, frames + len(out), snapshot(solver))
-        frames = last + 1
+    def __init__(self, system: System, rtol: float, atol: float, t_end: float) -> None:
+        self.system, self.rtol, self.atol, self.t_end = system, rtol, atol, t_end
+        self.solver: StepwiseBDF | None = None
+
+    @property
+    def t(self) -> float:
+        return self._t if self.solver is None else float(self.solver.t)
+
+    @property
+    def frame(self) -> MovingFrame:
+        return self.solver.frame
+
+    def start(self, state: State) -> None:
+        self._t = state.t
+        if state.solver:
+            self.solver = StepwiseBDF.restore(
+                self.system, state.solver, self.t_end, self.rtol, self.atol
+            )
+            return
+        frame = MovingFrame.at(self.system, state.t, state.y)
+        if frame is not None:
+            first = None if state.step is None else min(state.step, self.t_end - state.t)
+            self.solver = StepwiseBDF(
+                self.system,
+                frame,
+                state.t,
+                frame.local(state.y),
+                self.t_end,
+                self.rtol,
+                self.atol,
+                first,
+            )
+
+    def begin_block(self, t_bound: float) -> bool:
+        return self.solver is not None
+
+    def count(self, counters: dict[str, Any]) -> None:
+        solver = self.solver
+        counters["gap_rejections"] = int(solver.gap_rejections)
+        counters["rhs_evaluations"] = int(solver.nfev)
+        counters["jacobian_evaluations"] = int(solver.njev)
+        counters["lu_decompositions"] = int(solver.nlu)
+
+    def end_block(self, frames: int, snapshot: Callable[[], dict[str, Any]]) -> State:
+        solver = self.solver
         if solver.status == "running":
             _refit_frame(solver)
         y = solver.frame.lab(solver.t, solver.y)
-        new_state = State(
-            float(solver.t), y, float(solver.h_abs), frames, snapshot(solver), solver.export()
-        )
-        on_block(pending, np.asarray(out).reshape(-1, n, 3), new_state)
-    return RunResult(Status.FINISHED, "finished", float(solver.t), frames, snapshot(solver))
+        return State(float(solver.t), y, float(solver.h_abs), frames, snapshot(), solver.export())
 
 
 def _advance(
@@ -401,14 +431,6 @@ def _cut_short(
     return RunResult(
         Status.FAILED, f"integration stopped at t = {t:.6g}: {why}", t, frames, statistics
     )
-
-
-def _solver_counts(solver: Any, before: dict[str, float]) -> dict[str, float]:
-    return {
-        "rhs_evaluations": before.get("rhs_evaluations", 0) + int(solver.nfev),
-        "jacobian_evaluations": before.get("jacobian_evaluations", 0) + int(solver.njev),
-        "lu_decompositions": before.get("lu_decompositions", 0) + int(solver.nlu),
-    }
 
 
 def _write_partial(on_block, times: np.ndarray, frames: list[np.ndarray], n: int) -> None:
