@@ -27,10 +27,11 @@ import numpy as np  # noqa: E402
 
 from tiloop.model import scene as scenes  # noqa: E402
 from tiloop.model.forces import non_bonded  # noqa: E402
+from tiloop.model.methods import Integrator
 from tiloop.model.methods import resolve as resolve_method  # noqa: E402
 from tiloop.model.system import build  # noqa: E402
 from tiloop.run.initial import initial_positions  # noqa: E402
-from tiloop.run.integrate import State, frame_times, run_segments  # noqa: E402
+from tiloop.run.integrate import State, frame_times, integrate  # noqa: E402
 
 CASE = Path(__file__).resolve().parents[1] / "tests" / "data" / "self_contact_B34843.toml"
 HEADER = (
@@ -84,14 +85,11 @@ def run_case(
     chosen = resolve_method(method or run.method)
     times = frame_times(run.t_end, FRAME_SPACING)
     start = time.perf_counter()
-    result = run_segments(
+    result = integrate(
         system,
+        Integrator(chosen, run.rtol, run.atol, len(times)),
         State(0.0, initial_positions(scene).ravel(), None, 1, {}),
         times,
-        chosen,
-        run.rtol,
-        run.atol,
-        len(times),
         on_block,
         should_stop=lambda: time.perf_counter() - start > cap,
     )

@@ -3,7 +3,7 @@
 Importing this module imports neither scipy nor Taichi, so that the scene schema can list the
 methods cheaply; :mod:`tiloop.run.integrate` holds the solvers themselves. Every method takes the
 same options (``rtol``, ``atol`` and ``block``, the frames per segment and per checkpoint):
-:class:`Integrator` holds them.
+:class:`Integrator` holds them, and :func:`tiloop.run.integrate.integrate` runs them.
 
 Examples
 --------
@@ -15,15 +15,7 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    import numpy as np
-
-    from tiloop.model.system import System
-    from tiloop.run.integrate import RunResult, State
 
 STEPWISE = "bdf-step"
 """BDF with one mobility per step, one solver for the whole run
@@ -85,26 +77,3 @@ class Integrator:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "method", resolve(self.method))
-
-    def run(
-        self,
-        system: System,
-        state: State,
-        times: np.ndarray,
-        on_block: Callable[[np.ndarray, np.ndarray, State | None], None],
-        should_stop: Callable[[], bool] | None = None,
-    ) -> RunResult:
-        """Integrate ``system`` from ``state`` through ``times`` (see ``run_segments``)."""
-        from tiloop.run.integrate import run_segments  # scipy, imported when a run starts
-
-        return run_segments(
-            system,
-            state,
-            times,
-            self.method,
-            self.rtol,
-            self.atol,
-            self.block,
-            on_block,
-            should_stop=should_stop,
-        )

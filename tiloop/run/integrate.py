@@ -30,7 +30,7 @@ from scipy.integrate._ivp.bdf import change_D
 
 from tiloop.analysis.observables import rotate_about_z
 from tiloop.model.hydro import RADIUS
-from tiloop.model.methods import IMPLICIT, RESTARTED, STEPWISE
+from tiloop.model.methods import IMPLICIT, RESTARTED, STEPWISE, Integrator
 from tiloop.model.system import Failure, FrozenMobility, System
 
 METHODS = {name: getattr(scipy.integrate, cls) for name, cls in RESTARTED.items()}
@@ -202,14 +202,11 @@ class MovingFrame:
         return jac
 
 
-def run_segments(
+def integrate(
     system: System,
+    integrator: Integrator,
     state: State,
     times: np.ndarray,
-    method: str,
-    rtol: float,
-    atol: float,
-    block: int,
     on_block: Callable[[np.ndarray, np.ndarray, State | None], None],
     should_stop: Callable[[], bool] | None = None,
 ) -> RunResult:
@@ -223,14 +220,12 @@ def run_segments(
     Parameters
     ----------
     system : System
+    integrator : Integrator
+        The method (:data:`STEPWISE` or a key of :data:`METHODS`), its tolerances and the
+        frames per segment (``block``).
     state : State
         ``state.frames`` frames (``times[:frames]``) are on disk, the last one at ``state.t``.
     times : ndarray, shape (F,), float64 [tau_b]
-    method : str
-        :data:`STEPWISE` or a key of :data:`METHODS`.
-    rtol, atol : float
-    block : int
-        Frames per segment.
     on_block : callable
         ``on_block(times (B,), positions (B, N, 3), state)`` after each segment: writes the
         frames and the checkpoint.
@@ -239,6 +234,12 @@ def run_segments(
         segment are handed to ``on_block`` (state None: no checkpoint) and the result is
         :data:`Status.INTERRUPTED`, at the solver's time.
     """
+    method, rtol, atol, block = (
+        integrator.method,
+        integrator.rtol,
+        integrator.atol,
+        integrator.block,
+    )
     policy: _Stepwise | _Restarted
     if method == STEPWISE:
         policy = _Stepwise(system, rtol, atol, float(times[-1]))

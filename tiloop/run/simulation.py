@@ -33,7 +33,7 @@ from tiloop.model.methods import Integrator
 from tiloop.model.scene import Scene
 from tiloop.model.system import System, build
 from tiloop.run.initial import initial_positions
-from tiloop.run.integrate import RunResult, State, Status, frame_times
+from tiloop.run.integrate import RunResult, State, Status, frame_times, integrate
 from tiloop.run.writers import Block, Writer
 
 
@@ -110,8 +110,8 @@ class Simulation:
             if self.frames == 0:
                 state = State(self.state.t, self.state.y, None, 1, dict(self.state.counters))
                 self._on_block(self.times[:1], self.positions[None], state)
-            return self.integrator.run(
-                self.system, self.state, self.times, self._on_block, should_stop
+            return integrate(
+                self.system, self.integrator, self.state, self.times, self._on_block, should_stop
             )
         except BaseException as exc:
             self.close_on_error(exc)
