@@ -20,6 +20,8 @@ MODULES = [
     "tiloop.run.simulation",
     "tiloop.run.writers",
     "tiloop.viz.recorder",
+    "tiloop.analysis.modes.parameters",
+    "tiloop.analysis.modes.evolution",
 ]
 
 

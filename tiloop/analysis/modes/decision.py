@@ -1,0 +1,147 @@
+"""The decision tree of :func:`classify`: symmetries and periodicity of one window decide the
+mode (the table in :mod:`tiloop.analysis.modes`), then :mod:`~tiloop.analysis.modes.fits` fits
+that mode's parameters."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from tiloop.analysis import fitting, observables
+from tiloop.analysis.modes import fits
+from tiloop.analysis.modes.geometry import (
+    align_about_z,
+    fixed_symmetry_planes,
+    orientation_about_z,
+    planarity,
+    travelling_wave,
+    z_invariants,
+)
+from tiloop.analysis.modes.parameters import ModeResult
+from tiloop.analysis.modes.tolerances import Tolerances, default_after
+from tiloop.analysis.modes.window import Run, Window, as_transient, line_fit
+
+
+def classify(
+    traj: Any, after: float | None = None, tolerances: Tolerances | None = None
+) -> ModeResult:
+    """Dynamical mode of a trajectory and the parameters of the paper's fitting forms.
+
+    Parameters
+    ----------
+    traj : tiloop.io.trajectory.Trajectory
+        ``times`` shape (F,) [tau_b], ``positions`` shape (F, N, 3) [d], ``closed``.
+    after : float, optional [tau_b]
+        Start of the analysed window; default :func:`default_after` (the middle of the run).
+        The approach to a steady mode (t_char), the quasi-tilted plateau (theta_t), the
+        amplitude growth and the time the mode is reached use the whole run.
+    tolerances : Tolerances, optional
+
+    Returns
+    -------
+    ModeResult
+    """
+    tol = tolerances or Tolerances()
+    times = np.asarray(traj.times, dtype=np.float64)
+    positions = np.asarray(traj.positions, dtype=np.float64)
+    if len(times) == 0:
+        return ModeResult("transient", (math.nan, math.nan), reason="empty trajectory")
+    start = default_after(times) if after is None else float(after)
+    mask = times >= start
+    if mask.sum() < tol.min_frames:
+        return ModeResult(
+            "transient",
+            (start, float(times[-1])),
+            reason=f"only {int(mask.sum())} frames after t = {start:g}",
+        )
+    obs_all = observables.compute(times, positions, traj.closed)
+    per_frame = {
+        k: v
+        for k, v in obs_all.items()
+        if isinstance(v, np.ndarray) and v.ndim >= 1 and len(v) == len(times)
+    }
+    obs = {k: v[mask] for k, v in per_frame.items()}
+    normal_z = np.clip(obs_all["normal"][:, 2], -1.0, 1.0)
+    run = Run(times, np.asarray(obs_all["theta"], float), np.degrees(np.arccos(normal_z)))
+    defined = np.isfinite(obs["theta"])
+    angles = defined & np.isfinite(obs["phi"])
+    win = Window(times[mask], obs, positions[mask] - obs["com"][:, None, :], defined, angles)
+    result = _decide(win, run, tol)
+    fits.complete(result, win, run, tol)
+    return result
+
+
+def _decide(win: Window, run: Run, tol: Tolerances) -> ModeResult:
+    t, obs, relative = win.t, win.obs, win.relative
+    gyr = obs["gyration"]
+    rg2 = float(np.trace(gyr, axis1=1, axis2=2).mean())
+    _, rmsd = align_about_z(relative, relative[-1])
+    rigid_error = float(rmsd.max() / math.sqrt(rg2))
+    end = t >= t[-1] - 0.2 * win.duration
+    _, rmsd_end = align_about_z(relative[end], relative[-1])
+    invariant_error = float(z_invariants(gyr).std(axis=0).max() / rg2)
+    rotation, strength = orientation_about_z(relative)
+    rot_slope, rot_err, _, rot_r2 = line_fit(t, rotation)
+    turns = abs(rot_slope) * win.duration / (2 * math.pi)
+    angles_ok = int(win.defined.sum()) >= tol.min_frames
+    diag: dict[str, Any] = {
+        "rigid_error": rigid_error,
+        "end_rigid_error": float(rmsd_end.max() / math.sqrt(rg2)),
+        "invariant_error": invariant_error,
+        "planarity": float(np.median(planarity(gyr))),
+        "turns_about_z": turns,
+        "orientation_strength": strength,
+        "theta_frames": float(win.defined.mean()),
+        "phi_frames": float(win.angles.mean()),
+    }
+    theta_amplitude = 0.0
+    if angles_ok:
+        ta, theta = win.theta()
+        slope, _, intercept, _ = line_fit(ta, theta)
+        residual = theta - (slope * (ta - ta[0]) + intercept)
+        theta_amplitude = float(0.5 * (np.percentile(residual, 99) - np.percentile(residual, 1)))
+        diag.update(
+            theta_mean=float(theta.mean()),
+            theta_amplitude=theta_amplitude,
+            theta_drift=float(slope * (ta[-1] - ta[0])),
+        )
+    rotating = turns * 4 >= 1 and rot_r2 > 0.9
+
+    if angles_ok and not rotating and diag["end_rigid_error"] < tol.rigid:
+        approach = fitting.fit_approach(ta, theta)
+        diag["approach_rms"] = approach.values["rms"]
+        if approach.values["rms"] < tol.approach_deg:
+            return fits.steady(win, run, approach, tol, diag)
+    shape_steady = invariant_error < tol.invariant and theta_amplitude < tol.oscillation_deg
+    if shape_steady and rotating and rigid_error < tol.rigid:
+        return fits.frozen_rotating(win, rot_slope, rot_err, turns, tol, diag)
+    wave = travelling_wave(t, obs["z_rel"])
+    diag.update({"wave_m": wave[0], "wave_rate": wave[1], "wave_r2": wave[3]})
+    tank_treading = (
+        abs(wave[1]) * win.duration > 0.5 and wave[3] > 0.9 and wave[4] > 0.02 * math.sqrt(rg2)
+    )
+    if shape_steady and tank_treading:
+        if turns < tol.min_turns:
+            return as_transient(win, f"only {turns:.2f} turns about z", diag)
+        return fits.tank_treading(win, rot_slope, rot_err, wave, diag)
+    if angles_ok and abs(diag["theta_drift"]) > max(tol.steady_deg, 2 * theta_amplitude):
+        reason = f"theta not converged (drift {diag['theta_drift']:.3g} deg over the window)"
+        return as_transient(win, reason, diag)
+    planes, mirror = fixed_symmetry_planes(relative, tol.symmetry)
+    diag.update({"symmetry_planes": len(planes), "mirror_error": mirror})
+    if diag["planarity"] > tol.planar and len(planes) >= 2:
+        return fits.flapping(win, tol, diag)
+    if len(planes) == 1:
+        return fits.swinging(win, tol, planes[0], diag)
+    if win.angles.sum() >= tol.min_frames and theta_amplitude >= tol.oscillation_deg:
+        phi = np.radians(obs["phi"][win.angles])
+        gyrating = abs(line_fit(t[win.angles], phi)[0]) * win.duration >= math.pi / 2
+        if gyrating:
+            periodic = fits.grtt(win, tol, tank_treading, wave, diag)
+        else:
+            periodic = fits.rocking(win, tol, diag)
+        if periodic is not None:
+            return periodic
+    return fits.irregular(win, tol, diag)
