@@ -1,14 +1,13 @@
 """Lubrication-correction kernel: exact minus multipole two-sphere friction, summed over pairs.
 
-For each pair (i, j), i < j, closer than the cutoff, the kernel evaluates the ten scalar
-functions of the exact two-sphere friction (the resummed Jeffrey-Onishi series of
+For each pair (i, j), i < j, closer than the cutoff, the kernel evaluates the ten scalar functions
+of the exact two-sphere friction (the resummed Jeffrey-Onishi series of
 :mod:`tiloop.model.hydro.resistance`: five singular functions of t = 1/r and a polynomial in t) and
-of the
-order-L two-sphere multipole friction (piecewise Chebyshev in t, Clenshaw), and keeps their
-difference. A second loop, over spheres, builds the 3 x 3 blocks on the unit vector d from i to
-each partner j and writes the rows of sphere i: its pair blocks once each, its self blocks
-summed over the partners. Every entry of ``out`` is written by exactly one thread, so no adds
-are atomic and ``out`` need not be zeroed.
+of the order-L two-sphere multipole friction (piecewise Chebyshev in t, Clenshaw), and keeps their
+difference. A second loop, over spheres, builds the 3 x 3 blocks on the unit vector d from i to each
+partner j and writes the rows of sphere i: its pair blocks once each, its self blocks summed over
+the partners. Every entry of ``out`` is written by exactly one thread, so no adds are atomic and
+``out`` need not be zeroed.
 
 No ``from __future__ import annotations`` here: Taichi reads the kernel annotations at run time.
 """
@@ -19,12 +18,12 @@ import numpy as np
 import taichi as ti
 
 from tiloop.kernels import backend
-from tiloop.model.hydro import resistance
+from tiloop.kernels.laws import TWO_SPHERE_FUNCTIONS, TWO_SPHERE_PARITY
 
 backend.get()
 
-_NAMES = resistance.NAMES
-_PARITY = [resistance.PARITY[name] for name in _NAMES]
+_NAMES = TWO_SPHERE_FUNCTIONS
+_PARITY = [TWO_SPHERE_PARITY[name] for name in _NAMES]
 _F = {name: k for k, name in enumerate(_NAMES)}
 _LEVI = [
     [[int(np.linalg.det(np.eye(3)[[a, b, m]])) for m in range(3)] for b in range(3)]

@@ -227,7 +227,7 @@ def test_bad_input_raises():
         lubrication.friction_correction([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0]], 2)
     with pytest.raises(ValueError, match="order"):
         lubrication.friction_correction([[0.0, 0.0, 0.0], [0.0, 0.0, 2.0]], 0)
-    with pytest.raises(TypeError, match="order"):
+    with pytest.raises(ValueError, match="order must be an integer in 1..6, got 2.0"):
         lubrication.friction_correction([[0.0, 0.0, 0.0], [0.0, 0.0, 2.0]], 2.0)
     single = lubrication.friction_correction([[0.0, 0.0, 0.0]], 2)
     assert single.shape == (6, 6) and not single.any()
@@ -258,7 +258,7 @@ def test_finite_range_cuts_the_correction_off_abruptly():
     assert np.abs(jump).max() > 1e-4  # continuous it would be ~1e-8
 
     with pytest.raises(ValueError, match="needs lubrication"):
-        tiloop.mobility("multipole", order=2, lubrication_range=1.9)
+        tiloop.mobility("multipole", order=2, lubrication=False, lubrication_range=1.9)
     base = "[fibre]\nbeads = 6\nB = 100\n[run]\nt_end = 1.0\n[hydrodynamics]\n"
     with pytest.raises(scene.SceneError, match="> 1 d"):
         scene.loads(base + 'model = "multipole"\nlubrication_range = 0.9\n')

@@ -242,9 +242,11 @@ def test_order_and_options_are_validated():
         tiloop.mobility("multipole", order=2, lubrication="yes")
     with pytest.raises(ValueError, match="overlap"):
         multipole.Multipole(1).matrix([[0, 0, 0], [0, 0, 0.99]])
-    model = tiloop.mobility("multipole", order=3)
+    model = tiloop.mobility("multipole", order=3, lubrication=False)
     assert type(model) is multipole.Multipole
     assert model.settings() == {"model": "multipole", "order": 3, "lubrication": False}
+    # without the option, the model is lubricated, as in a scene
+    assert tiloop.mobility("multipole", order=3).settings()["lubrication"] is True
 
 
 def test_registry_builds_the_lubricated_model_on_top():

@@ -8,14 +8,13 @@ Three frames (the paper's appendix A uses the last two):
     Translating with the centre of mass: ``r - r_CM(t)``.
 ``corotating``
     The ``com`` frame, also rotated about the vertical axis through the centre of mass by
-    ``-phi(t)``, the unwrapped azimuth of the loop normal (docs/model.md). The horizontal
-    projection of the normal then always points along +x: a frozen-rotating loop stands still,
-    and a loop that tank-treads or gyrates shows only the motion relative to the rotating shape
-    (beads travelling along the loop). Where the azimuth is undefined (NaN: the loop nearly
-    horizontal or its normal ill-defined, see :mod:`tiloop.analysis.observables`) the frame keeps
-    the
-    last defined angle (:func:`hold_angle`). The ``phi`` oscillation of the rocking mode is
-    removed by this frame, its ``theta`` oscillation is not -- use ``com`` to see rocking in full.
+    ``-phi(t)``, the unwrapped azimuth of the loop normal (docs/model.md). The horizontal projection
+    of the normal then always points along +x: a frozen-rotating loop stands still, and a loop that
+    tank-treads or gyrates shows only the motion relative to the rotating shape (beads travelling
+    along the loop). Where the azimuth is undefined (NaN: the loop nearly horizontal or its normal
+    ill-defined, see :mod:`tiloop.analysis.observables`) the frame keeps the last defined angle
+    (:func:`hold_angle`). The ``phi`` oscillation of the rocking mode is removed by this frame, its
+    ``theta`` oscillation is not -- use ``com`` to see rocking in full.
 """
 
 from __future__ import annotations

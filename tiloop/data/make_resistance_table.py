@@ -1,10 +1,9 @@
 """Generate ``resistance_series.npz``: twin-multipole series of the two-sphere resistance functions.
 
 Run ``python tiloop/data/make_resistance_table.py`` (3 to 10 minutes, 1.6 GB of memory at the
-default order 400) to rebuild the table that
-:mod:`tiloop.model.hydro.resistance` reads. It is written for two equal spheres (size ratio lambda
-= 1) in
-the convention of Jeffrey & Onishi, J. Fluid Mech. 139, 261 (1984), "JO" below.
+default order 400) to rebuild the table that :mod:`tiloop.model.hydro.resistance` reads. It is
+written for two equal spheres (size ratio lambda = 1) in the convention of Jeffrey & Onishi, J.
+Fluid Mech. 139, 261 (1984), "JO" below.
 
 What is computed
 ----------------
@@ -20,18 +19,16 @@ is a power series ``F(t) = sum_m b_m t^m`` over even or odd m, ``b_m = f_m / 4^m
   section 6), ``X^C_11 = sinh^3(alpha) sum_{m odd} csch^3(m alpha)``, ``X^C_12 = -sinh^3(alpha)
   sum_{m even} csch^3(m alpha)``, ``cosh(alpha) = r / (2 a)``, expanded here as a power series in t.
 
-The near-contact behaviour ``F = h1 / xi + h2 ln(1/xi) + A + h3 xi ln(1/xi) + O(xi)``
-(``xi = s - 2 = gap / a``; JO 3.17, 4.15-4.16, 5.6, 7.9-7.10 with Townsend's corrections) is
-subtracted from the series with closed-form functions ``S1, S2, S3`` of t that have exactly
-these singularities and known Taylor coefficients ``beta_jm`` (see
-:mod:`tiloop.model.hydro.resistance`).
-The remainder coefficients ``c_m = b_m - h1 beta1_m - h2 beta2_m - h3 beta3_m`` then decay like
-``m^-3`` (with an oscillating factor except for X^C, see :data:`TAIL_FUNCTIONS`). For X^C two
-further singular terms ``eps^2 ln eps`` and ``eps^3 ln eps`` (``eps = 1 - t``), with amplitudes
-fitted to the last coefficients, carry the tail beyond the computed order. The table stores,
-per function, ``h`` (the five amplitudes) and ``d_m = c_m - h4 beta4_m - h5 beta5_m``,
-m = 0..K, so that ``F(t) = sum_j h_j S_j(t) + sum_m d_m t^m`` exactly reproduces the
-truncated series plus the fitted tail.
+The near-contact behaviour ``F = h1 / xi + h2 ln(1/xi) + A + h3 xi ln(1/xi) + O(xi)`` (``xi = s - 2
+= gap / a``; JO 3.17, 4.15-4.16, 5.6, 7.9-7.10 with Townsend's corrections) is subtracted from the
+series with closed-form functions ``S1, S2, S3`` of t that have exactly these singularities and
+known Taylor coefficients ``beta_jm`` (see :mod:`tiloop.model.hydro.resistance`). The remainder
+coefficients ``c_m = b_m - h1 beta1_m - h2 beta2_m - h3 beta3_m`` then decay like ``m^-3`` (with an
+oscillating factor except for X^C, see :data:`TAIL_FUNCTIONS`). For X^C two further singular terms
+``eps^2 ln eps`` and ``eps^3 ln eps`` (``eps = 1 - t``), with amplitudes fitted to the last
+coefficients, carry the tail beyond the computed order. The table stores, per function, ``h`` (the
+five amplitudes) and ``d_m = c_m - h4 beta4_m - h5 beta5_m``, m = 0..K, so that ``F(t) = sum_j h_j
+S_j(t) + sum_m d_m t^m`` exactly reproduces the truncated series plus the fitted tail.
 """
 
 from __future__ import annotations

@@ -1,10 +1,9 @@
 """Time integration with scipy's ODE solvers, in checkpointed segments of ``block`` frames.
 
 The default method (``auto``, :data:`tiloop.model.methods.AUTO`) is :class:`StepwiseBDF`: scipy's
-BDF
-with the Jacobian ``mu(r) . dF/dr`` (the bonds are stiff, FENE near full extension, and an
-explicit method is limited by stability to small steps), one mobility per step and one solver
-for the whole run, whose state is exported into every checkpoint. The other methods
+BDF with the Jacobian ``mu(r) . dF/dr`` (the bonds are stiff, FENE near full extension, and an
+explicit method is limited by stability to small steps), one mobility per step and one solver for
+the whole run, whose state is exported into every checkpoint. The other methods
 (:data:`tiloop.model.methods.RESTARTED`) are integrated by a fresh scipy ``OdeSolver`` per segment,
 started from the state and step size at the end of the previous one. Either way a resumed run
 performs exactly the computation of an uninterrupted one.
@@ -47,6 +46,9 @@ class Status(IntEnum):
     """Reached ``t_end``."""
     INTERRUPTED = 1
     """``should_stop`` ended the run between two solver steps (a signal, a requested stop)."""
+    ATTRACTOR = 2
+    """Ended at a block's end because its attractor was certified (``[run] stop =
+    "attractor"``, :mod:`tiloop.run.certify`); the checkpoint there is final."""
 
     @property
     def label(self) -> str:
@@ -76,10 +78,14 @@ class RunResult:
     t: float
     frames: int
     statistics: dict[str, Any] = field(default_factory=dict)
+    certificate: dict[str, Any] | None = None
+    """The attractor check's outcome (:meth:`tiloop.run.certify.Certifier.record`), None
+    without ``stop = "attractor"``."""
 
     @property
     def success(self) -> bool:
-        return self.status == Status.FINISHED
+        """Reached ``t_end``, or ended there on purpose with its attractor certified."""
+        return self.status in (Status.FINISHED, Status.ATTRACTOR)
 
 
 def frame_times(t_end: float, output_every: float) -> np.ndarray:
@@ -228,7 +234,8 @@ def integrate(
     times : ndarray, shape (F,), float64 [tau_b]
     on_block : callable
         ``on_block(times (B,), positions (B, N, 3), state)`` after each segment: writes the
-        frames and the checkpoint.
+        frames and the checkpoint. A message it returns ends the run there, checkpoint
+        written, as :data:`Status.ATTRACTOR` (the attractor was certified).
     should_stop : callable, optional
         Asked before every solver step; when it returns True the frames of the unfinished
         segment are handed to ``on_block`` (state None: no checkpoint) and the result is
@@ -280,7 +287,9 @@ def integrate(
             _collect_due(solver, policy.frame, pending, out)
         frames = last + 1
         policy.count(counters)
-        on_block(pending, np.asarray(out).reshape(-1, n, 3), policy.end_block(frames, snapshot))
+        end = policy.end_block(frames, snapshot)
+        if stop := on_block(pending, np.asarray(out).reshape(-1, n, 3), end):
+            return RunResult(Status.ATTRACTOR, str(stop), policy.t, frames, snapshot())
     return RunResult(Status.FINISHED, "finished", policy.t, frames, snapshot())
 
 

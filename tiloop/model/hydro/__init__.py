@@ -82,8 +82,9 @@ def mobility(model: str, **given: Any) -> Mobility:
     ----------
     model : {"free-draining", "rpy", "multipole"}
     **given
-        Model options, e.g. ``order=2, lubrication=True`` for ``"multipole"``; those not given
-        take the constructor's defaults (``lubrication`` defaults to False here).
+        Model options, e.g. ``order=2, lubrication=False`` for ``"multipole"``; those not given
+        take the defaults the model declares (``Mobility.options``), as in a scene: the
+        multipole method comes with lubrication unless ``lubrication=False``.
 
     Raises
     ------
@@ -101,7 +102,8 @@ def mobility(model: str, **given: Any) -> Mobility:
         if key not in cls.options:
             allowed = ", ".join(cls.options) if cls.options else "none"
             raise ValueError(f"mobility {model!r} has no option {key!r} (options: {allowed})")
-    lubrication = given.pop("lubrication", False)
+    declared = cls.options.get("lubrication")
+    lubrication = given.pop("lubrication", declared.default if declared else False)
     if not isinstance(lubrication, (bool, np.bool_)):
         raise ValueError(f"lubrication must be True or False, got {lubrication!r}")
     reach = given.pop("lubrication_range", math.inf)

@@ -12,14 +12,13 @@ How the two parts are evaluated
 :mod:`tiloop.model.hydro.resistance`.
 - The two-sphere multipole part, ten scalar functions of r like the exact ones, is computed once
   per L from :class:`tiloop.model.hydro.multipole.Multipole` for two spheres on the z axis, at
-  Chebyshev
-  nodes of ``PIECES`` equal intervals of ``t = 1 / r`` in [0, 1], and stored as piecewise
+  Chebyshev nodes of ``PIECES`` equal intervals of ``t = 1 / r`` in [0, 1], and stored as piecewise
   Chebyshev coefficients. It is analytic in t (no contact singularity), so the interpolant is
-  smooth; its error against the direct evaluation is 1e-14 for L <= 3 and 8e-13 for L = 4 next
-  to contact (measured; ``tests/test_lubrication.py`` asserts 5e-12). The table is computed on
-  first use and cached on disk (see :func:`cache_dir`) under a key that hashes the multipole
-  source files, so a change of the multipole code can never be corrected with a stale table;
-  it is not packaged because it belongs to that other code, and rebuilding it takes seconds.
+  smooth; its error against the direct evaluation is 1e-14 for L <= 3 and 8e-13 for L = 4 next to
+  contact (measured; ``tests/test_lubrication.py`` asserts 5e-12). The table is computed on first
+  use and cached on disk (see :func:`cache_dir`) under a key that hashes the multipole source files,
+  so a change of the multipole code can never be corrected with a stale table; it is not packaged
+  because it belongs to that other code, and rebuilding it takes seconds.
 - Both are evaluated for all pairs inside one Taichi kernel (:mod:`tiloop.kernels.lubrication`).
 
 Range
@@ -46,7 +45,7 @@ import numpy as np
 
 from tiloop.model.hydro import resistance
 from tiloop.model.hydro.models import as_positions
-from tiloop.model.hydro.multipole import MAX_ORDER, Multipole, check_separated
+from tiloop.model.hydro.multipole import Multipole, check_order, check_separated
 
 PIECES = 16
 """Number of equal intervals of t = 1/r in [0, 1] of the multipole table."""
@@ -174,8 +173,8 @@ def scalars_from_friction(zeta: np.ndarray) -> np.ndarray:
 
     Returns
     -------
-    ndarray, shape (10,), float64, dimensionless, in :data:`tiloop.model.hydro.resistance.NAMES`
-    order
+    ndarray, shape (10,), float64, dimensionless, in the order of
+    :data:`tiloop.model.hydro.resistance.NAMES`
     """
     a_norm = 3.0  # 6 pi eta a with pi eta = 1, a = 1/2; B and C norms are 1
     return np.array(
@@ -250,7 +249,7 @@ def multipole_table(order: int) -> dict[str, np.ndarray]:
 
 def cutoff(order: int) -> float:
     """Centre distance [d] beyond which the correction is below round-off and pairs are skipped."""
-    return multipole_table(_check_order(order))["r_cut"]
+    return multipole_table(check_order(order))["r_cut"]
 
 
 def _table_coordinates(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -276,7 +275,7 @@ def correction_scalars(r: Any, order: int) -> dict[str, np.ndarray]:
     -------
     dict of str -> ndarray, shape (M,), float64, dimensionless
     """
-    table = multipole_table(_check_order(order))
+    table = multipole_table(check_order(order))
     r = np.atleast_1d(np.asarray(r, dtype=np.float64))
     exact = resistance.scalars(r)
     _, piece, x = _table_coordinates(r)
@@ -304,7 +303,7 @@ def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
     dict of str -> ndarray, shape (M,), float64 [1/d]
         Zero beyond :func:`cutoff`.
     """
-    table = multipole_table(_check_order(order))
+    table = multipole_table(check_order(order))
     r = np.atleast_1d(np.asarray(r, dtype=np.float64))
     exact = resistance.derivatives(r)
     t, piece, x = _table_coordinates(r)
@@ -343,7 +342,7 @@ def friction_correction(positions: Any, order: int, reach: float = math.inf) -> 
     ((12, 12), True)
     """
     r = as_positions(positions)
-    order = _check_order(order)
+    order = check_order(order)
     check_separated(r)
     return _correction(r, order, reach)
 
@@ -567,11 +566,3 @@ def _clenshaw_rows(x: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
     for k in range(coeffs.shape[1] - 1, 0, -1):
         b1, b2 = 2.0 * x * b1 - b2 + coeffs[:, k], b1
     return x * b1 - b2 + coeffs[:, 0]
-
-
-def _check_order(order: Any) -> int:
-    if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
-        raise TypeError(f"order must be an int, got {type(order).__name__}")
-    if not 1 <= order <= MAX_ORDER:
-        raise ValueError(f"order must be between 1 and {MAX_ORDER}, got {order}")
-    return int(order)

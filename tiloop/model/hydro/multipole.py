@@ -486,6 +486,32 @@ def _degree(slots: np.ndarray) -> np.ndarray:
     )
 
 
+ORDER = Key(
+    int,
+    default=2,
+    check=lambda n: 1 <= n <= MAX_ORDER,
+    rule=f"an integer in 1..{MAX_ORDER}",
+)
+"""The multipole order ``L``: its type, default and range, for scenes and constructors alike."""
+
+
+def check_order(order: Any) -> int:
+    """``order`` as an int if :data:`ORDER` allows it.
+
+    Raises
+    ------
+    ValueError
+        For a value that is not an integer in 1..MAX_ORDER (a bool or a float included).
+    """
+    if (
+        isinstance(order, bool)
+        or not isinstance(order, (int, np.integer))
+        or not ORDER.check(order)
+    ):
+        raise ValueError(f"order must be {ORDER.rule}, got {order!r}")
+    return int(order)
+
+
 class Multipole(Mobility):
     """Multipole method of order ``L`` (Cichocki et al. 1994).
 
@@ -508,12 +534,7 @@ class Multipole(Mobility):
 
     name = "multipole"
     options = {
-        "order": Key(
-            int,
-            default=2,
-            check=lambda n: 1 <= n <= MAX_ORDER,
-            rule=f"an integer in 1..{MAX_ORDER}",
-        ),
+        "order": ORDER,
         "lubrication": Key(bool, default=True),
         "lubrication_range": Key(
             float,
@@ -523,19 +544,15 @@ class Multipole(Mobility):
         ),
     }
     """``order``: ``L``; ``lubrication``: build the lubricated model
-    (:class:`~tiloop.model.hydro.lubrication.LubricatedMultipole`; the scene's default, while
-    :func:`tiloop.model.hydro.mobility` builds the plain model unless asked); ``lubrication_range``:
-    the lubricated model's abrupt cutoff [d], only with ``lubrication = true``."""
+    (:class:`~tiloop.model.hydro.lubrication.LubricatedMultipole`; the default, in a scene and in
+    :func:`tiloop.model.hydro.mobility` alike); ``lubrication_range``: the lubricated model's
+    abrupt cutoff [d], only with ``lubrication = true``."""
     lubrication: ClassVar[bool] = False
     """Whether the friction carries the pairwise lubrication correction (set by subclasses)."""
 
     def __init__(self, order: int = 2) -> None:
         super().__init__()
-        if isinstance(order, bool) or not isinstance(order, (int, np.integer)):
-            raise ValueError(f"order must be an int from 1 to {MAX_ORDER}, got {order!r}")
-        if not 1 <= order <= MAX_ORDER:
-            raise ValueError(f"order must be an int from 1 to {MAX_ORDER}, got {order}")
-        self.order = int(order)
+        self.order = check_order(order)
         self._buffer: np.ndarray | None = None  # the Galerkin matrix, factored in place
 
     def settings(self) -> dict[str, Any]:

@@ -38,12 +38,13 @@ from typing import Any
 
 import numpy as np
 
+from tiloop.kernels.laws import TWO_SPHERE_FUNCTIONS, TWO_SPHERE_PARITY
 from tiloop.model.hydro.models import RADIUS
 
-NAMES = ("XA11", "XA12", "YA11", "YA12", "YB11", "YB12", "XC11", "XC12", "YC11", "YC12")
+NAMES = TWO_SPHERE_FUNCTIONS
 """The ten scalar functions, in the order used by :func:`scalars` and the lubrication kernel."""
 
-PARITY = {name: (0 if name in ("XA11", "YA11", "YB12", "XC11", "YC11") else 1) for name in NAMES}
+PARITY = TWO_SPHERE_PARITY
 """0 where the series has only even powers of t, 1 where only odd."""
 
 TABLE_PATH = Path(__file__).parents[2] / "data" / "resistance_series.npz"
