@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from tiloop.dynamics import jacobian as jac
+from tiloop.dynamics import symmetry
 from tiloop.model.system import System
 
 KINDS = ("auto", "translating", "rotating")
@@ -192,7 +193,8 @@ def solve(
     tol: float = 1e-10,
     max_iterations: int = 30,
     derivative: np.ndarray | None = None,
-    step: float = jac.DEFAULT_STEP,
+    step: float | None = None,
+    symmetrize: float | None = symmetry.SYMMETRIZE_TOL,
 ) -> RelativeEquilibrium:
     """Newton's method for a relative equilibrium near ``positions``.
 
@@ -211,8 +213,12 @@ def solve(
     derivative : ndarray, shape (3N, 3N), float64 [1 / tau_b], optional
         The mobility's derivative ``C`` to use in the Newton matrix (for instance that of the
         previous state of a continuation); default: computed at the start.
-    step : float [d]
-        Central-difference step of ``C``.
+    step : float [d], optional
+        Central-difference step of ``C`` (default :func:`tiloop.dynamics.jacobian.default_step`).
+    symmetrize : float [d] or None
+        Start from the exactly symmetric average of ``positions`` about the vertical mirror
+        planes it has to this tolerance (:func:`tiloop.dynamics.symmetry.symmetrize`); None
+        starts from ``positions`` as given.
 
     Returns
     -------
@@ -232,11 +238,17 @@ def solve(
     if len(r0) != system.n_beads:
         raise ValueError(f"positions: {len(r0)} beads, the system has {system.n_beads}")
     r0 -= r0.mean(axis=0)
+    planes: list[symmetry.Mirror] = []
+    if symmetrize is not None:
+        r0, planes = symmetry.symmetrize(r0, symmetrize)
     if derivative is None:
-        derivative = jac.mobility_derivative(system, r0, step=step, check=False)[0]
-    fixed = kind == "translating"
-    r, velocity, omega, its = _newton(system, r0, derivative, fixed, tol, max_iterations)
-    if kind == "auto" and abs(omega) < ROTATION_TOL:
+        derivative = jac.mobility_derivative(system, r0, step=step, check=False, extrapolate=False)[
+            0
+        ]
+    # a mirror-symmetric shape cannot turn: its mirror image would turn the other way
+    fixed = kind == "translating" or (kind == "auto" and bool(planes))
+    r, velocity, omega, its = _newton(system, r0, derivative, fixed, tol, max_iterations, planes)
+    if kind == "auto" and not fixed and abs(omega) < ROTATION_TOL:
         fixed = True
         r, velocity, omega, more = _newton(system, r, derivative, True, tol, max_iterations)
         its += more
@@ -262,8 +274,14 @@ def _newton(
     fixed_omega: bool,
     tol: float,
     max_iterations: int,
+    planes: list[symmetry.Mirror] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """Damped Newton iteration; with ``planes`` every step is made symmetric about them, so
+    that rounding does not drive the quasi-neutral drift of the beads along the loop."""
     n3 = r0.size
+    reflections = [
+        (m.permutation, np.eye(3) - 2.0 * np.outer(m.normal, m.normal)) for m in planes or []
+    ]
     r = r0.copy()
     v = system.mobility.velocities(r, system.total_forces(r))
     velocity = v.mean(axis=0)
@@ -278,6 +296,10 @@ def _newton(
             return r, velocity, omega, iteration - 1
         m = _bordered(system, r, derivative, omega, r0, fixed_omega)
         delta = np.linalg.lstsq(m, -g_now, rcond=None)[0]
+        for perm, refl in reflections:
+            dr = delta[:n3].reshape(r.shape)
+            delta[:n3] = (0.5 * (dr + dr[perm] @ refl.T)).ravel()
+            delta[n3 : n3 + 3] = 0.5 * (delta[n3 : n3 + 3] + refl @ delta[n3 : n3 + 3])
         scale = 1.0
         for _ in range(12):  # backtrack on a step that leaves the model or gets worse
             r_try = r + scale * delta[:n3].reshape(r.shape)

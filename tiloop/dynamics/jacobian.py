@@ -2,15 +2,18 @@
 
 ``J = mu dF/dr + C`` with ``C[3 i + a, 3 k + b] = sum_j,c (d mu_ij,ac / d r_kb) F_jc``. The forces'
 Jacobian is analytic (:meth:`tiloop.model.system.System.total_jacobian`); ``C`` is taken by
-central differences of ``mu(r) . F`` at fixed forces along each of the 3N coordinates, for every
-pair (far field and lubrication alike), with a step whose truncation error is estimated on the
-columns of the closest pair (:func:`mobility_derivative`).
+differences of ``mu(r) . F`` at fixed forces along each of the 3N coordinates, for every pair
+(far field and lubrication alike): central differences with steps ``h`` and ``2 h``, combined
+by Richardson extrapolation into a fourth-order estimate (4 mobility evaluations a
+coordinate), its error checked on the columns of the closest bead (:func:`mobility_derivative`).
 
-The step: the mobility is smooth on the scale of the smallest surface gap (about 0.01 d between
-bonded beads at l0 = 1.01 d), so the truncation error of a central difference is of order
-``(h / gap)^2`` and the rounding error of order ``eps_mu / h``. With L = 2 + lubrication and
-N = 36 the two balance near ``h = 3e-5 d`` at about ``3e-10 / tau_b`` per entry (largest entry
-0.07 / tau_b); :data:`DEFAULT_STEP` is there.
+The step: the mobility varies on the scale of the smallest surface gap (0.01 d between bonded
+beads at rest, 0.003 d where a bond is compressed), so the truncation error of a central
+difference is of order ``(h / gap)^2`` and that of the extrapolated one ``(h / gap)^4``, while
+rounding gives about ``1e-14 / h``. Measured with L = 2 + lubrication, N = 36, at the tilted
+B = 15000 state (gap 0.0026 d, largest entry of ``C`` 0.07 / tau_b): plain central differences
+with ``h = 5e-5`` err by 5e-6 / tau_b on the closest bead's columns, the extrapolated ones by
+4e-9; :func:`default_step` takes ``h = min(5e-5, gap / 50)``.
 """
 
 from __future__ import annotations
@@ -23,7 +26,10 @@ import numpy as np
 from tiloop.model.system import System
 
 DEFAULT_STEP = 5e-5
-"""Central-difference step of the mobility's configuration derivative [d]."""
+"""Largest central-difference step of the mobility's configuration derivative [d]."""
+
+GAP_FRACTION = 0.02
+"""The step is at most this fraction of the smallest surface gap."""
 
 
 @dataclass(frozen=True)
@@ -39,10 +45,10 @@ class Jacobian:
     step : float [d]
         Central-difference step of ``C``.
     step_error : float [1 / tau_b]
-        Estimated truncation error of ``C`` (largest entry over the checked columns, from the
-        steps ``h`` and ``2 h``: ``|C_h - C_2h| / 3``), or NaN where unchecked.
+        Estimated error of ``C`` (largest change of the closest bead's columns when the step
+        is halved), or NaN where unchecked.
     mobility_evaluations : int
-        Mobility evaluations spent (``6 N``, plus 6 for the check).
+        Mobility evaluations spent (``12 N + 1``, plus 12 for the check).
     cpu_seconds : float
         Process CPU time spent [s].
     """
@@ -65,6 +71,23 @@ def _column(system: System, r: np.ndarray, f: np.ndarray, k: int, h: float) -> n
     return (plus - minus) / (2.0 * h)
 
 
+def default_step(r: np.ndarray) -> float:
+    """``min(DEFAULT_STEP, GAP_FRACTION * smallest surface gap)`` [d].
+
+    Parameters
+    ----------
+    r : ndarray, shape (N, 3), float64 [d]
+    """
+    i, j = closest_pair(r)
+    gap = float(np.linalg.norm(r[i] - r[j])) - 1.0
+    return min(DEFAULT_STEP, GAP_FRACTION * max(gap, 1e-12))
+
+
+def _extrapolated(system: System, r: np.ndarray, f: np.ndarray, k: int, h: float) -> np.ndarray:
+    """Richardson extrapolation of the central differences with ``h`` and ``2 h``."""
+    return (4.0 * _column(system, r, f, k, h) - _column(system, r, f, k, 2.0 * h)) / 3.0
+
+
 def closest_pair(r: np.ndarray) -> tuple[int, int]:
     """The two beads with the smallest centre distance.
 
@@ -82,10 +105,12 @@ def mobility_derivative(
     system: System,
     positions: np.ndarray,
     forces: np.ndarray | None = None,
-    step: float = DEFAULT_STEP,
+    step: float | None = None,
     check: bool = True,
+    extrapolate: bool = True,
 ) -> tuple[np.ndarray, float, int]:
-    """``C = (d mu / d r) . F`` at fixed forces, by central differences over all 3N coordinates.
+    """``C = (d mu / d r) . F`` at fixed forces, by extrapolated central differences over all
+    3N coordinates.
 
     Parameters
     ----------
@@ -95,46 +120,50 @@ def mobility_derivative(
         origin their rounding enters ``C``.
     forces : ndarray, shape (N, 3) or (3N,), float64 [G/N], optional
         Default ``system.total_forces(positions)``.
-    step : float [d]
-        Central-difference step ``h``.
+    step : float [d], optional
+        Central-difference step ``h`` (default :func:`default_step`).
     check : bool
-        Also difference the three columns of the closest bead with ``2 h`` and estimate the
-        truncation error from the two (6 more mobility evaluations).
+        Also difference the three columns of the closest bead with ``h / 2`` and take the
+        largest change as the error estimate (12 more mobility evaluations).
+    extrapolate : bool
+        Richardson extrapolation (fourth order, 4 evaluations a coordinate); False: plain
+        central differences (second order, 2 a coordinate, enough for a Newton matrix).
 
     Returns
     -------
     (ndarray, float, int)
-        ``C`` of shape (3N, 3N), float64 [1 / tau_b]; the estimated truncation error of its
-        entries [1 / tau_b] (NaN without ``check``); the mobility evaluations spent.
+        ``C`` of shape (3N, 3N), float64 [1 / tau_b]; the estimated error of its entries
+        [1 / tau_b] (NaN without ``check``); the mobility evaluations spent.
 
     Raises
     ------
     ValueError
         For a non-positive step, or where the mobility is undefined (overlapping spheres).
     """
-    if not step > 0:
-        raise ValueError(f"step must be a positive length [d], got {step}")
     r = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    h = default_step(r) if step is None else float(step)
+    if not h > 0:
+        raise ValueError(f"step must be a positive length [d], got {step}")
     f = (system.total_forces(r) if forces is None else np.asarray(forces, np.float64)).ravel()
     n3 = r.size
     out = np.empty((n3, n3))
+    difference = _extrapolated if extrapolate else _column
     for k in range(n3):
-        out[:, k] = _column(system, r, f, k, step)
-    evaluations = 2 * n3
+        out[:, k] = difference(system, r, f, k, h)
+    evaluations = (4 if extrapolate else 2) * n3
     error = float("nan")
     if check:
         bead = closest_pair(r)[0]
-        worst = 0.0
+        error = 0.0
         for k in range(3 * bead, 3 * bead + 3):
-            coarse = _column(system, r, f, k, 2.0 * step)
-            worst = max(worst, float(np.abs(coarse - out[:, k]).max()) / 3.0)
-        error = worst
-        evaluations += 6
+            finer = difference(system, r, f, k, 0.5 * h)
+            error = max(error, float(np.abs(finer - out[:, k]).max()))
+        evaluations += 6 * (2 if extrapolate else 1)
     return out, error, evaluations
 
 
 def jacobian(
-    system: System, positions: np.ndarray, step: float = DEFAULT_STEP, check: bool = True
+    system: System, positions: np.ndarray, step: float | None = None, check: bool = True
 ) -> Jacobian:
     """The full Jacobian ``J = mu dF/dr + (d mu / d r) F`` of the bead velocities.
 
@@ -142,7 +171,7 @@ def jacobian(
     ----------
     system : System
     positions : ndarray, shape (N, 3), float64 [d]
-    step : float [d]
+    step : float [d], optional
         Central-difference step of the mobility's derivative (:func:`mobility_derivative`).
     check : bool
         Estimate the step's truncation error.
@@ -164,12 +193,13 @@ def jacobian(
     """
     start = time.process_time()
     r = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
-    derivative, error, evaluations = mobility_derivative(system, r, step=step, check=check)
+    h = default_step(r) if step is None else float(step)
+    derivative, error, evaluations = mobility_derivative(system, r, step=h, check=check)
     matrix = system.mobility.matrix(r) @ system.total_jacobian(r) + derivative
     return Jacobian(
         matrix=matrix,
         derivative=derivative,
-        step=float(step),
+        step=h,
         step_error=error,
         mobility_evaluations=evaluations + 1,
         cpu_seconds=time.process_time() - start,

@@ -40,8 +40,10 @@ class Spectrum:
     vectors : ndarray, shape (3N, 3N - 4), complex128 [d]
         Unit eigenvectors, columns in the order of ``eigenvalues``, orthogonal to the rigid
         modes.
-    rigid : ndarray, shape (4,), complex128 [1 / tau_b]
-        Eigenvalues of ``L`` on the rigid subspace (zero up to the Jacobian's error).
+    rigid : ndarray, shape (4,), float64 [1 / tau_b]
+        How far ``L`` is from mapping the rigid modes as it must: ``|L t|`` for the unit x, y,
+        z translations ``t`` (zero), and for the unit turn ``g`` about the vertical the part of
+        ``L g`` outside the translations (``L g = e_z x U``). Zero up to the Jacobian's error.
     mirrors : list of Mirror
         The commuting vertical mirror planes used to split the spectrum.
     symmetry_error : float
@@ -49,6 +51,12 @@ class Spectrum:
         state and its Jacobian keep the mirror.
     operator : ndarray, shape (3N, 3N), float64 [1 / tau_b]
         ``L``.
+    drift : ndarray, shape (3N - 4,), float64, dimensionless
+        For each eigenvalue, the overlap ``|<e, v>|`` of its eigenvector ``v`` with the unit
+        rotation ``e`` of the shape about its own normal (the loop's plane turning in itself):
+        close to 1 for the quasi-neutral mode of a loop of identical beads, whose beads drift
+        along the loop (a symmetry of a continuous ring, broken only by the beads'
+        discreteness; its eigenvalue is of order 1e-8 / tau_b at N = 36).
     """
 
     eigenvalues: np.ndarray
@@ -59,17 +67,50 @@ class Spectrum:
     mirrors: list[symmetry.Mirror] = field(default_factory=list)
     symmetry_error: float = 0.0
     operator: np.ndarray | None = None
+    drift: np.ndarray | None = None
+
+    def quasi_neutral(self) -> np.ndarray:
+        """Which eigenvalues belong to the drift of the beads along the loop, shape (K,), bool."""
+        if self.drift is None:
+            return np.zeros(len(self.eigenvalues), dtype=bool)
+        return self.drift > DRIFT_OVERLAP
+
+    def leading_index(self) -> int:
+        """Index of the eigenvalue of largest real part that is not the beads' drift."""
+        candidates = np.flatnonzero(~self.quasi_neutral())
+        return int(candidates[0]) if len(candidates) else 0
 
     def leading(self) -> complex:
-        """The eigenvalue of largest real part [1 / tau_b]."""
-        return complex(self.eigenvalues[0])
+        """The eigenvalue of largest real part that is not the beads' drift [1 / tau_b]."""
+        return complex(self.eigenvalues[self.leading_index()])
 
     def table(self, count: int = 8) -> list[dict]:
-        """The first ``count`` eigenvalues as ``{"re", "im", "parity"}`` [1 / tau_b]."""
+        """The first ``count`` eigenvalues as ``{"re", "im", "parity", "drift"}``
+        [1 / tau_b]; ``drift`` is true for the quasi-neutral drift of the beads."""
+        flags = self.quasi_neutral()
         return [
-            {"re": float(v.real), "im": float(v.imag), "parity": p}
-            for v, p in zip(self.eigenvalues[:count], self.parities[:count], strict=True)
+            {"re": float(v.real), "im": float(v.imag), "parity": p, "drift": bool(q)}
+            for v, p, q in zip(
+                self.eigenvalues[:count], self.parities[:count], flags[:count], strict=True
+            )
         ]
+
+
+DRIFT_OVERLAP = 0.8
+"""Overlap with the shape's rotation about its own normal above which a mode counts as the
+beads' drift along the loop."""
+
+
+def loop_normal(positions: np.ndarray) -> np.ndarray:
+    """Unit normal of a loop: the gyration eigenvector of the smallest eigenvalue, shape (3,).
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3), float64 [d]
+    """
+    rel = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    rel = rel - rel.mean(axis=0)
+    return np.linalg.eigh(rel.T @ rel)[1][:, 0]
 
 
 def rigid_basis(positions: np.ndarray) -> np.ndarray:
@@ -138,7 +179,10 @@ def spectrum(
     r = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
     op = comoving_operator(jacobian, r, omega)
     rb = rigid_basis(r)
-    rigid = np.linalg.eigvals(rb.T @ op @ rb)
+    images = op @ rb
+    translations = rb[:, :3]
+    images[:, 3] -= translations @ (translations.T @ images[:, 3])
+    rigid = np.linalg.norm(images, axis=0)
     q = sla.null_space(rb.T)
     mirrors = symmetry.commuting(symmetry.mirror_planes(r, mirror_tol)) if omega == 0.0 else []
     scale = max(float(np.abs(op).max()), 1e-300)
@@ -157,6 +201,10 @@ def spectrum(
     order = np.lexsort((-w.imag, -w.real))
     v = v[:, order] / np.linalg.norm(v[:, order], axis=0)
     signs = [signs[k] for k in order]
+    turn = np.cross(loop_normal(r), r - r.mean(axis=0)).ravel()
+    turn = q @ (q.T @ turn)  # its part outside the rigid modes
+    length = np.linalg.norm(turn)
+    drift = np.abs(turn.conj() @ v) / length if length > 1e-9 * np.abs(r).max() else None
     return Spectrum(
         eigenvalues=w[order],
         parities=[_parity(s) for s in signs],
@@ -166,10 +214,13 @@ def spectrum(
         mirrors=mirrors,
         symmetry_error=sym_error,
         operator=op,
+        drift=drift,
     )
 
 
-def of_equilibrium(state: RelativeEquilibrium, mirror_tol: float = symmetry.DEFAULT_TOL) -> Spectrum:
+def of_equilibrium(
+    state: RelativeEquilibrium, mirror_tol: float = symmetry.DEFAULT_TOL
+) -> Spectrum:
     """:func:`spectrum` of a relative equilibrium with its own full Jacobian.
 
     Parameters

@@ -101,9 +101,10 @@ def mirror_planes(positions: np.ndarray, tol: float = DEFAULT_TOL) -> list[Mirro
         h = (r[0] - r[j]) * [1.0, 1.0, 0.0]
         if np.linalg.norm(h) > 1e-9 * scale:
             candidates.append(h)
-    h0 = r[0] * [1.0, 1.0, 0.0]
-    if np.linalg.norm(h0) > 1e-9 * scale:
-        candidates.append(np.cross([0.0, 0.0, 1.0], h0))
+    for bead in r:  # planes through a bead and the vertical axis
+        h = bead * [1.0, 1.0, 0.0]
+        if np.linalg.norm(h) > 1e-9 * scale:
+            candidates.append(np.cross([0.0, 0.0, 1.0], h))
     found: list[Mirror] = []
     for c in candidates:
         normal = _canonical(c)
@@ -170,3 +171,38 @@ def symmetry_blocks(
                     split.append((q @ keep, (*signs, sign)))
         blocks = split
     return blocks
+
+
+SYMMETRIZE_TOL = 1e-4
+"""Mirror tolerance [d] within which a start is made exactly symmetric before Newton."""
+
+
+def symmetrize(
+    positions: np.ndarray, tol: float = SYMMETRIZE_TOL
+) -> tuple[np.ndarray, list[Mirror]]:
+    """Make a nearly mirror-symmetric shape exactly symmetric about its commuting planes.
+
+    A run keeps a mirror only to its tolerance (and a seeded one to its seed, 1e-6 d), and a
+    loop of identical beads has a quasi-neutral mode, the beads' drift along the loop, which
+    Newton's method does not pin down: starting from the symmetric average keeps the solution
+    on the symmetric branch to rounding.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3), float64 [d]
+    tol : float [d]
+        Planes are looked for with this tolerance (:func:`mirror_planes`).
+
+    Returns
+    -------
+    (ndarray, list of Mirror)
+        The symmetric shape, shape (N, 3), float64 [d], centred, and the planes used (empty:
+        the shape returned centred and unchanged).
+    """
+    r = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    r = r - r.mean(axis=0)
+    planes = commuting(mirror_planes(r, tol))
+    for mirror in planes:
+        m = np.eye(3) - 2.0 * np.outer(mirror.normal, mirror.normal)
+        r = 0.5 * (r + r[mirror.permutation] @ m.T)
+    return r, planes

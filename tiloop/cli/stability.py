@@ -1,0 +1,227 @@
+"""``tiloop stability``: the steady state (or periodic orbit) a state is near, its spectrum, and
+where it loses stability in B (:mod:`tiloop.dynamics`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("state", help="a trajectory (.h5) or a sweep state file (.json)")
+    parser.add_argument(
+        "--frame", type=int, default=-1, help="trajectory frame to start from (default: last)"
+    )
+    parser.add_argument("--B", type=float, default=None, help="elasto-gravitation number to use")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="change the recorded scene (repeatable), e.g. hydrodynamics.order=3",
+    )
+    parser.add_argument("--scene", help="scene TOML, for a state file that records none")
+    parser.add_argument(
+        "--kind",
+        choices=("auto", "translating", "rotating", "periodic"),
+        default="auto",
+        help="what to look for (default: a steady state, rotating if the state turns)",
+    )
+    parser.add_argument(
+        "--period", type=float, default=None, help="with --kind periodic: a period guess [tau_b]"
+    )
+    parser.add_argument(
+        "--critical",
+        nargs=2,
+        type=float,
+        metavar=("B_LO", "B_HI"),
+        help="find the B in this bracket where the state loses stability",
+    )
+    parser.add_argument(
+        "--continue",
+        dest="branch",
+        nargs=3,
+        type=float,
+        metavar=("B_LO", "B_HI", "POINTS"),
+        help="continue the state over POINTS values of B from B_LO to B_HI (a table)",
+    )
+    parser.add_argument(
+        "--count", type=int, default=12, help="eigenvalues to print (default 12, at least 8)"
+    )
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def _log(args: argparse.Namespace):
+    if args.quiet or args.json:
+        return None
+    return lambda line: print(f"tiloop stability: {line}", file=sys.stderr)
+
+
+def _eigen_text(rows: list[dict]) -> str:
+    lines = []
+    for row in rows:
+        if "abs" in row:
+            lines.append(f"  |mu| {row['abs']:.8f}  arg {row['arg']:+.6f}  {row['parity'] or ''}")
+        else:
+            extra = "  (beads' drift along the loop)" if row.get("drift") else ""
+            lines.append(f"  {row['re']:+.6e} {row['im']:+.6e}i  {row['parity'] or '-'}{extra}")
+    return "\n".join(lines)
+
+
+def execute(args: argparse.Namespace) -> int:
+    from tiloop.dynamics import sources
+
+    start = time.process_time()
+    if args.count < 8:
+        raise ValueError(f"--count {args.count}: must be at least 8")
+    if args.critical is not None and args.branch is not None:
+        raise ValueError("--critical and --continue: give one of them")
+    periodic = args.kind == "periodic"
+    if args.period is not None and not periodic:
+        raise ValueError("--period: only with --kind periodic")
+    src = sources.load(
+        args.state,
+        frame=args.frame,
+        b=args.B,
+        assignments=args.set,
+        scene_path=args.scene,
+        all_frames=periodic,
+    )
+    kind = "auto" if periodic else args.kind
+    if args.critical is not None:
+        out = _critical(args, src, kind, start)
+    elif args.branch is not None:
+        out = _branch(args, src, kind, start)
+    elif periodic:
+        out = _orbit(args, src, start)
+    else:
+        out = _steady(args, src, kind, start)
+    if args.json:
+        print(json.dumps(out, allow_nan=False))
+    return 0
+
+
+def _steady(args: argparse.Namespace, src, kind: str, start: float) -> dict:
+    from tiloop.dynamics import equilibrium, spectrum
+    from tiloop.model.system import build
+
+    system = build(src.scene)
+    state = equilibrium.solve(system, src.positions, kind=kind)
+    spec = spectrum.of_equilibrium(state)
+    out = {
+        "kind": state.kind,
+        "residual": state.residual,
+        "velocity": state.velocity.tolist(),
+        "omega": state.omega,
+        "period": state.period,
+        "B": src.scene.fibre.B,
+        "eigenvalues": spec.table(args.count),
+        "rigid_residual": float(spec.rigid.max()),
+        "mirror_planes": [m.normal.tolist() for m in spec.mirrors],
+        "jacobian_step_error": state.jacobian.step_error,
+        "cpu_seconds": time.process_time() - start,
+    }
+    if not args.json:
+        lead = spec.leading()
+        verdict = "unstable" if lead.real > 0 else "stable"
+        v = state.velocity
+        text = (
+            f"{state.kind} state at B = {src.scene.fibre.B:g}: residual {state.residual:.2g}, "
+            f"velocity ({v[0]:+.6f}, {v[1]:+.6f}, {v[2]:+.6f})"
+        )
+        if state.kind == "rotating":
+            text += f", omega {state.omega:+.6e} (period {state.period:.6g})"
+        print(text)
+        print(
+            f"{len(spec.mirrors)} vertical mirror plane(s); {verdict}: leading eigenvalue "
+            f"{lead.real:+.6e} {lead.imag:+.6e}i"
+        )
+        print(_eigen_text(out["eigenvalues"]))
+        print(f"{out['cpu_seconds']:.1f} CPU s")
+    return out
+
+
+def _critical(args: argparse.Namespace, src, kind: str, start: float) -> dict:
+    from tiloop.dynamics import critical
+
+    lo, hi = args.critical
+    res = critical.critical(src.scene, src.positions, lo, hi, kind=kind, log=_log(args))
+    out = {
+        "B_critical": res.b_critical,
+        "kind": res.kind,
+        "frequency": res.frequency,
+        "period": 2.0 * np.pi / res.frequency if res.frequency else None,
+        "eigenvalue": {"re": res.eigenvalue.real, "im": res.eigenvalue.imag},
+        "parity": res.parity,
+        "eigenvalues_at_bracket": [
+            {"B": p.b, "eigenvalues": p.spectrum.table(args.count)} for p in res.bracket
+        ],
+        "points": len(res.points),
+        "cpu_seconds": time.process_time() - start,
+    }
+    if not args.json:
+        text = f"{res.kind} at B = {res.b_critical:.6g}"
+        if res.frequency:
+            text += f", frequency {res.frequency:.6e} (period {out['period']:.5g})"
+        print(f"{text}; crossing eigenvalue {res.parity or 'no parity'}")
+        for p in res.bracket:
+            print(f"B = {p.b:g}:")
+            print(_eigen_text(p.spectrum.table(args.count)))
+        print(f"{len(res.points)} states, {out['cpu_seconds']:.1f} CPU s")
+    return out
+
+
+def _branch(args: argparse.Namespace, src, kind: str, start: float) -> dict:
+    from tiloop.dynamics import critical
+
+    lo, hi, count = args.branch
+    if count < 2 or count != int(count) or not 0 < lo < hi:
+        raise ValueError("--continue B_LO B_HI POINTS: need 0 < B_LO < B_HI and POINTS >= 2")
+    values = np.linspace(lo, hi, int(count))
+    points = critical.continuation(src.scene, src.positions, values, kind=kind, log=_log(args))
+    rows = critical.table(points, args.count)
+    out = {"branch": rows, "cpu_seconds": time.process_time() - start}
+    if not args.json:
+        print(f"{'B':>10} {'kind':>12} {'leading re':>14} {'leading im':>14} parity")
+        for p in points:
+            lead = p.spectrum.leading()
+            k = p.spectrum.leading_index()
+            print(
+                f"{p.b:10.6g} {p.state.kind:>12} {lead.real:+14.6e} {lead.imag:+14.6e} "
+                f"{p.spectrum.parities[k] or '-'}"
+            )
+    return out
+
+
+def _orbit(args: argparse.Namespace, src, start: float) -> dict:
+    from tiloop.dynamics import orbit
+    from tiloop.model.system import build
+
+    system = build(src.scene)
+    found = orbit.from_frames(system, src.frames, src.times, period=args.period, log=_log(args))
+    floquet = orbit.floquet(system, found, count=args.count)
+    out = {
+        "kind": "periodic",
+        "residual": found.residual,
+        "velocity": (found.drift / found.period).tolist(),
+        "omega": found.turn / found.period,
+        "period": found.period,
+        "B": src.scene.fibre.B,
+        "eigenvalues": floquet.table(args.count),
+        "cpu_seconds": time.process_time() - start,
+    }
+    if not args.json:
+        print(
+            f"periodic orbit at B = {src.scene.fibre.B:g}: period {found.period:.6g}, residual "
+            f"{found.residual:.2g}, drift per period {np.round(found.drift, 6).tolist()}, "
+            f"turn per period {found.turn:+.6g} rad"
+        )
+        print("Floquet multipliers (rigid ones removed):")
+        print(_eigen_text(out["eigenvalues"]))
+        print(f"{out['cpu_seconds']:.1f} CPU s")
+    return out
