@@ -9,6 +9,7 @@ the solution); the default integrator keeps one mobility per step, linearized
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -114,31 +115,35 @@ class System:
         """Total potential energy [(G/N) d]."""
         return float(sum(f.energy(r) for f in self.forces))
 
-    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
-        """Bead velocities as a flat array, shape (3N,) [d / tau_b]; NaN where undefined."""
-        self.rhs_evaluations += 1
+    def _guarded(self, t: float, y: np.ndarray, evaluate: Callable, failed: Any) -> Any:
+        """``evaluate(r)`` for the beads of state ``y``, or ``failed`` where the model is
+        undefined there (a non-finite position, the FENE range, overlapping spheres in the
+        multipole method, a singular matrix), :attr:`last_failure` then saying why."""
         r = y.reshape(self.n_beads, 3)
         try:
             if not np.all(np.isfinite(r)):
                 raise FloatingPointError("non-finite bead position")
+            return evaluate(r)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            self.last_failure = Failure(float(t), str(exc))
+            return failed
+
+    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Bead velocities as a flat array, shape (3N,) [d / tau_b]; NaN where undefined."""
+        self.rhs_evaluations += 1
+
+        def velocities(r: np.ndarray) -> np.ndarray:
             v = self.mobility.velocities(r, self.total_forces(r)).ravel()
             if not np.all(np.isfinite(v)):
                 raise FloatingPointError("non-finite velocity from the mobility")
             return v
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            # FENE range, overlapping spheres in the multipole method, a singular matrix
-            self.last_failure = Failure(float(t), str(exc))
-            return np.full(3 * self.n_beads, np.nan)
+
+        return self._guarded(t, y, velocities, np.full(3 * self.n_beads, np.nan))
 
     def jacobian(self, t: float, y: np.ndarray) -> np.ndarray:
-        """``mu(r) . dF/dr``, shape (3N, 3N) [1 / tau_b]."""
+        """``mu(r) . dF/dr``, shape (3N, 3N) [1 / tau_b]; zero where undefined."""
         self.jacobian_evaluations += 1
-        r = y.reshape(self.n_beads, 3)
-        try:
-            return self.mobility.matrix(r) @ self.total_jacobian(r)
-        except (ValueError, np.linalg.LinAlgError) as exc:
-            self.last_failure = Failure(float(t), str(exc))
-            return np.zeros((3 * self.n_beads, 3 * self.n_beads))
+        return self._guarded(t, y, lambda r: self.mobility.matrix(r) @ self.total_jacobian(r), 0.0)
 
     def freeze(self, t: float, y: np.ndarray) -> FrozenMobility | None:
         """The mobility at ``y`` and its configuration derivative, for one integration step.
@@ -154,42 +159,32 @@ class System:
             None when the mobility is undefined at ``y`` (overlapping spheres, a state outside
             the FENE range, NaN); :attr:`last_failure` then says why.
         """
-        r = y.reshape(self.n_beads, 3)
-        try:
-            if not np.all(np.isfinite(r)):
-                raise FloatingPointError("non-finite bead position")
+
+        def frozen(r: np.ndarray) -> FrozenMobility:
             forces = self.total_forces(r)
             derivative = self.mobility.velocity_jacobian(r, forces, pairs=self.non_bonded)
             mu = self.mobility.matrix(r)  # evaluated on the way when derivative is not None
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            self.last_failure = Failure(float(t), str(exc))
-            return None
-        return FrozenMobility(y.copy(), mu, derivative, forces.ravel())
+            return FrozenMobility(y.copy(), mu, derivative, forces.ravel())
+
+        return self._guarded(t, y, frozen, None)
 
     def frozen_rhs(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
         """Velocities (3N,) [d / tau_b] with the mobility linearized about ``frozen``; NaN where
         the forces are undefined."""
         self.rhs_evaluations += 1
-        r = y.reshape(self.n_beads, 3)
-        try:
-            if not np.all(np.isfinite(r)):
-                raise FloatingPointError("non-finite bead position")
+
+        def velocities(r: np.ndarray) -> np.ndarray:
             if np.array_equal(y, frozen.positions):  # the attempt's first Newton iterate
                 return frozen.velocities(y, frozen.forces)
             return frozen.velocities(y, self.total_forces(r).ravel())
-        except (ValueError, FloatingPointError) as exc:
-            self.last_failure = Failure(float(t), str(exc))
-            return np.full(3 * self.n_beads, np.nan)
+
+        return self._guarded(t, y, velocities, np.full(3 * self.n_beads, np.nan))
 
     def frozen_jacobian(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
         """Jacobian (3N, 3N) [1 / tau_b] of :meth:`frozen_rhs`: ``mu_p dF/dr + C_p``."""
         self.jacobian_evaluations += 1
-        r = y.reshape(self.n_beads, 3)
-        try:
-            return frozen.jacobian(self.total_jacobian(r))
-        except (ValueError, FloatingPointError) as exc:
-            self.last_failure = Failure(float(t), str(exc))
-            return np.zeros((3 * self.n_beads, 3 * self.n_beads))
+        jacobian = lambda r: frozen.jacobian(self.total_jacobian(r))  # noqa: E731
+        return self._guarded(t, y, jacobian, np.zeros((3 * self.n_beads, 3 * self.n_beads)))
 
     def settings(self) -> dict[str, Any]:
         return {
