@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import inspect
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -10,6 +14,8 @@ from tiloop.model import scene as S
 from tiloop.model.system import build
 from tiloop.run.initial import initial_positions
 from tiloop.run.integrate import MovingFrame, StepwiseBDF
+
+REPO = Path(__file__).resolve().parents[1]
 
 SCENE = """
 [fibre]
@@ -187,3 +193,29 @@ def test_export_and_restore_continue_bit_for_bit(loop):
     np.testing.assert_array_equal(
         twin.dense_output()(solver.t - 0.1), solver.dense_output()(solver.t - 0.1)
     )
+
+
+def test_scipy_is_a_tested_release_with_the_bdf_internals_stepwise_uses():
+    """StepwiseBDF subclasses scipy's BDF and uses its private state (``D``, ``order``,
+    ``n_equal_steps``, ``h_abs``, ``LU``, ``J``) and ``change_D``: a scipy outside the range
+    pyproject.toml pins fails here, loudly, rather than integrating wrongly."""
+    import scipy
+    from scipy.integrate._ivp import bdf
+
+    pin = re.search(r'"scipy>=([\d.]+),<([\d.]+)"', (REPO / "pyproject.toml").read_text())
+    assert pin, "pyproject.toml must pin scipy to a tested range"
+
+    def version(text: str) -> tuple[int, ...]:
+        return tuple(int(x) for x in re.findall(r"\d+", text)[:2])
+
+    low, high = version(pin.group(1)), version(pin.group(2))
+    assert low <= version(scipy.__version__) < high, (
+        f"scipy {scipy.__version__} is outside the tested range {pin.group(0)}: "
+        "check StepwiseBDF against its BDF before widening the pin"
+    )
+    assert list(inspect.signature(bdf.change_D).parameters) == ["D", "order", "factor"]
+    assert StepwiseBDF.__mro__[1] is bdf.BDF
+    solver = bdf.BDF(lambda t, y: -y, 0.0, np.ones(2), 1.0)
+    solver.step()
+    for name in ("D", "order", "n_equal_steps", "h_abs", "LU", "J", "newton_tol"):
+        assert hasattr(solver, name), f"scipy's BDF has no {name} any more"
