@@ -41,6 +41,9 @@ STATE_FORMAT = "tiloop sweep state 1"
 TIME_TOLERANCE = 1e-9
 """Relative gap under which a run's last time counts as its target ``t_end``."""
 
+CERTIFIED = Status.ATTRACTOR.label
+"""``status`` of a state file whose run ended with its attractor certified: it is complete."""
+
 
 @dataclass(frozen=True)
 class Segment:
@@ -302,6 +305,8 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
     segments = read_segments(folder, task.name)
     present = any((folder / s.trajectory).is_file() for s in segments)
     state = None if present else _state_of(task)
+    if state is not None and state.get("status") == CERTIFIED:
+        return Status.ATTRACTOR, f"certified at t = {float(state['t']):g} (state file)", False
     continued = False
     if state is not None and float(state["t"]) > 0:
         segments = [_segment_from_state(folder, task.name, state, task.t_end)]
@@ -343,7 +348,9 @@ def complete(task: Any, done: dict[str, Any] | None) -> bool:
             state = _state_of(task)
         except ValueError:
             return False  # the run reports the mismatch
-        return state is not None and reached(float(state["t"]), task.t_end)
+        return state is not None and (
+            reached(float(state["t"]), task.t_end) or state.get("status") == CERTIFIED
+        )
     if done is None:
         return False
     return int(done["status"]) != 0 or reached(now[0], task.t_end)
@@ -436,11 +443,14 @@ def status_of(task: Any, done: dict[str, Any] | None, now: float | None = None) 
         if state is None:
             return {**row, "state": "missing", "t": None, "message": ""}
         label = "finished" if reached(float(state["t"]), task.t_end) else "elsewhere"
+        label = "certified" if state.get("status") == CERTIFIED else label
         return {**row, "state": label, "t": float(state["t"]), "message": "from its state file"}
     t, _, parameters = here
     last = folder / segments[-1].trajectory
     age = now - last.stat().st_mtime if last.is_file() else math.inf
-    if done is not None and int(done["status"]) != 0:
+    if done is not None and int(done["status"]) == Status.ATTRACTOR:
+        label = "certified"  # ended early on purpose: its attractor was certified
+    elif done is not None and int(done["status"]) != 0:
         label = "failed"
     elif reached(t, task.t_end):
         label = "finished"

@@ -42,7 +42,11 @@ def _line(outcome: dict[str, Any]) -> str:
     state = (
         "skipped" if outcome.get("skipped") else ("resumed" if outcome.get("resumed") else "ran")
     )
-    results = {Status.FINISHED: "finished", Status.INTERRUPTED: "interrupted"}
+    results = {
+        Status.FINISHED: "finished",
+        Status.INTERRUPTED: "interrupted",
+        Status.ATTRACTOR: "certified",
+    }
     result = results.get(outcome["status"], f"FAILED ({outcome['status']})")
     message = "" if outcome["message"] == result else f"  {outcome['message']}"
     return f"{outcome['name']:>24}  B = {outcome['B']:<10g} {state:>8}  {result}{message}"

@@ -37,6 +37,11 @@ def _hydrodynamics_schema() -> dict[str, Key]:
     return keys
 
 
+def _stops_at_attractor(run: dict[str, Any]) -> bool:
+    """``[run]`` keys of the attractor check apply only with ``stop = "attractor"``."""
+    return run.get("stop") == "attractor"
+
+
 SCHEMA: dict[str, dict[str, Key]] = {
     "": {"title": Key(str, default="")},
     "fibre": {
@@ -104,6 +109,32 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "rtol": Key(float, default=1e-5, check=lambda x: 0 < x < 1, rule="a number in (0, 1)"),
         "atol": Key(float, default=1e-6, check=positive, rule="a positive number [d]"),
         "block": Key(int, default=256, check=lambda n: n >= 1, rule="a positive number of frames"),
+        # how the run ends: at t_end, or once its attractor is certified (tiloop.run.certify)
+        "stop": Key(str, default="t_end", choices=("t_end", "attractor")),
+        "certify_every": Key(
+            float,
+            default=500.0,
+            check=positive,
+            rule="a positive time [tau_b] between two attractor checks",
+            when=_stops_at_attractor,
+            when_rule='stop = "attractor"',
+        ),
+        "certify_margin": Key(
+            float,
+            default=1e-5,
+            check=lambda x: 0 < x < 1,
+            rule="a decay rate in (0, 1) [1 / tau_b]",
+            when=_stops_at_attractor,
+            when_rule='stop = "attractor"',
+        ),
+        "certify_tolerance": Key(
+            float,
+            default=1e-3,
+            check=lambda x: 0 < x < 1,
+            rule="a distance in (0, 1) [d]",
+            when=_stops_at_attractor,
+            when_rule='stop = "attractor"',
+        ),
     },
 }
 
@@ -192,6 +223,10 @@ class Run:
     rtol: float
     atol: float
     block: int
+    stop: str = "t_end"
+    certify_every: float | None = None
+    certify_margin: float | None = None
+    certify_tolerance: float | None = None
 
 
 @dataclass(frozen=True)

@@ -131,11 +131,12 @@ def run(
     backend.request(arch)
     if ckpt is not None and bool(ckpt["finished"]):
         stats = json.loads(str(ckpt["counters"]))
-        return RunResult(
-            Status.FINISHED, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats
-        )
+        ended = Status.ATTRACTOR if stats.get("certify", {}).get("certified") else Status.FINISHED
+        return RunResult(ended, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats)
     again = resume_command(path, output, arch)
 
+    from tiloop.run.certify import KEY as CERTIFY
+    from tiloop.run.certify import Certifier
     from tiloop.run.simulation import Simulation, integrator_of, times_of
 
     if ckpt is None:
@@ -149,7 +150,9 @@ def run(
             json.loads(str(ckpt["counters"])),
             solver_state(ckpt),
         )
-        sim = Simulation(systems.build(scene), integrator_of(scene), times_of(scene), state)
+        system = systems.build(scene)
+        certifier = Certifier.of_scene(scene, system, state.counters.get(CERTIFY))
+        sim = Simulation(system, integrator_of(scene), times_of(scene), state, (), certifier)
     info = backend.get()
     parameters: dict[str, Any] = {
         "scene": scene.text,
@@ -247,9 +250,12 @@ def _check_size(scene: scenes.Scene) -> None:
 
 def _same_scene(ckpt: dict[str, np.ndarray], scene: scenes.Scene) -> bool:
     try:
-        return json.loads(str(ckpt["scene"])) == scene.resolved()
+        old = json.loads(str(ckpt["scene"]))
     except (KeyError, ValueError):
         return False
+    if isinstance(old.get("run"), dict):  # checkpoints older than run.stop ran to t_end
+        old["run"].setdefault("stop", "t_end")
+    return old == scene.resolved()
 
 
 def _prior_checkpoint(

@@ -32,6 +32,8 @@ from tiloop.io.trajectory import StorageError
 from tiloop.model.methods import Integrator
 from tiloop.model.scene import Scene
 from tiloop.model.system import System, build
+from tiloop.run.certify import KEY as CERTIFY
+from tiloop.run.certify import Certifier
 from tiloop.run.initial import initial_positions
 from tiloop.run.integrate import RunResult, State, Status, frame_times, integrate
 from tiloop.run.writers import Block, Writer
@@ -52,6 +54,9 @@ class Simulation:
         :meth:`run` hands to the writers first.
     writers : sequence of Writer
         Called in this order after each block, and closed in this order by :meth:`close`.
+    certifier : Certifier, optional
+        The attractor check (``[run] stop = "attractor"``, :mod:`tiloop.run.certify`): asked at
+        the end of every block, before the writers; when it certifies, the run ends there.
 
     Attributes
     ----------
@@ -70,8 +75,10 @@ class Simulation:
         times: np.ndarray,
         state: State,
         writers: Sequence[Writer] = (),
+        certifier: Certifier | None = None,
     ) -> None:
         self.system = system
+        self.certifier = certifier
         self.integrator = integrator
         self.times = np.asarray(times, dtype=np.float64)
         self.state = state
@@ -85,9 +92,9 @@ class Simulation:
         """A new run of ``scene``: its system, integrator, output times and initial shape."""
         system = build(scene)
         y0 = initial_positions(scene).ravel()
-        return cls(
-            system, integrator_of(scene), times_of(scene), State(0.0, y0, None, 0, {}), writers
-        )
+        state = State(0.0, y0, None, 0, {})
+        certifier = Certifier.of_scene(scene, system)
+        return cls(system, integrator_of(scene), times_of(scene), state, writers, certifier)
 
     def run(self, should_stop: Callable[[], bool] | None = None) -> RunResult:
         """Integrate to the last output time, handing every block to the writers.
@@ -110,9 +117,13 @@ class Simulation:
             if self.frames == 0:
                 state = State(self.state.t, self.state.y, None, 1, dict(self.state.counters))
                 self._on_block(self.times[:1], self.positions[None], state)
-            return integrate(
+            result = integrate(
                 self.system, self.integrator, self.state, self.times, self._on_block, should_stop
             )
+            if self.certifier is not None:
+                result.certificate = self.certifier.record()
+                result.statistics[CERTIFY] = self.certifier.saved()
+            return result
         except BaseException as exc:
             self.close_on_error(exc)
             raise
@@ -141,7 +152,13 @@ class Simulation:
         for writer in self.writers:
             _close_quietly(writer, result)
 
-    def _on_block(self, times: np.ndarray, positions: np.ndarray, state: State | None) -> None:
+    def _on_block(
+        self, times: np.ndarray, positions: np.ndarray, state: State | None
+    ) -> str | None:
+        stop = None
+        if state is not None and self.certifier is not None:
+            stop = self.certifier.after_block(times, positions)
+            state.counters[CERTIFY] = self.certifier.saved()  # into the checkpoint
         block = Block(self.frames, times, positions, state)
         for writer in self.writers:
             writer.write(block)
@@ -151,6 +168,7 @@ class Simulation:
             self.positions = np.array(positions[-1], dtype=np.float64)
         if state is not None:
             self.state = state
+        return stop
 
 
 def _close_quietly(writer: Writer, result: RunResult | None) -> None:

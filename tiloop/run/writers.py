@@ -174,6 +174,8 @@ class Trajectory(Writer):
         final = {"status": Status(result.status).label, "message": result.message}
         if result.statistics:
             final = {"run_statistics": result.statistics, **final}
+        if result.certificate is not None:  # the attractor check's outcome (tiloop.run.certify)
+            final["certificate"] = result.certificate
         finished = None
         if result.success and self.checkpoint is not None and self.checkpoint.saved is not None:
             finished = dict(self.checkpoint.saved, finished=np.asarray(True))

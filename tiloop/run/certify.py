@@ -1,0 +1,348 @@
+"""A run that ends once its attractor is certified (``[run] stop = "attractor"``).
+
+Every ``certify_every`` [tau_b] (at the end of the first block past each multiple) the run asks
+whether its last frame sits at a stable relative equilibrium: a shape that translates (vertical,
+tilted) or also turns about the vertical (frozen rotating). The check, in order of cost:
+
+1. **Screen** (no evaluation): the shape of the block's last frame, of the frame half a block
+   before and of the first frame, each centred and turned about z onto the last (bead by bead),
+   must differ by at most ``certify_tolerance`` [d] over the half block. A shape that still moves
+   more is no steady state yet. A shape within the tolerance of an equilibrium already found
+   unstable (or within the margin) is not solved again: the answer would be the same.
+2. **Newton** (:func:`tiloop.dynamics.equilibrium.solve`, kind ``auto``): the relative
+   equilibrium nearest to the last frame, its exact velocity and rotation rate, and the full
+   Jacobian there (mobility derivative included).
+3. **Spectrum** (:func:`tiloop.dynamics.spectrum.of_equilibrium`): the co-moving eigenvalues with
+   the rigid modes (three translations, the turn about z) removed.
+
+The run ends, with :data:`~tiloop.run.integrate.Status.ATTRACTOR`, when the refined equilibrium
+is within ``certify_tolerance`` of the last frame (largest bead distance after centring and
+turning about z) and every eigenvalue has a real part below ``-certify_margin``
+[1 / tau_b]. The beads' drift along the loop
+(:meth:`tiloop.dynamics.spectrum.Spectrum.quasi_neutral`, a symmetry of a continuous ring
+broken only by the beads' discreteness, eigenvalue ~1e-8 at N = 36) moves no shape: it is
+reported and only required not to grow faster than the margin.
+An equilibrium with an eigenvalue above ``-certify_margin`` never ends a run however settled
+the run looks; a stable one that the run has not reached yet is checked again after the time
+the slowest eigenvalue needs to bring it within the tolerance. Shapes that keep changing
+(periodic, quasi-periodic, irregular modes) run to ``t_end``.
+
+The check reads frames and evaluates the model at configurations of its own; the integrator's
+state is not touched, so the frames are those of a run without it up to the stop. Its
+schedule and what it learnt (the next check, the last equilibrium found, counts and cost) are
+kept in the checkpoint's counters (key ``certify``), so a resumed run checks at the same times
+and decides the same.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import numpy as np
+
+from tiloop.dynamics import equilibrium, spectrum
+from tiloop.model.system import System
+
+KEY = "certify"
+"""Key of the check's own state in a run's counters (and so in its checkpoint)."""
+
+WAIT_LIMIT = 20
+"""Longest wait for a stable equilibrium that is not reached yet, in ``certify_every``."""
+
+BACKOFF_LIMIT = 16
+"""Longest interval after failed Newton solves, in ``certify_every``."""
+
+VERTICAL_DEG = 1.0
+"""A translating state whose normal is within this [degrees] of horizontal is ``vertical``."""
+
+NEWTON_TOL = 1e-10
+"""Newton's convergence: largest co-moving velocity residual [d / tau_b]."""
+
+
+def shape_distance(shape: np.ndarray, reference: np.ndarray) -> float:
+    """Largest bead distance [d] between two shapes after centring and the best turn about z.
+
+    Parameters
+    ----------
+    shape, reference : ndarray, shape (N, 3), float64 [d]
+
+    Examples
+    --------
+    >>> r = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 2.0, 1.0]])
+    >>> turned = r @ np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    >>> round(shape_distance(turned + 5.0, r), 12)
+    0.0
+    """
+    a = np.asarray(shape, dtype=np.float64) - np.mean(shape, axis=0)
+    b = np.asarray(reference, dtype=np.float64) - np.mean(reference, axis=0)
+    angle = math.atan2(
+        float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])),
+        float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])),
+    )
+    c, s = math.cos(angle), math.sin(angle)
+    turned = np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1], a[:, 2]], axis=1)
+    return float(np.linalg.norm(turned - b, axis=1).max())
+
+
+def mode_of(state: equilibrium.RelativeEquilibrium) -> str:
+    """The paper's name of a relative equilibrium: ``frozen_rotating`` (turning about z),
+    ``vertical`` (translating, normal horizontal, no lateral drift) or ``tilted``."""
+    if state.kind == "rotating":
+        return "frozen_rotating"
+    theta = polar_angle(state.positions)
+    return "vertical" if abs(theta - 90.0) <= VERTICAL_DEG else "tilted"
+
+
+def polar_angle(positions: np.ndarray) -> float:
+    """Polar angle [degrees, 0 .. 90] of the loop's normal from +z."""
+    n = spectrum.loop_normal(positions)
+    return float(np.degrees(np.arccos(min(1.0, abs(float(n[2]))))))
+
+
+class Certifier:
+    """The attractor check of one run (see the module docstring).
+
+    Parameters
+    ----------
+    system : System
+    every : float [tau_b]
+        ``run.certify_every``: time between two checks.
+    margin : float [1 / tau_b]
+        ``run.certify_margin``: every eigenvalue's real part must be below ``-margin``.
+    tolerance : float [d]
+        ``run.certify_tolerance``: the refined equilibrium's largest bead distance from the
+        run's frame, and the screen's bound on the shape's change over half a block.
+    saved : dict, optional
+        The check's state from a checkpoint's counters (:data:`KEY`), to continue a run.
+
+    Examples
+    --------
+    >>> from tiloop.model.scene import loads
+    >>> from tiloop.model.system import build
+    >>> scene = loads('[fibre]\\nbeads = 6\\nB = 100\\n[hydrodynamics]\\nmodel = "free-draining"'
+    ...               '\\n[run]\\nt_end = 2.0\\nstop = "attractor"\\n')
+    >>> Certifier.of_scene(scene, build(scene)).every
+    500.0
+    """
+
+    def __init__(
+        self,
+        system: System,
+        every: float,
+        margin: float,
+        tolerance: float,
+        saved: dict[str, Any] | None = None,
+    ) -> None:
+        self.system = system
+        self.every, self.margin, self.tolerance = float(every), float(margin), float(tolerance)
+        saved = dict(saved or {})
+        self.next = float(saved.get("next", self.every))
+        self.backoff = float(saved.get("backoff", self.every))
+        self.checks = int(saved.get("checks", 0))
+        self.solves = int(saved.get("solves", 0))
+        self.cpu_seconds = float(saved.get("cpu_seconds", 0.0))
+        self.evaluations = int(saved.get("mobility_evaluations", 0))
+        self.known = saved.get("known")
+        self.last: dict[str, Any] | None = saved.get("last")
+        self.certified = bool(saved.get("certified", False))
+        self._derivative: np.ndarray | None = None
+
+    @classmethod
+    def of_scene(
+        cls, scene: Any, system: System, saved: dict[str, Any] | None = None
+    ) -> Certifier | None:
+        """The check a scene's ``[run]`` asks for; None with ``stop = "t_end"``."""
+        run = scene.run
+        if getattr(run, "stop", "t_end") != "attractor":
+            return None
+        return cls(system, run.certify_every, run.certify_margin, run.certify_tolerance, saved)
+
+    # -----------------------------------------------------------------------------------------
+
+    def saved(self) -> dict[str, Any]:
+        """The check's state, JSON-ready (kept in the run's counters and checkpoint)."""
+        return {
+            "next": self.next,
+            "backoff": self.backoff,
+            "checks": self.checks,
+            "solves": self.solves,
+            "cpu_seconds": self.cpu_seconds,
+            "mobility_evaluations": self.evaluations,
+            "known": self.known,
+            "last": self.last,
+            "certified": self.certified,
+        }
+
+    def record(self) -> dict[str, Any] | None:
+        """The certificate stored in the trajectory: the last check's outcome with the
+        settings and the check's total cost; None before the first check."""
+        if self.last is None:
+            return None
+        return {
+            **self.last,
+            "settings": {
+                "certify_every": self.every,
+                "certify_margin": self.margin,
+                "certify_tolerance": self.tolerance,
+            },
+            "checks": self.checks,
+            "newton_solves": self.solves,
+            "cpu_seconds": self.cpu_seconds,
+            "mobility_evaluations": self.evaluations,
+        }
+
+    def after_block(self, times: np.ndarray, positions: np.ndarray) -> str | None:
+        """Check at the end of a block if one is due; a message when the run may end here.
+
+        Parameters
+        ----------
+        times : ndarray, shape (B,), float64 [tau_b]
+        positions : ndarray, shape (B, N, 3), float64 [d], lab frame
+        """
+        if self.certified or not len(times) or float(times[-1]) < self.next * (1 - 1e-12):
+            return None
+        t = float(times[-1])
+        failure = self.system.last_failure  # the check's own trials must not name a cause
+        cpu, evaluations = time.process_time(), self.system.mobility.evaluations
+        try:
+            outcome = self._check(t, np.asarray(times), np.asarray(positions))
+        finally:
+            self.system.last_failure = failure
+            self.cpu_seconds += time.process_time() - cpu
+            self.evaluations += self.system.mobility.evaluations - evaluations
+        self.checks += 1
+        if outcome is not None:
+            self.last = outcome
+        if self.last is not None and self.last.get("certified"):
+            self.certified = True
+            c = self.last
+            lead = c["leading"]
+            return (
+                f"attractor certified at t = {t:.6g}: {c['mode']} ({c['kind']}), leading "
+                f"eigenvalue {lead['re']:.3g}{lead['im']:+.3g}i, {c['distance']:.2g} d from "
+                f"the run"
+            )
+        return None
+
+    # -----------------------------------------------------------------------------------------
+
+    def _check(self, t: float, times: np.ndarray, positions: np.ndarray) -> dict[str, Any] | None:
+        """One check at time ``t``: the outcome to record, None to keep the last one."""
+        last = positions[-1]
+        self.next = t + self.every
+        middle = positions[len(positions) // 2]
+        drift = max(shape_distance(middle, last), shape_distance(positions[0], middle))
+        if drift > self.tolerance or len(positions) < 3:
+            return _moving(t, drift, float(times[-1] - times[len(times) // 2]))
+        if self.known is not None:
+            near = shape_distance(last, np.array(self.known["positions"]))
+            if near <= self.tolerance and not self.known["stable"]:
+                return None  # still at the equilibrium that failed: the same answer
+        self.solves += 1
+        try:
+            state = equilibrium.solve(
+                self.system,
+                last,
+                kind="auto",
+                tol=NEWTON_TOL,
+                derivative=self._derivative_near(last),
+            )
+        except (equilibrium.NewtonError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            self.next = t + self.backoff
+            self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
+            return {
+                "certified": False,
+                "t": t,
+                "reason": "no relative equilibrium near the run (Newton did not converge)",
+            }
+        self.backoff = self.every
+        self._derivative = state.jacobian.derivative
+        spec = spectrum.of_equilibrium(state)
+        outcome = _outcome(t, state, spec, shape_distance(state.positions, last))
+        lead = outcome["leading"]["re"]
+        drift_re = max((d["re"] for d in outcome["drift"]), default=-math.inf)
+        stable = lead < -self.margin and drift_re < self.margin
+        self.known = {"positions": state.positions.tolist(), "stable": stable}
+        outcome["stable"] = stable
+        if not stable:
+            why = (
+                f"leading eigenvalue {lead:.3g} is not below -{self.margin:g}"
+                if lead >= -self.margin
+                else f"the beads' drift along the loop grows at {drift_re:.3g}"
+            )
+            outcome.update(
+                certified=False, reason=f"{outcome['mode']}: unstable or marginal, {why}"
+            )
+            return outcome
+        if outcome["distance"] > self.tolerance:
+            wait = math.log(outcome["distance"] / self.tolerance) / -lead
+            self.next = t + min(max(1.05 * wait, self.every), WAIT_LIMIT * self.every)
+            outcome.update(
+                certified=False,
+                reason=(
+                    f"{outcome['mode']}: stable, {outcome['distance']:.3g} d from the run "
+                    f"(tolerance {self.tolerance:g}); checked again at t = {self.next:.6g}"
+                ),
+            )
+            return outcome
+        outcome.update(certified=True, reason="")
+        return outcome
+
+    def _derivative_near(self, positions: np.ndarray) -> np.ndarray | None:
+        """The mobility derivative of the last solve as Newton's chord, if it was taken at a
+        shape near ``positions`` (the final Jacobian is always computed afresh)."""
+        if self._derivative is None or self.known is None:
+            return None
+        if shape_distance(positions, np.array(self.known["positions"])) > 1e3 * self.tolerance:
+            return None
+        return self._derivative
+
+
+def _moving(t: float, drift: float, span: float) -> dict[str, Any]:
+    return {
+        "certified": False,
+        "t": t,
+        "reason": f"shape still changing: {drift:.3g} d over {span:.4g} tau_b",
+    }
+
+
+def _outcome(
+    t: float, state: equilibrium.RelativeEquilibrium, spec: spectrum.Spectrum, distance: float
+) -> dict[str, Any]:
+    """The certificate's fields of a solved equilibrium and its spectrum (JSON-ready)."""
+    flags = spec.quasi_neutral()
+    values = spec.eigenvalues
+    keep = np.flatnonzero(~flags)
+    lead = int(keep[0]) if len(keep) else 0
+    parity = spec.parities
+    rows = [
+        {"re": float(values[k].real), "im": float(values[k].imag), "parity": parity[k]}
+        for k in keep[:8]
+    ]
+    drift = [
+        {"re": float(values[k].real), "im": float(values[k].imag)} for k in np.flatnonzero(flags)
+    ]
+    v = state.velocity
+    return {
+        "t": t,
+        "kind": state.kind,
+        "mode": mode_of(state),
+        "residual": float(state.residual),
+        "distance": float(distance),
+        "velocity": [float(x) for x in v],
+        "v_z": float(-v[2]),
+        "v_h": float(math.hypot(v[0], v[1])),
+        "omega": float(state.omega),
+        "period": state.period,
+        "theta": polar_angle(state.positions),
+        "leading": {
+            "re": float(values[lead].real),
+            "im": float(values[lead].imag),
+            "parity": parity[lead],
+        },
+        "eigenvalues": rows,
+        "drift": drift,
+        "newton_iterations": int(state.iterations),
+    }
