@@ -194,11 +194,11 @@ def test_cli_run_and_analyze_json(tmp_path, capsys):
     out = tmp_path / "cli.h5"
     assert main(["run", str(scene_file(tmp_path, t_end=40.0)), "-o", str(out)]) == 0
     assert f"wrote {out}" in capsys.readouterr().out
-    assert main(["analyze", str(out), "--json", "--series"]) == 0
+    assert main(["analyze", str(out), "--json", "--series", "--save"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["summary"]["frames"] == 21
     assert len(report["series"]["theta_deg"]) == 21
-    with h5py.File(out) as f:
+    with h5py.File(tmp_path / "cli.observables.h5") as f:  # a side file, not the trajectory
         assert f["observables/theta/value"].shape == (21,)
         assert f["observables/curvature/value"].shape == (21, 12)
 

@@ -23,10 +23,19 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--series", action="store_true", help="with --json: include the per-frame series"
     )
+    parser.add_argument(
+        "--save",
+        nargs="?",
+        const=True,
+        default=None,
+        metavar="FILE",
+        help="also write the observables to a side file (default FILE: <trajectory "
+        "name>.observables.h5); the trajectory itself is never modified",
+    )
 
 
 def execute(args: argparse.Namespace) -> int:
-    result = report.analyze(args.trajectory, after=args.after, series=args.series)
+    result = report.analyze(args.trajectory, after=args.after, series=args.series, save=args.save)
     if args.json:
         print(json.dumps(modes.jsonable(result), allow_nan=False))
     else:

@@ -9,7 +9,8 @@ Layout (H5MD 1.1)::
     /connectivity/bonds        (M, 2) int32, attr particles_group = "/particles/fibre"
     /parameters                attrs scene (TOML text), settings, versions, run_statistics (JSON),
                                status ("running", "finished", "failed", "interrupted"), message
-    /observables/<name>/{step, time, value}      written by ``tiloop analyze``
+    (observables: ``tiloop analyze --save`` writes them to a side file, never here;
+     :func:`write_observables`)
     /checkpoint                the final state of a finished run (see below)
 
 While a run appends frames the file is in HDF5's single-writer/multiple-reader mode (SWMR): any
@@ -542,28 +543,64 @@ def _set_attrs(group: h5py.Group, parameters: dict[str, Any]) -> None:
         group.attrs[key] = value if isinstance(value, str) else json.dumps(value)
 
 
-def write_observables(path: str | os.PathLike, steps, times, values: dict[str, np.ndarray]) -> None:
-    """Store observables under ``/observables/<name>/{step, time, value}`` (replacing old ones).
+def observables_path(path: str | os.PathLike) -> Path:
+    """The side file of a trajectory's observables: ``RUN.observables.h5`` beside ``RUN.h5``."""
+    path = Path(path)
+    return path.with_name(f"{path.stem}.observables.h5")
+
+
+def write_observables(
+    path: str | os.PathLike,
+    steps: Any,
+    times: Any,
+    values: dict[str, np.ndarray],
+    units: dict[str, str] | None = None,
+    source: str | os.PathLike | None = None,
+) -> None:
+    """Write observables to their own HDF5 file (never into a trajectory), compactly.
+
+    Layout: ``/observables/<name>/{step, time, value}`` as in H5MD, where every ``step`` and
+    ``time`` is a hard link to one shared ``/observables/step`` and ``/observables/time``, and
+    each ``value`` is chunked and gzip-compressed (with byte shuffling). Units follow the
+    trajectory's (the ``/h5md/modules/units`` declaration): ``units`` maps a name to its unit
+    string, and a value in a base unit (``d``, ``tau_b``) carries no ``unit`` attribute.
+    ``source`` names the trajectory in the root's ``source`` attribute. The file is written to
+    a temporary name and renamed over ``path``.
 
     Raises
     ------
     TrajectoryError
-        When the file cannot be written now (a run is writing it, or was killed while it did).
+        If ``path`` is the trajectory ``source`` itself, or cannot be written.
     """
+    target = Path(path)
+    if source is not None and target.resolve() == Path(source).resolve():
+        raise TrajectoryError(f"{path}: is the trajectory itself; name another file")
     payload = sum(np.asarray(v).nbytes for v in values.values()) + 2 * np.asarray(times).nbytes
-    _require_room(Path(path), payload, "cannot store observables")
+    _require_room(target, payload, "cannot store observables")
+    tmp = target.with_name(target.name + ".tmp")
     try:
-        with h5py.File(path, "a") as f:
-            if "observables" in f:
-                del f["observables"]
+        with h5py.File(tmp, "w") as f:
+            if source is not None:
+                f.attrs["source"] = os.fspath(source)
             group = f.create_group("observables")
+            step = group.create_dataset("step", data=np.asarray(steps))
+            time_ = group.create_dataset("time", data=np.asarray(times, dtype=np.float64))
             for name, value in values.items():
                 sub = group.create_group(name)
-                sub.create_dataset("step", data=np.asarray(steps))
-                sub.create_dataset("time", data=np.asarray(times))
-                sub.create_dataset("value", data=np.asarray(value))
+                sub["step"], sub["time"] = step, time_
+                value = np.asarray(value)
+                if value.dtype == bool:
+                    value = value.astype(np.int8)
+                compressed = {"compression": "gzip", "shuffle": True} if value.size > 1 else {}
+                data = sub.create_dataset("value", data=value, **compressed)
+                unit = (units or {}).get(name, "")
+                if unit and unit not in ("d", "tau_b"):  # base units carry none
+                    data.attrs["unit"] = np.bytes_(unit)
+        os.replace(tmp, target)
     except OSError as exc:
         raise TrajectoryError(f"{path}: cannot store observables ({_reason(exc)})") from None
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def checkpoint_path(path: str | os.PathLike) -> Path:

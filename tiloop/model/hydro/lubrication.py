@@ -275,16 +275,7 @@ def correction_scalars(r: Any, order: int) -> dict[str, np.ndarray]:
     -------
     dict of str -> ndarray, shape (M,), float64, dimensionless
     """
-    table = multipole_table(check_order(order))
-    r = np.atleast_1d(np.asarray(r, dtype=np.float64))
-    exact = resistance.scalars(r)
-    _, piece, x = _table_coordinates(r)
-    out = {}
-    for i, name in enumerate(resistance.NAMES):
-        coeffs = table["coeffs"][i, piece]  # (M, DEGREE + 1)
-        mp = _clenshaw_rows(x, coeffs)
-        out[name] = np.where(r < table["r_cut"], exact[name] - mp, 0.0)
-    return out
+    return _correction_functions(r, order, derivative=False)
 
 
 def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
@@ -303,16 +294,27 @@ def correction_derivatives(r: Any, order: int) -> dict[str, np.ndarray]:
     dict of str -> ndarray, shape (M,), float64 [1/d]
         Zero beyond :func:`cutoff`.
     """
+    return _correction_functions(r, order, derivative=True)
+
+
+def _correction_functions(r: Any, order: int, derivative: bool) -> dict[str, np.ndarray]:
+    """Exact minus order-L multipole two-sphere functions, or with ``derivative`` their
+    derivatives by r; zero beyond :func:`cutoff`."""
     table = multipole_table(check_order(order))
     r = np.atleast_1d(np.asarray(r, dtype=np.float64))
-    exact = resistance.derivatives(r)
     t, piece, x = _table_coordinates(r)
-    d_coeffs = _chebyshev_derivative(order)
+    if derivative:
+        exact = resistance.derivatives(r)
+        coeffs = _chebyshev_derivative(order)
+    else:
+        exact = resistance.scalars(r)
+        coeffs = table["coeffs"]
     out = {}
     for i, name in enumerate(resistance.NAMES):
-        d_mp_dx = _clenshaw_rows(x, d_coeffs[i, piece])
-        d_mp_dr = d_mp_dx * (2.0 * PIECES) * -(t * t)  # dx/dt = 2 PIECES, dt/dr = -t^2
-        out[name] = np.where(r < table["r_cut"], exact[name] - d_mp_dr, 0.0)
+        mp = _clenshaw_rows(x, coeffs[i, piece])  # (M,) from (M, DEGREE + 1)
+        if derivative:
+            mp = mp * (2.0 * PIECES) * -(t * t)  # dx/dt = 2 PIECES, dt/dr = -t^2
+        out[name] = np.where(r < table["r_cut"], exact[name] - mp, 0.0)
     return out
 
 

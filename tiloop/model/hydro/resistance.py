@@ -121,20 +121,7 @@ def scalars(r: Any) -> dict[str, np.ndarray]:
     >>> round(float(scalars(10.0)["XA12"]), 10)  # far field -3/(2 s) - ..., s = 2 r
     -0.0753006871
     """
-    r_arr = np.asarray(r, dtype=np.float64)
-    flat = r_arr.ravel()
-    if not np.all(np.isfinite(flat)) or np.any(flat <= 1.0):
-        raise ValueError("r must be finite centre distances > 1 (spheres of diameter 1)")
-    tab = table()
-    basis = singular_basis(flat)
-    t = 1.0 / flat
-    powers = np.vander(t, tab["order"] + 1, increasing=True)  # (M, K + 1)
-    regular = tab["d"] @ powers.T  # (10, M)
-    out = {}
-    for i, name in enumerate(NAMES):
-        value = tab["h"][i] @ basis[PARITY[name]] + regular[i]
-        out[name] = value.reshape(r_arr.shape)
-    return out
+    return _series(r, derivative=False)
 
 
 def singular_basis_derivative(r: np.ndarray) -> np.ndarray:
@@ -193,19 +180,31 @@ def derivatives(r: Any) -> dict[str, np.ndarray]:
     >>> bool(abs(derivatives(2.0)["XA11"] - numeric) < 1e-8)
     True
     """
+    return _series(r, derivative=True)
+
+
+def _series(r: Any, derivative: bool) -> dict[str, np.ndarray]:
+    """:func:`scalars` (``F = sum_j h_j S_j(t) + sum_m d_m t^m``) or, with ``derivative``,
+    :func:`derivatives` (``dF/dr``, with ``dt/dr = -t^2``)."""
     r_arr = np.asarray(r, dtype=np.float64)
     flat = r_arr.ravel()
     if not np.all(np.isfinite(flat)) or np.any(flat <= 1.0):
         raise ValueError("r must be finite centre distances > 1 (spheres of diameter 1)")
     tab = table()
-    basis = singular_basis_derivative(flat)
     t = 1.0 / flat
-    order = tab["order"]
-    powers = np.vander(t, order, increasing=True)  # t^0 .. t^(K-1), (M, K)
-    d_regular = (tab["d"][:, 1:] * np.arange(1, order + 1)) @ powers.T  # d/dt, (10, M)
+    if derivative:
+        basis = singular_basis_derivative(flat)
+        order = tab["order"]
+        powers = np.vander(t, order, increasing=True)  # t^0 .. t^(K-1), (M, K)
+        d_regular = (tab["d"][:, 1:] * np.arange(1, order + 1)) @ powers.T  # d/dt, (10, M)
+        regular = -(t * t) * d_regular
+    else:
+        basis = singular_basis(flat)
+        powers = np.vander(t, tab["order"] + 1, increasing=True)  # (M, K + 1)
+        regular = tab["d"] @ powers.T  # (10, M)
     out = {}
     for i, name in enumerate(NAMES):
-        value = tab["h"][i] @ basis[PARITY[name]] - t * t * d_regular[i]
+        value = tab["h"][i] @ basis[PARITY[name]] + regular[i]
         out[name] = value.reshape(r_arr.shape)
     return out
 
