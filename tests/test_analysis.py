@@ -45,7 +45,9 @@ def test_packaged_default_run_is_vertical(tmp_path, monkeypatch, capsys):
     printed = capsys.readouterr().out
     assert "mode: vertical" in printed
     assert "window t = 6000 .. 12000" in printed
-    assert "theta_F = 90" in printed and "t_char = " in printed
+    assert "theta_F = 90 deg (by the mode's definition)" in printed and "t_char = " in printed
+    assert "+- 0 " not in printed and "-0.0" not in printed and "e-10" not in printed
+    assert "[d/tau_b]" not in printed and "v_z = 1.6" in printed  # positive downwards
     assert main(["analyze", "default.h5", "--json"]) == 0
     raw = capsys.readouterr().out
     report = json.loads(raw)
@@ -126,3 +128,29 @@ def test_closest_approach_is_printed_with_its_surface_gap(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert "closest beads >= 3 bonds apart: 0 and 18" in printed
     assert "(surface gap 2e-05 d)" in printed
+
+
+def test_analyze_never_modifies_its_input(tmp_path, capsys):
+    """analyze only reads the trajectory; --save writes the observables to a side file."""
+    import hashlib
+    import os
+
+    import h5py
+
+    t = np.arange(0.0, 200.0)
+    path = _write(tmp_path / "run.h5", t, _vertical_circles(t))
+    before = (hashlib.sha256(path.read_bytes()).hexdigest(), os.stat(path).st_mtime_ns)
+    assert main(["analyze", str(path)]) == 0
+    assert main(["analyze", str(path), "--json"]) == 0
+    assert main(["analyze", str(path), "--save"]) == 0
+    assert "observables saved to" in capsys.readouterr().out
+    assert (hashlib.sha256(path.read_bytes()).hexdigest(), os.stat(path).st_mtime_ns) == before
+    side = tmp_path / "run.observables.h5"
+    with h5py.File(side) as f:
+        assert f["observables/theta/value"].shape == (200,)
+        assert f["observables/curvature/time"] == f["observables/time"]  # one shared time
+        assert f["observables/com_velocity/value"].attrs["unit"] == b"d tau_b-1"
+    assert side.stat().st_size < path.stat().st_size
+    assert main(["analyze", str(path), "--save", str(path)]) == 2
+    assert "is the trajectory itself" in capsys.readouterr().err
+    assert hashlib.sha256(path.read_bytes()).hexdigest() == before[0]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -495,3 +496,64 @@ def test_a_tilt_that_stopped_moving_is_tilted_not_an_unresolved_approach():
         modes.classify(_traj(t, _circle_with_normal(theta, 0.0, _drift(t, 0.157, 1.486)))), "tilted"
     )
     assert p.theta_F == pytest.approx(53.379, abs=0.005)
+
+
+@pytest.mark.parametrize("theta_f", [90.0, 200.0, 5000.0])
+def test_a_short_run_never_reports_a_limit_outside_theta_domain(theta_f):
+    """A run cut short early in a slow approach (a window that fixes only a slope) reports no
+    theta_F outside [0, 90] nor one known worse than its distance, and says how long to run."""
+    from tiloop.analysis import report
+
+    t = np.arange(0.0, 801.0)
+    theta = fitting.approach(t, theta_f, theta_f - 16.0, 2000.0 * theta_f / 90.0)
+    result = modes.classify(_traj(t, _circle_with_normal(theta, 0.0, _drift(t, 0.1, 1.4))), 700)
+    assert result.mode == "transient"
+    value = result.parameters.theta_F
+    assert value is None or 0.0 <= value <= 90.5
+    error = result.uncertainties.theta_F
+    assert value is None or error is None or error < abs(value - theta[-1]) + 0.5
+    assert "too short" in result.reason and "run to about t = " in result.reason
+    printed = "\n".join(report.parameter_lines(result)) + result.reason
+    for number in re.findall(r"[-+]?\d+\.?\d*(?:e[-+]?\d+)?", printed):
+        assert abs(float(number)) < 1e5, printed
+
+
+def test_run_longer_estimates_from_t_char():
+    """theta 10 deg from its limit with t_char = 1000: within 0.5 deg after ln(20) t_char."""
+    t = np.arange(0.0, 1001.0)
+    text = modes.fits.run_longer(t, None, modes.Tolerances(), 60.0, 1000.0, 50.0)
+    assert text == "; run to about t = 4000 (about 3 t_char, 3000, beyond its end)"
+
+
+def test_fixed_and_noise_values_print_without_fake_precision():
+    """The vertical mode's theta_F = 90 has no '+- 0'; an azimuth of 1e-10 deg prints as 0;
+    nothing prints as a negative zero."""
+    from tiloop.analysis import report
+
+    t = np.arange(0.0, 3001.0)
+    theta = fitting.approach(t, 90.0, 90.0 - 16.0, 300.0)
+    com = _drift(t, 0.0, 1.633)
+    result = modes.classify(_traj(t, _circle_with_normal(theta, 1e-10, com)))
+    assert result.mode == "vertical" and result.fixed == ["theta_F"]
+    assert result.uncertainties.theta_F is None
+    lines = report.parameter_lines(result)
+    assert "    theta_F = 90 deg (by the mode's definition)" in lines
+    assert not any("+- 0 " in line or "-0.0" in line for line in lines)
+    assert report.number(-1.85e-10) == "0" and report.number(-0.0004, ".3f") == "0.000"
+    result.parameters.set(T_r=100.0)
+    result.uncertainties.set(T_r=300.0)
+    assert "    T_r: not resolved by this window (uncertainty above the value)" in (
+        report.parameter_lines(result)
+    )
+
+
+def test_package_api_and_readme_table_come_from_one_declaration():
+    """The subpackage exports its API; README's table is :func:`modes.markdown_table`."""
+    from pathlib import Path
+
+    for name in modes.__all__:
+        assert hasattr(modes, name), name
+    table = modes.markdown_table()
+    assert table.count("\n") == len(modes.PARAMETERS) + 2
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    assert table in readme

@@ -32,6 +32,10 @@ import numpy as np
 from scipy.optimize import OptimizeWarning
 from scipy.optimize import curve_fit as _scipy_curve_fit
 
+RELIABLE_R2 = 0.9
+"""Coefficient of determination below which a fit is not reported as a result (flagged
+unreliable in tables, drawn without its line, its parameter left unset)."""
+
 
 def curve_fit(*args, **kwargs):
     """:func:`scipy.optimize.curve_fit` without the warning for exact data (infinite covariance,

@@ -235,6 +235,22 @@ def curvature(positions: np.ndarray, closed: bool) -> np.ndarray:
     return kappa
 
 
+UNITS = {
+    "com": "d",
+    "com_velocity": "d tau_b-1",
+    "gyration": "d+2",
+    "normal": "",
+    "normal_defined": "",
+    "theta": "deg",
+    "phi": "deg",
+    "curvature": "d-1",
+    "z_rel": "d",
+}
+"""Unit of each observable of :func:`compute`, as unit strings of the H5MD units module over the
+reduced symbols ``d`` and ``tau_b`` (empty where dimensionless); written with the observables
+by :func:`tiloop.io.trajectory.write_observables`."""
+
+
 def compute(times: np.ndarray, positions: np.ndarray, closed: bool = True) -> dict[str, np.ndarray]:
     """All observables of a trajectory.
 

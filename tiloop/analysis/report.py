@@ -9,7 +9,6 @@ that overlap (centres closer than one bead diameter): a loop passing through its
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,7 +16,13 @@ from typing import Any
 import numpy as np
 
 from tiloop.analysis import fitting, modes, observables
-from tiloop.io.trajectory import Trajectory, TrajectoryError, read, write_observables
+from tiloop.io.trajectory import (
+    Trajectory,
+    TrajectoryError,
+    observables_path,
+    read,
+    write_observables,
+)
 
 MAX_LISTED_OVERLAPS = 5
 """Overlapping bead pairs printed in the text report (all are in the JSON report)."""
@@ -200,7 +205,7 @@ def summarize(traj: Trajectory, obs: dict[str, np.ndarray], after: float) -> Sum
 class Report:
     """What ``tiloop analyze`` reports: the summary and the mode over one window, and the
     per-frame series (time [tau_b], theta and phi [degrees], com [d], com_velocity
-    [d / tau_b]) when asked for."""
+    [d / tau_b]) when asked for, and the side file the observables were saved to, if any."""
 
     file: str
     title: str
@@ -209,10 +214,18 @@ class Report:
     summary: Summary
     mode: modes.ModeResult
     series: dict[str, Any] | None = None
+    saved: str | None = None
+    certificate: dict[str, Any] | None = None
+    """The attractor check's outcome stored with the run (``[run] stop = "attractor"``)."""
 
 
-def analyze(path: str | Path, after: float | None = None, series: bool = False) -> Report:
-    """Compute, store (under ``/observables``), summarise and classify the observables of a run.
+def analyze(
+    path: str | Path,
+    after: float | None = None,
+    series: bool = False,
+    save: str | Path | bool | None = None,
+) -> Report:
+    """Compute, summarise and classify the observables of a run; the trajectory is only read.
 
     Parameters
     ----------
@@ -221,14 +234,17 @@ def analyze(path: str | Path, after: float | None = None, series: bool = False) 
         Start of the window of both the summary and the mode; default the middle of the run.
     series : bool
         Include the per-frame series in the report.
+    save : path-like or True, optional
+        Also write the observables to this side file (True: ``RUN.observables.h5`` beside the
+        trajectory, :func:`tiloop.io.trajectory.observables_path`); never into the trajectory.
     """
     traj = read(path)
     _check_window(path, traj.times, after)
     obs = observables.compute(traj.times, traj.positions, closed=traj.closed)
-    try:
-        write_observables(path, traj.steps, traj.times, obs)
-    except TrajectoryError as exc:  # a run is still writing it: analyse what is there
-        print(f"tiloop analyze: {exc}", file=sys.stderr)
+    saved = None
+    if save:
+        saved = observables_path(path) if save is True else Path(save)
+        write_observables(saved, traj.steps, traj.times, obs, observables.UNITS, source=path)
     start = modes.default_after(traj.times) if after is None else float(after)
     report = Report(
         file=str(path),
@@ -237,6 +253,8 @@ def analyze(path: str | Path, after: float | None = None, series: bool = False) 
         after=start,
         summary=summarize(traj, obs, start),
         mode=modes.classify(traj, after=start),
+        saved=None if saved is None else str(saved),
+        certificate=traj.parameters.get("certificate"),
     )
     if series:
         report.series = {
@@ -260,17 +278,98 @@ def _check_window(path: str | Path, times: np.ndarray, after: float | None) -> N
         )
 
 
+NOISE = 1e-6
+"""Values smaller than this in magnitude (an azimuth of 1e-10 degrees, a y of 1e-11 d) are the
+round-off of a symmetric state: the text report prints them as 0."""
+
+
+def number(value: float, spec: str = ".6g") -> str:
+    """``value`` formatted by ``spec`` for the text report: 0 for noise (:data:`NOISE`), never a
+    negative zero.
+
+    Examples
+    --------
+    >>> number(-1.85e-10), number(-0.0001, ".3f"), number(1.37656, ".5f")
+    ('0', '0.000', '1.37656')
+    """
+    if not math.isfinite(value):
+        return "undefined"
+    if abs(value) < NOISE:
+        return "0"
+    text = format(value, spec)
+    if text.startswith("-") and float(text) == 0.0:
+        text = text[1:]
+    return text
+
+
+def parameter_lines(mode: modes.ModeResult) -> list[str]:
+    """One line per defined parameter of a mode: value, uncertainty and unit; a value the mode's
+    definition fixes without an uncertainty, a value not larger than its uncertainty as not
+    resolved (no number)."""
+    lines = []
+    errors = mode.uncertainties.defined()
+    for name, value in mode.parameters.defined().items():
+        unit = modes.PARAMETERS[name][1]
+        error = errors.get(name)
+        if name in mode.fixed:
+            lines.append(f"    {name} = {number(value)} {unit} (by the mode's definition)")
+        elif error is not None and error >= abs(value) and abs(value) >= NOISE:
+            lines.append(f"    {name}: not resolved by this window (uncertainty above the value)")
+        elif error is not None and abs(value) >= NOISE:
+            lines.append(f"    {name} = {number(value)} +- {error:.3g} {unit}")
+        else:
+            lines.append(f"    {name} = {number(value)} {unit}")
+    return lines
+
+
+def certificate_lines(cert: dict[str, Any] | None) -> list[str]:
+    """The attractor check's lines (``[run] stop = "attractor"``, :mod:`tiloop.run.certify`):
+    the converged state's exact parameters and its leading eigenvalue, or why the run was not
+    certified."""
+    if not isinstance(cert, dict):
+        return []
+    checks = f"{cert.get('checks', 0)} checks, {cert.get('newton_solves', 0)} Newton solves"
+    cost = f"{checks}, {cert.get('cpu_seconds', 0.0):.1f} CPU s"
+    if "kind" not in cert:
+        return [f"  attractor: not certified ({cert.get('reason', '')}; {cost})"]
+    head = "certified" if cert.get("certified") else "not certified"
+    lines = [
+        f"  attractor: {head} at t = {cert['t']:g}: {cert['mode']} ({cert['kind']}), "
+        f"residual {cert['residual']:.2g} d/τ_b, {cert['distance']:.2g} d from the run ({cost})"
+    ]
+    if not cert.get("certified"):
+        lines[0] += f"; {cert.get('reason', '')}"
+    v = cert["velocity"]
+    lines.append(
+        f"    velocity ({v[0]:.7g}, {v[1]:.7g}, {v[2]:.7g}) d/τ_b: v_z = {cert['v_z']:.7g}, "
+        f"v_h = {cert['v_h']:.7g}; theta = {cert['theta']:.5f} deg"
+    )
+    if cert.get("period"):
+        lines.append(f"    omega = {cert['omega']:.7g} rad/τ_b, period {cert['period']:.7g} τ_b")
+    lead = cert["leading"]
+    values = ", ".join(f"{e['re']:.3g}{e['im']:+.3g}i" for e in cert.get("eigenvalues", [])[:4])
+    lines.append(
+        f"    leading eigenvalue {lead['re']:.4g}{lead['im']:+.4g}i 1/τ_b "
+        f"({lead.get('parity') or 'no mirror'}); first: {values}"
+    )
+    for d in cert.get("drift", []):
+        lines.append(f"    beads' drift along the loop (moves no shape): {d['re']:.3g} 1/τ_b")
+    return lines
+
+
 def text(report: Report, default_window: bool = True) -> str:
-    """The report as a few lines of text."""
+    """The report as a few lines of text (units as in :data:`tiloop.analysis.modes.PARAMETERS`;
+    v_z positive downwards)."""
     s, m = report.summary, report.mode
     how = "the second half of the run; --after T to change" if default_window else "--after"
     lines = [
         f"{report.file}: {report.title} [{report.status}]",
-        f"  frames {s.frames}, t = {s.t_start:g} .. {s.t_end:g}; "
+        f"  frames {s.frames}, t = {s.t_start:g} .. {s.t_end:g} τ_b; "
         f"window t = {s.window[0]:g} .. {s.window[1]:g} ({how})",
-        f"  theta = {s.theta_final:.3f} deg (window mean {s.theta_mean:.3f}), "
-        f"phi = {s.phi_final:.3f} deg",
-        f"  v_z {s.v_z:.5f}, v_h {s.v_h:.5f} [d/tau_b] (window means)",
+        f"  theta = {number(s.theta_final, '.3f')} deg (window mean "
+        f"{number(s.theta_mean, '.3f')}), phi = {number(s.phi_final, '.3f')} deg",
+        f"  v_z = {number(s.v_z, '.5f')} d/τ_b (settling, positive downwards), "
+        f"v_h = {number(s.v_h, '.5f')} d/τ_b (window means)",
         f"  radius of gyration {s.radius_of_gyration:.4f} d, curvature "
         f"{s.curvature_range[0]:.4f} .. {s.curvature_range[1]:.4f} 1/d",
         f"  bond lengths l_i {min(s.bond_lengths):.5f} .. {max(s.bond_lengths):.5f} d "
@@ -294,9 +393,8 @@ def text(report: Report, default_window: bool = True) -> str:
     reached = f", reached at t = {m.reached_at:g}" if m.reached_at is not None else ""
     why = f" ({m.reason})" if m.reason else ""
     lines.append(f"  mode: {m.mode}{reached}{why}")
-    errors = m.uncertainties.defined()
-    for name, value in m.parameters.defined().items():
-        error = f" +- {errors[name]:.3g}" if name in errors else ""
-        unit = modes.PARAMETERS[name][1]
-        lines.append(f"    {name} = {value:.6g}{error} {unit}")
+    lines += parameter_lines(m)
+    lines += certificate_lines(report.certificate)
+    if report.saved is not None:
+        lines.append(f"  observables saved to {report.saved}")
     return "\n".join(lines)

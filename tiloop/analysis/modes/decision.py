@@ -127,7 +127,10 @@ def _decide(win: Window, run: Run, tol: Tolerances) -> ModeResult:
             return as_transient(win, f"only {turns:.2f} turns about z", diag)
         return fits.tank_treading(win, rot_slope, rot_err, wave, diag)
     if angles_ok and abs(diag["theta_drift"]) > max(tol.steady_deg, 2 * theta_amplitude):
-        reason = f"theta not converged (drift {diag['theta_drift']:.3g} deg over the window)"
+        reason = (
+            f"the run is too short: theta not converged (drift {diag['theta_drift']:.3g} deg "
+            f"over the window){_run_longer(ta, theta, tol)}"
+        )
         return as_transient(win, reason, diag)
     planes, mirror = fixed_symmetry_planes(relative, tol.symmetry)
     diag.update({"symmetry_planes": len(planes), "mirror_error": mirror})
@@ -145,3 +148,13 @@ def _decide(win: Window, run: Run, tol: Tolerances) -> ModeResult:
         if periodic is not None:
             return periodic
     return fits.irregular(win, tol, diag)
+
+
+def _run_longer(t: np.ndarray, theta: np.ndarray, tol: Tolerances) -> str:
+    """:func:`fits.run_longer` from the window's exponential fit where its limit is measured,
+    else from the rate of theta at the window's end."""
+    approach = fitting.fit_approach(t, theta)
+    limit, t_char = approach.values["theta_F"], approach.values["t_char"]
+    if not fits.limit_measured(limit, approach.errors["theta_F"], float(theta[-1]), tol):
+        return fits.run_longer(t, theta, tol)
+    return fits.run_longer(t, theta, tol, limit, t_char, float(theta[-1]))

@@ -38,7 +38,13 @@ def steady(
     win: Window, run: Run, approach: fitting.FitResult, tol: Tolerances, diag: dict
 ) -> ModeResult:
     """Vertical or tilted: theta constant or an exponential approach (section 3.2), told apart
-    by the vertical mirror planes of the shape at the end of the window."""
+    by the vertical mirror planes of the shape at the end of the window.
+
+    theta_F is the vertical mode's 90 degrees by definition (listed in ``ModeResult.fixed``,
+    without an uncertainty), else the limit of the window's exponential fit -- reported only
+    where that limit is measured (:func:`limit_measured`); a run whose limit is not measured,
+    or that is still far from it, is transient with a reason that says how much longer it must
+    run (:func:`run_longer`)."""
     end = win.t >= win.t[-1] - 0.1 * win.duration
     planes, mirror = fixed_symmetry_planes(win.relative[end], tol.symmetry, samples=4)
     diag.update({"symmetry_planes": len(planes), "mirror_error": mirror})
@@ -47,8 +53,11 @@ def steady(
     own = [p for p in planes if _azimuth_distance(p, phi_end) < 5.0]
     across = [p for p in planes if _azimuth_distance(p, phi_end + 90.0) < 5.0]
     planar = float(np.median(planarity(win.obs["gyration"][end]))) < tol.planar
+    theta_end = float(win.theta()[1][-1])
+    fixed: list[str] = []
     if planar and len(planes) >= 2 and own:
-        mode, theta_f, theta_f_err = "vertical", 90.0, 0.0
+        mode, theta_f, theta_f_err = "vertical", 90.0, None
+        fixed.append("theta_F")
     else:
         # the tilted loop's one mirror plane holds its normal and the vertical
         mode = "tilted" if len(planes) == 1 and across else ""
@@ -61,15 +70,19 @@ def steady(
             # measured, and theta has stopped moving to within the drift over the window
             theta_f = float(np.mean(win.theta()[1][-max(len(win.t) // 10, 1) :]))
             theta_f_err = drift
+    measured = limit_measured(theta_f, theta_f_err, theta_end, tol)
+    diag["theta_F_measured"] = measured
     p, e = Parameters(), Parameters()
-    p.set(theta_F=theta_f, phi_0=phi_end)
-    e.set(theta_F=theta_f_err)
+    p.set(theta_F=theta_f if measured else None, phi_0=phi_end)
+    e.set(theta_F=theta_f_err if measured else None)
     good = np.isfinite(run.theta)
     floor = max(1e-3, 3.0 * approach.values["rms"])
-    log_fit = fitting.fit_log_approach(run.times[good], run.theta[good], theta_f, floor)
+    log_fit = None
+    if measured:
+        log_fit = fitting.fit_log_approach(run.times[good], run.theta[good], theta_f, floor)
     if log_fit is not None:
         diag["t_char_r2"] = log_fit.r2[0]
-        if log_fit.r2[0] >= 0.9:
+        if log_fit.r2[0] >= fitting.RELIABLE_R2:
             p.set(t_char=log_fit.values["t_char"])
             e.set(t_char=log_fit.errors["t_char"])
     diag["window_t_char"] = approach.values["t_char"]
@@ -79,12 +92,24 @@ def steady(
     com = win.obs["com"]
     p.set(v_z=-vz, v_h=math.hypot(vx, vy), x_c=com[0, 0], y_c=com[0, 1])
     e.set(v_z=vz_err, v_h=math.hypot(vx_err, vy_err))
-    theta_end = float(win.theta()[1][-1])
+    if not measured:
+        ta, theta = win.theta()
+        reason = (
+            f"the run is too short: theta = {theta_end:.4g} deg still moving, towards a limit "
+            f"this window does not fix{run_longer(ta, theta, tol)}"
+        )
+        return ModeResult("transient", win.span, reason, None, p, e, diag)
     distance = abs(theta_end - theta_f)
     diag["distance_to_theta_F"] = distance
     if distance > tol.steady_deg:
-        reason = f"theta still approaching theta_F = {theta_f:.4g} ({distance:.3g} deg away)"
-        return ModeResult("transient", win.span, reason, None, p, e, diag)
+        tau = p.t_char if p.t_char is not None else approach.values["t_char"]
+        reason = (
+            f"the run is too short: theta still approaching theta_F = {theta_f:.4g} "
+            f"({distance:.3g} deg away){run_longer(win.t, None, tol, theta_f, tau, theta_end)}"
+        )
+        result = ModeResult("transient", win.span, reason, None, p, e, diag)
+        result.fixed = fixed
+        return result
     if not mode:
         reason = (
             f"steady shape with {len(planes)} vertical mirror planes ({len(own)} its own plane, "
@@ -92,7 +117,63 @@ def steady(
         )
         return ModeResult("transient", win.span, reason, None, p, e, diag)
     band = (theta_f - tol.steady_deg, theta_f + tol.steady_deg)
-    return ModeResult(mode, win.span, "", reached_at(run.times, run.theta, *band), p, e, diag)
+    result = ModeResult(mode, win.span, "", reached_at(run.times, run.theta, *band), p, e, diag)
+    result.fixed = fixed
+    return result
+
+
+def limit_measured(theta_f: float, error: float | None, theta_end: float, tol: Tolerances) -> bool:
+    """Whether a fitted limit theta_F [degrees] is a measurement: inside theta's domain
+    [0, 90] (within ``tol.steady_deg``) and known better than its distance from the last theta
+    (or ``tol.steady_deg``). An extrapolation beyond either is no result."""
+    if not math.isfinite(theta_f) or not -tol.steady_deg <= theta_f <= 90.0 + tol.steady_deg:
+        return False
+    if error is None:
+        return True
+    return math.isfinite(error) and error < max(abs(theta_f - theta_end), tol.steady_deg)
+
+
+def run_longer(
+    t: np.ndarray,
+    theta: np.ndarray | None,
+    tol: Tolerances,
+    limit: float | None = None,
+    t_char: float | None = None,
+    theta_end: float | None = None,
+) -> str:
+    """``"; run to about t = T (...)"``: how long a run must be for theta to come within
+    ``tol.steady_deg`` of its limit, or ``""`` where theta does not move.
+
+    With a measured ``limit`` and approach time ``t_char`` [tau_b] the distance falls as
+    exp(-t / t_char); otherwise ``theta`` (K,) [degrees] over the window ``t`` (K,) [tau_b]
+    gives the rate at its end, and the limit is taken at the end of theta's domain it moves
+    towards (90 or 0 degrees), so that t_char = distance / rate: a generous estimate.
+    """
+    if limit is None or t_char is None or not math.isfinite(t_char) or t_char <= 0:
+        if theta is None or len(theta) < 4:
+            return ""
+        tail = t >= t[-1] - 0.1 * (t[-1] - t[0])
+        if tail.sum() < 3:
+            tail = np.zeros(len(t), bool)
+            tail[-3:] = True
+        rate = line_fit(t[tail], theta[tail])[0]
+        theta_end = float(theta[-1])
+        limit = 90.0 if rate > 0 else 0.0
+        if rate == 0 or abs(limit - theta_end) <= tol.steady_deg:
+            return ""
+        t_char = abs(limit - theta_end) / abs(rate)
+    distance = abs(limit - (theta_end if theta_end is not None else limit))
+    times = max(math.log(max(distance, tol.steady_deg) / tol.steady_deg), 1.0)
+    extra = times * t_char
+    return (
+        f"; run to about t = {_rounded(float(t[-1]) + extra)} "
+        f"(about {times:.0f} t_char, {_rounded(extra)}, beyond its end)"
+    )
+
+
+def _rounded(value: float) -> str:
+    """A time to two significant figures, without exponent: 14833.2 -> '15000'."""
+    return f"{float(f'{value:.2g}'):.0f}"
 
 
 def _azimuth_distance(a: float, b: float) -> float:

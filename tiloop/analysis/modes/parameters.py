@@ -204,6 +204,9 @@ class ModeResult:
         One standard deviation where a fit gives one.
     diagnostics : dict of str -> float
         The symmetry, periodicity and fit measures the decision used.
+    fixed : list of str
+        Parameters whose value the mode's definition fixes (theta_F = 90 of the vertical
+        mode): no measurement, no uncertainty.
     """
 
     mode: str
@@ -213,6 +216,7 @@ class ModeResult:
     parameters: Parameters = field(default_factory=Parameters)
     uncertainties: Parameters = field(default_factory=Parameters)
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    fixed: list[str] = field(default_factory=list)
 
 
 def jsonable(value: Any) -> Any:
