@@ -9,16 +9,29 @@ Thread counts are set here too, deliberately: Taichi's CPU threads (``TILOOP_THR
 all cores) and the BLAS threads of numpy/scipy (``TILOOP_BLAS_THREADS``, default 1). The dense
 solves and the kernels alternate; a multi-threaded OpenBLAS next to Taichi's thread pool on a
 small machine made an 864 x 864 Cholesky 20 to 50 times slower than on one thread.
+
+Taichi stays quiet: its start-up banner (``[Taichi] version ...``, printed when it is imported),
+its ``Starting on arch=...`` line and its log below warnings are shown only after
+:func:`show_taichi_log` (``tiloop -v``), or when ``ENABLE_TAICHI_HEADER_PRINT`` or
+``TI_LOG_LEVEL`` are set in the environment.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import os
 import sys
 from dataclasses import dataclass
 
 ARCHES = ("cpu", "cuda", "auto")
+
+# before anything imports Taichi (its kernels modules import it before this module's init runs,
+# but the command line and the runner import this module first, and the sweep's workers inherit
+# the environment)
+_HEADER = "ENABLE_TAICHI_HEADER_PRINT"
+_HEADER_SET_BY_USER = _HEADER in os.environ
+os.environ.setdefault(_HEADER, "false")
 
 
 class BackendError(RuntimeError):
@@ -51,6 +64,53 @@ class Backend:
 
 _backend: Backend | None = None
 _requested: str | None = None
+_show_log = False
+
+
+def show_taichi_log(show: bool) -> None:
+    """Show Taichi's banner, its ``Starting on arch`` line and its log at level info (True), or
+    only its warnings and errors (False, the default); effective before Taichi starts.
+    Variables the user set (``ENABLE_TAICHI_HEADER_PRINT``, ``TI_LOG_LEVEL``) are kept."""
+    global _show_log
+    _show_log = show
+    if not _HEADER_SET_BY_USER and "taichi" not in sys.modules:
+        os.environ[_HEADER] = "true" if show else "false"
+
+
+def started() -> Backend | None:
+    """The backend if Taichi has started in this process, else None (starts nothing)."""
+    return _backend
+
+
+def choice(arch: str | None = None) -> str:
+    """The architecture that :func:`get` would start, found without starting Taichi: ``arch``,
+    else ``TILOOP_ARCH``, else ``"cuda"`` when the CUDA driver finds a device, else ``"cpu"``.
+
+    Raises
+    ------
+    BackendError
+        ``TILOOP_ARCH`` is malformed.
+    """
+    if _backend is not None:
+        return _backend.arch
+    wanted = arch or _requested or _env_arch() or "auto"
+    if wanted != "auto":
+        return wanted
+    return "cuda" if _cuda_devices() > 0 else "cpu"
+
+
+def _cuda_devices() -> int:
+    """Number of CUDA devices the driver reports (0 without a driver); starts no context."""
+    import ctypes
+
+    try:
+        cuda = ctypes.CDLL("libcuda.so.1")
+        count = ctypes.c_int(0)
+        if cuda.cuInit(0) != 0 or cuda.cuDeviceGetCount(ctypes.byref(count)) != 0:
+            return 0
+    except (OSError, AttributeError):
+        return 0
+    return count.value
 
 
 def request(arch: str | None) -> None:
@@ -121,13 +181,15 @@ def get() -> Backend:
     global _backend
     if _backend is not None:
         return _backend
-    with contextlib.redirect_stdout(sys.stderr):  # Taichi's banners must not pollute stdout
+    # Taichi's banners must not pollute stdout; without show_taichi_log they go nowhere
+    target = sys.stderr if _show_log else io.StringIO()
+    with contextlib.redirect_stdout(target):
         return _init()
 
 
 def _init() -> Backend:
     global _backend
-    os.environ.setdefault("TI_LOG_LEVEL", "warn")
+    os.environ.setdefault("TI_LOG_LEVEL", "info" if _show_log else "warn")
     import taichi as ti
 
     choice = _requested or _env_arch() or "auto"

@@ -98,10 +98,13 @@ texts = documents.map(toml_document) | st.text(max_size=200)
 @settings(max_examples=150, deadline=None)
 @given(texts)
 def test_scene_parser_answers_any_document_with_a_scene_or_one_scene_error(text):
+    """One SceneError naming every bad key, one line each."""
     try:
         scenes.loads(text)
     except scenes.SceneError as exc:
-        assert "\n" not in str(exc).strip() or "not valid TOML" in str(exc)
+        assert (
+            exc.errors and str(exc).splitlines() == list(exc.errors) or "not valid TOML" in str(exc)
+        )
 
 
 @settings(

@@ -24,14 +24,8 @@ import pytest
 import tiloop
 from tiloop.campaign import sweep
 from tiloop.cli import main
-from tiloop.io.trajectory import (
-    StorageError,
-    TrajectoryError,
-    TrajectoryWriter,
-    checkpoint_path,
-    load_checkpoint,
-    read,
-)
+from tiloop.io.checkpoint import checkpoint_path, load_checkpoint
+from tiloop.io.trajectory import StorageError, TrajectoryError, TrajectoryWriter, read
 from tiloop.model.scene import SceneError
 from tiloop.run import runner
 from tiloop.run.integrate import Status
@@ -348,7 +342,7 @@ def test_sigterm_prints_the_resume_command_and_resume_gives_the_same_run(tmp_pat
     _wait_for_frames(out, proc, 20)
     proc.send_signal(signal.SIGTERM)
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, stderr
+    assert proc.returncode == 143, stderr  # 128 + SIGTERM
     assert "Traceback" not in stderr
     last = stderr.strip().splitlines()[-1]
     assert "interrupted by SIGTERM at t = " in last
@@ -536,7 +530,7 @@ def test_sigterm_to_a_local_sweep_stops_its_workers_and_starts_no_queued_run(tmp
         _, err = proc.communicate(timeout=60)
     finally:
         proc.kill()
-    assert proc.returncode == 130, err
+    assert proc.returncode == 143, err  # 128 + SIGTERM
     assert "Traceback" not in err
     assert [p.name for p in out.glob("*.h5")] == [first.name]  # nothing queued started
     assert checkpoint_path(first).exists()

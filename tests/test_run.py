@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from tiloop.cli import main
-from tiloop.io.trajectory import TrajectoryError, TrajectoryWriter, load_checkpoint, read
+from tiloop.io.checkpoint import load_checkpoint
+from tiloop.io.trajectory import TrajectoryError, TrajectoryWriter, read
 from tiloop.run import runner
 
 SMALL = """

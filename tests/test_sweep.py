@@ -20,7 +20,8 @@ import tomllib
 
 from tiloop import cli
 from tiloop.campaign import sweep
-from tiloop.io.trajectory import TrajectoryWriter, load_checkpoint, read, save_checkpoint
+from tiloop.io.checkpoint import load_checkpoint, save_checkpoint
+from tiloop.io.trajectory import TrajectoryWriter, read
 from tiloop.model.scene import SceneError
 
 RUNNER = "test_sweep:fake_run"

@@ -299,7 +299,8 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
         Status of the last segment run (0 finished), its message, and whether a segment was
         resumed or continued rather than started afresh.
     """
-    from tiloop.io.trajectory import TrajectoryError, load_checkpoint
+    from tiloop.io.checkpoint import load_checkpoint
+    from tiloop.io.trajectory import TrajectoryError
 
     folder = Path(task.scene).parent
     segments = read_segments(folder, task.name)

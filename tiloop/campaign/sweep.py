@@ -3,7 +3,8 @@
 A sweep file names a base scene and the values of B::
 
     title = "flat start, RPY"
-    scene = "default.toml"            # relative to the sweep file, else a packaged scene
+    scene = "default.toml"            # relative to the sweep file; "packaged:default.toml" is
+                                      # the scene packaged in tiloop/scenes
     B = {start = 1000, stop = 40000, num = 10, spacing = "log"}   # or B = [5000, 13501]
     initial = [                        # optional: each entry replaces the scene's [initial]
         {name = "flat", shape = "circle", tilt_deg = 16},
@@ -165,15 +166,46 @@ def b_values(raw: Any) -> tuple[float, ...]:
     return tuple(start * math.exp(ratio * k / (num - 1)) for k in range(num))
 
 
-def _find_scene(name: str, folder: Path) -> Path:
-    candidate = (folder / name).expanduser()
+PACKAGED = "packaged:"
+"""Prefix of a ``scene`` that names a scene packaged in ``tiloop/scenes`` (``.toml`` optional)."""
+
+
+def packaged_scenes() -> Path:
+    """The folder of the packaged scenes and sweeps (``tiloop/scenes``)."""
+    return Path(__file__).parents[1] / "scenes"
+
+
+def find_scene(name: str, folder: Path) -> Path:
+    """The base scene a sweep file's ``scene = name`` means.
+
+    A path (``~`` expanded) is taken relative to ``folder``, the sweep file's, unless absolute;
+    ``packaged:NAME`` is the packaged scene ``tiloop/scenes/NAME`` (``.toml`` may be left out).
+    No other place is searched: a missing file is an error, never a packaged scene of that name.
+
+    Raises
+    ------
+    SceneError
+        Naming ``scene``, the path looked at and, when a packaged scene of that name exists, how
+        to ask for it.
+    """
+    if name.startswith(PACKAGED):
+        stem = name.removeprefix(PACKAGED)
+        packaged = packaged_scenes()
+        for path in (packaged / stem, packaged / f"{stem}.toml"):
+            if stem and path.is_file():
+                return path.resolve()
+        known = ", ".join(sorted(p.name for p in packaged.glob("*.toml") if "sweep" not in p.name))
+        raise SceneError(f"scene = {name!r}: no such packaged scene (packaged: {known})")
+    candidate = Path(name).expanduser()
+    candidate = candidate if candidate.is_absolute() else folder / candidate
     if candidate.is_file():
         return candidate.resolve()
-    packaged = Path(__file__).parents[1] / "scenes"
-    for path in (packaged / name, packaged / f"{name}.toml"):
-        if path.is_file():
-            return path
-    raise SceneError(f"scene = {name!r}: no such file next to the sweep file or packaged")
+    hint = ""
+    if (packaged_scenes() / name).is_file() or (packaged_scenes() / f"{name}.toml").is_file():
+        hint = f"; for the packaged scene of that name write scene = '{PACKAGED}{name}'"
+    raise SceneError(
+        f"scene = {name!r}: no such file {candidate} (relative to the sweep file){hint}"
+    )
 
 
 def _absolute_file(table: dict[str, Any], folder: Path) -> dict[str, Any]:
@@ -232,8 +264,15 @@ def load(path: str | os.PathLike) -> Sweep:
     if "B" not in data:
         raise SceneError("B: missing; must be a list or {start, stop, num, spacing}")
     folder = path.resolve().parent
-    scene_path = _find_scene(data["scene"], folder)
-    base = tomllib.loads(scene_path.read_text())
+    scene_path = find_scene(data["scene"], folder)
+    try:
+        base = tomllib.loads(scene_path.read_text())
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"scene = {data['scene']!r}: cannot read {scene_path} ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(
+            f"scene = {data['scene']!r}: {scene_path}: not valid TOML ({exc})"
+        ) from None
     if isinstance(base.get("initial"), dict):
         base["initial"] = _absolute_file(base["initial"], scene_path.parent)
     overrides = data.get("set", {})
@@ -257,7 +296,9 @@ def load(path: str | os.PathLike) -> Sweep:
             scenes.loads(text)
         except scenes.SceneError as exc:
             where = f"initial {name!r}, " if name else ""
-            raise SceneError(f"{path}: {where}run scene: {exc}") from None
+            raise SceneError(
+                *(f"{path}: {where}run scene: {line}" for line in exc.errors)
+            ) from None
     return sweep
 
 
@@ -307,9 +348,10 @@ def scene_text(sweep: Sweep, b: float, initial: dict[str, Any] | None) -> str:
 
 
 def t_end(sweep: Sweep) -> float:
-    """The ``t_end`` of the sweep's runs [tau_b]."""
-    text = scene_text(sweep, sweep.b_values[0], sweep.initials[0][1])
-    return float(tomllib.loads(text)["run"]["t_end"])
+    """The ``t_end`` of the sweep's runs [tau_b]: ``[set.run]``'s, else the base scene's (the
+    same for every run: B and the initial shape do not change it; :func:`load` checked it)."""
+    value = sweep.overrides.get("run", {}).get("t_end", sweep.base.get("run", {}).get("t_end"))
+    return float(value)
 
 
 def tasks(
@@ -518,7 +560,9 @@ def _terminate_as_interrupt() -> Any:
         return None
 
     def interrupt(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt
+        from tiloop.run.runner import Terminated
+
+        raise Terminated(signum)
 
     return signal.signal(signal.SIGTERM, interrupt)
 

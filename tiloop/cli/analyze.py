@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from tiloop.analysis import modes, report
 
@@ -35,6 +36,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 
 def execute(args: argparse.Namespace) -> int:
+    if args.series and not args.json:
+        print(
+            "tiloop analyze: warning: --series has no effect without --json (the text report "
+            "has no per-frame series)",
+            file=sys.stderr,
+        )
     result = report.analyze(args.trajectory, after=args.after, series=args.series, save=args.save)
     if args.json:
         print(json.dumps(modes.jsonable(result), allow_nan=False))

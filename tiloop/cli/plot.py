@@ -47,6 +47,7 @@ def execute(args: argparse.Namespace) -> int:
         print(f"tiloop plot: -o {output}: is a file; name a folder for the PNGs", file=sys.stderr)
         return 2
     trajectory = read(args.trajectory)
+    _warn_outside(args.times, trajectory.times)
     try:
         paths = plot(trajectory, output, beads=args.beads, times=args.times, dpi=args.dpi)
     except ValueError as exc:
@@ -55,3 +56,19 @@ def execute(args: argparse.Namespace) -> int:
     for path in paths:
         print(path)
     return 0
+
+
+def _warn_outside(wanted: list[float] | None, times) -> None:
+    """A warning on stderr for each ``--times`` value outside the run (its nearest frame, the
+    first or the last, is drawn instead)."""
+    if not wanted or len(times) == 0:
+        return
+    first, last = float(times[0]), float(times[-1])
+    for t in wanted:
+        if t > last or t < first:
+            side, shown = ("after the end", last) if t > last else ("before the start", first)
+            print(
+                f"tiloop plot: warning: --times {t:g} is {side} of the run (t = {first:g} .. "
+                f"{last:g}); its frame at t = {shown:g} is drawn",
+                file=sys.stderr,
+            )

@@ -24,19 +24,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
 def execute(args: argparse.Namespace) -> int:
     path = Path(args.scene) if args.scene else scenes.default_scene_path()
     output = Path(args.output) if args.output else runner.default_output(path)
-    print(f"tiloop run: {path} -> {output}", file=sys.stderr)
+    quiet = getattr(args, "verbosity", 0) < 0
+
+    def started(scene: Path, trajectory: Path) -> None:  # the scene and the paths are valid
+        if not quiet:
+            print(f"tiloop run: {scene} -> {trajectory}", file=sys.stderr)
+
     result = runner.run(
         path,
         output,
         resume=args.resume,
         arch=args.arch,
-        progress=True,
+        progress=not quiet,
         rrd=args.rrd,
         overwrite=args.overwrite,
+        started=started,
     )
     if result.status == Status.INTERRUPTED:
         print(f"tiloop run: {result.message}", file=sys.stderr)
-        return runner.EXIT_INTERRUPTED
+        return getattr(result, "exit_status", runner.EXIT_INTERRUPTED)
     stats = result.statistics
     per_time = stats.get("mobility_evaluations", 0) / max(result.t, 1e-300)
     print(
@@ -45,5 +51,6 @@ def execute(args: argparse.Namespace) -> int:
         f"{stats.get('mobility_evaluations', 0)} mobility evaluations "
         f"({per_time:.3g} per time unit), method {stats.get('method', '?')}"
     )
-    print(f"wrote {output}")
+    if not quiet:
+        print(f"wrote {output}")
     return 0 if result.success else 1

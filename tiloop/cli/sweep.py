@@ -10,9 +10,31 @@ from typing import Any
 from tiloop.campaign import sweep
 from tiloop.model.schema import SceneError
 
+FORMAT = """\
+sweep file (TOML):
+  title = "flat start, RPY"    # optional; default: the file's name
+  scene = "base.toml"          # the base scene, relative to this file (or absolute);
+                               # "packaged:default.toml" is the scene packaged with tiloop
+  B = [5000, 13501]            # the values of B, or a range:
+  # B = {start = 1000, stop = 40000, num = 10, spacing = "log"}   # spacing: linear (default)
+  initial = [                  # optional: one set of runs per entry, each replacing the
+    {name = "flat", shape = "circle", tilt_deg = 16},            # base scene's [initial]
+    {name = "frozen", shape = "file", file = "B17477.h5"},       # (paths relative to this file)
+  ]
+  [set.run]                    # optional: [set.SECTION] tables replace the base scene's keys
+  t_end = 500.0                # (B itself is the sweep's: no set.fibre.B)
+
+output folder (--out, default: the sweep file's path without .toml), per run NAME
+(B017477, or flat_B017477 with initial shapes): NAME.toml (its scene), NAME.h5 (its
+trajectory), NAME.done (its outcome), and sweep.json (the manifest). Running the sweep again
+skips finished runs and resumes killed ones; a raised t_end continues finished runs.
+"""
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("sweep", type=Path, help="sweep TOML file")
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.epilog = FORMAT
+    parser.add_argument("sweep", type=Path, help="sweep TOML file (format below)")
     parser.add_argument(
         "--out", type=Path, default=None, help="output folder (default: SWEEP without .toml)"
     )

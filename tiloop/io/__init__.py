@@ -3,5 +3,8 @@
 Layer 2 (imports :mod:`tiloop.model`).
 
 - :mod:`~tiloop.io.trajectory`: ``read`` (a ``Record`` of frames), ``TrajectoryWriter``.
-- :mod:`~tiloop.io.checkpoint`: the solver state saved beside a trajectory, atomically.
+- :mod:`~tiloop.io.checkpoint`: the state a run resumes from, saved beside a trajectory
+  atomically, and a finished run's inside it.
+- :mod:`~tiloop.io.files`: what both share: ``TrajectoryError``, ``StorageError``, opening a
+  file another process may be writing just now.
 """

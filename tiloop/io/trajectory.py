@@ -4,6 +4,7 @@ and resumable after a kill.
 Layout (H5MD 1.1)::
 
     /h5md                      attrs version = [1, 1]; groups author (name), creator (name, version)
+    /h5md/modules/units        attrs version = [1, 0], system = "reduced" (see below)
     /particles/fibre/box       attrs dimension = 3, boundary = ["none"] * 3
     /particles/fibre/position/{step (F,), time (F,) [tau_b], value (F, N, 3) [d]}
     /connectivity/bonds        (M, 2) int32, attr particles_group = "/particles/fibre"
@@ -19,39 +20,54 @@ locks, and see every complete block. The writer holds an exclusive ``flock`` on 
 second run cannot write it at the same time; the run's status and statistics are stored when it
 ends, outside SWMR mode.
 
-A checkpoint holds the integrator state at the end of the last complete block, so that
-``--resume`` restarts from exactly that state and discards frames written after it. During a run
-it is ``RUN.h5.ckpt``, an ``.npz`` written to a temporary file and renamed over the old one (a
-kill or a full disk never leaves half a checkpoint). When the run finishes, the final checkpoint
-is stored in the trajectory itself (``/checkpoint``: arrays as datasets, strings as attributes)
-and ``RUN.h5.ckpt`` is deleted; :func:`load_checkpoint` reads either, so a finished run can be
-recognised, and continued from its exact final state, with nothing but its ``.h5``.
+Units follow the H5MD units module in tiloop's reduced system (:data:`UNIT_SYSTEM`): lengths
+in the bead diameter ``d``, times in the bending time ``tau_b``. A dataset in its dimension's
+base unit (positions, times) carries no ``unit`` attribute, which the module makes optional;
+derived units are unit strings of the module's grammar over the symbols ``d`` and ``tau_b``
+(``"d tau_b-1"``). Other H5MD readers thus read the numbers as they are: MDAnalysis with
+``convert_units=False`` (there is no conversion of reduced units to angstrom and picoseconds).
+``docs/trajectory.md`` describes the layout for readers that use h5py alone.
+
+The checkpoints that let a run resume are :mod:`tiloop.io.checkpoint`'s; a finished run's last
+one is stored in the trajectory (``/checkpoint``, :meth:`TrajectoryWriter.close`).
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import time
-import zipfile
 from dataclasses import dataclass, field
-from errno import EAGAIN
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
 
+from tiloop import __version__
+from tiloop.io.checkpoint import embed_checkpoint
+from tiloop.io.files import READ_WAIT, StorageError, TrajectoryError, open_for_reading, while_busy
+from tiloop.io.files import reason as _reason
 from tiloop.model.forces import bonds as fibre_bonds
+from tiloop.model.schema import tomllib
 
 H5MD_VERSION = (1, 1)
 POSITION = "particles/fibre/position"
 
+UNITS_MODULE_VERSION = (1, 0)
+"""Version of the H5MD units module the files follow (module version 1.0.0)."""
 
-class TrajectoryError(ValueError):
-    """A file that is not a tiloop trajectory, or one that cannot be resumed."""
+UNIT_SYSTEM = "reduced"
+"""``/h5md/modules/units`` ``system``: tiloop's reduced units, whose symbols are
+:data:`UNIT_SYMBOLS`; a quantity in the base unit of its dimension carries no ``unit``."""
+
+UNIT_SYMBOLS = {
+    "d": "length: the bead diameter",
+    "tau_b": "time: the bending time pi eta d^2 N / G",
+}
+"""Unit symbols of :data:`UNIT_SYSTEM` and what they stand for (stored as attributes of
+``/h5md/modules/units``)."""
 
 
 @dataclass(frozen=True)
@@ -83,8 +99,6 @@ class Trajectory:
     @property
     def title(self) -> str | None:
         """The ``title`` of the scene stored with the trajectory, or None."""
-        from tiloop.model.schema import tomllib
-
         text = self.parameters.get("scene")
         if not isinstance(text, str):
             return None
@@ -109,59 +123,6 @@ def _json_attrs(group: h5py.Group) -> dict[str, Any]:
     return out
 
 
-def _reason(exc: BaseException) -> str:
-    """The cause of an OS or HDF5 error in a few words, e.g. ``No space left on device``."""
-    errno = getattr(exc, "errno", None)
-    found = re.search(r"errno = (\d+)", str(exc))
-    if errno is None and found:
-        errno = int(found.group(1))
-    if errno == EAGAIN:
-        return "locked by a process that is writing it"
-    if errno:
-        return os.strerror(errno)
-    text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-    if "signature not found" in text:
-        return "not an HDF5 file"
-    if "already open for" in text or "not already open for SWMR" in text:
-        return "open for writing elsewhere, or its writer was killed before it closed the file"
-    return text.removeprefix("Unable to synchronously ")
-
-
-def _busy(exc: OSError) -> bool:
-    """True for the errors of a file that another process has open for writing just now."""
-    return isinstance(exc, BlockingIOError) or "already open for" in str(exc)
-
-
-def _open_for_reading(path: Path) -> h5py.File:
-    """Open a trajectory read-only, also while a run appends to it (SWMR), without locks.
-
-    A file that another process holds open for ordinary (non-SWMR) writing is retried for up to
-    :data:`READ_WAIT` seconds: a run stores its final status that way, for milliseconds.
-    """
-    if path.is_dir():
-        raise TrajectoryError(f"{path}: is a directory, not a trajectory file")
-    if not path.is_file():
-        raise TrajectoryError(f"{path}: no such file")
-    deadline = time.monotonic() + READ_WAIT
-    while True:
-        try:
-            return h5py.File(path, "r", swmr=True, locking=False)
-        except OSError:
-            pass  # not written in SWMR mode: an older file, or one open for ordinary writing
-        try:
-            return h5py.File(path, "r", locking=False)
-        except OSError as exc:
-            if not _busy(exc) or time.monotonic() > deadline:
-                raise TrajectoryError(
-                    f"{path}: not a readable HDF5 file ({_reason(exc)})"
-                ) from None
-        time.sleep(0.05)
-
-
-READ_WAIT = 2.0
-"""Seconds a reader waits for a file that is open for ordinary writing elsewhere."""
-
-
 def read(path: str | os.PathLike, frame: int | None = None) -> Trajectory:
     """Read a trajectory (all frames, or only frame ``frame``, negative counting from the end).
 
@@ -177,7 +138,7 @@ def read(path: str | os.PathLike, frame: int | None = None) -> Trajectory:
     path = Path(path)
     deadline = time.monotonic() + READ_WAIT
     while True:
-        with _open_for_reading(path) as f:
+        with open_for_reading(path) as f:
             try:
                 return _read(f, path, frame)
             except (OSError, KeyError) as exc:
@@ -215,10 +176,6 @@ def _read(f: h5py.File, path: Path, frame: int | None) -> Trajectory:
         closed=len(bonds) == n_beads and n_beads > 2,
         parameters=parameters,
     )
-
-
-class StorageError(OSError):
-    """Writing a trajectory or its checkpoint failed (a full disk, an I/O error)."""
 
 
 WRITE_OPTIONS: dict[str, Any] = {"libver": ("v110", "latest"), "locking": False, "rdcc_nbytes": 0}
@@ -374,12 +331,13 @@ class TrajectoryWriter:
             raise TrajectoryError(f"{self.path}: has {have} frames, checkpoint needs {frames}")
         for name in ("step", "time", "value"):
             pos[name].resize(frames, axis=0)
+        _declare_units(f)  # also in a file written before the units module was followed
 
     def _rewrite(self, frames: int) -> None:
         """Copy the first ``frames`` frames and the metadata into a fresh file, renamed over."""
         tmp = self.path.with_name(self.path.name + ".tmp")
         try:
-            with _open_for_reading(self.path) as src, h5py.File(tmp, "w", **WRITE_OPTIONS) as dst:
+            with open_for_reading(self.path) as src, h5py.File(tmp, "w", **WRITE_OPTIONS) as dst:
                 for name in ("h5md", "connectivity", "parameters"):
                     if name in src:
                         src.copy(src[name], dst, name=name)
@@ -401,8 +359,6 @@ class TrajectoryWriter:
         self._lock.renew()
 
     def _create(self, closed: bool, parameters: dict[str, Any]) -> None:
-        from tiloop import __version__
-
         f = self._file
         h5md = f.create_group("h5md")
         h5md.attrs["version"] = np.array(H5MD_VERSION, dtype=np.int32)
@@ -415,6 +371,7 @@ class TrajectoryWriter:
         box.attrs["dimension"] = 3
         box.attrs["boundary"] = np.array([b"none"] * 3)
         self._create_position(f)
+        _declare_units(f)
         bonds = f.create_dataset("connectivity/bonds", data=fibre_bonds(self.n_beads, closed))
         bonds.attrs["particles_group"] = "/particles/fibre"
         _set_attrs(f.create_group("parameters"), parameters)
@@ -431,8 +388,6 @@ class TrajectoryWriter:
             dtype=np.float64,
             chunks=(chunk, self.n_beads, 3),
         )
-        pos["time"].attrs["unit"] = "tau_b"
-        pos["value"].attrs["unit"] = "d"
 
     @property
     def frames(self) -> int:
@@ -504,26 +459,35 @@ class TrajectoryWriter:
             _require_room(self.path, payload, "cannot store the run's final status")
         except TrajectoryError as exc:
             raise StorageError(str(exc)) from None
-        deadline = time.monotonic() + FINISH_WAIT
-        while True:
-            try:
-                f = h5py.File(self.path, "a", **WRITE_OPTIONS)
-                break
-            except OSError as exc:
-                if not _busy(exc) or time.monotonic() > deadline:
-                    raise StorageError(
-                        f"{self.path}: cannot store the run's final status ({_reason(exc)})"
-                    ) from None
-            time.sleep(0.05)
+        try:
+            f = while_busy(lambda: h5py.File(self.path, "a", **WRITE_OPTIONS), FINISH_WAIT)
+        except OSError as exc:
+            raise StorageError(
+                f"{self.path}: cannot store the run's final status ({_reason(exc)})"
+            ) from None
         try:
             with f:
                 _set_attrs(f["parameters"], parameters)
                 if checkpoint is not None:
-                    _embed_checkpoint(f, checkpoint)
+                    embed_checkpoint(f, checkpoint)
         except OSError as exc:
             raise StorageError(
                 f"{self.path}: storing the run's final status failed ({_reason(exc)})"
             ) from None
+
+
+def _declare_units(f: h5py.File) -> None:
+    """Declare the unit system (``/h5md/modules/units``) and drop units outside its grammar.
+
+    Strings are scalar, fixed-length and ASCII, as the units module asks.
+    """
+    units = f.require_group("h5md/modules/units")
+    units.attrs["version"] = np.array(UNITS_MODULE_VERSION, dtype=np.int32)
+    units.attrs["system"] = np.bytes_(UNIT_SYSTEM)
+    for symbol, meaning in UNIT_SYMBOLS.items():
+        units.attrs[symbol] = np.bytes_(meaning)
+    for name in ("time", "value"):  # base units: no attribute (older files wrote one)
+        f[f"{POSITION}/{name}"].attrs.pop("unit", None)
 
 
 def _require_room(path: Path, payload: int, what: str) -> None:
@@ -582,6 +546,9 @@ def write_observables(
         with h5py.File(tmp, "w") as f:
             if source is not None:
                 f.attrs["source"] = os.fspath(source)
+            declared = f.require_group("h5md/modules/units")
+            declared.attrs["version"] = np.array(UNITS_MODULE_VERSION, dtype=np.int32)
+            declared.attrs["system"] = np.bytes_(UNIT_SYSTEM)
             group = f.create_group("observables")
             step = group.create_dataset("step", data=np.asarray(steps))
             time_ = group.create_dataset("time", data=np.asarray(times, dtype=np.float64))
@@ -594,91 +561,10 @@ def write_observables(
                 compressed = {"compression": "gzip", "shuffle": True} if value.size > 1 else {}
                 data = sub.create_dataset("value", data=value, **compressed)
                 unit = (units or {}).get(name, "")
-                if unit and unit not in ("d", "tau_b"):  # base units carry none
+                if unit and unit not in UNIT_SYMBOLS:  # base units carry none
                     data.attrs["unit"] = np.bytes_(unit)
         os.replace(tmp, target)
     except OSError as exc:
         raise TrajectoryError(f"{path}: cannot store observables ({_reason(exc)})") from None
     finally:
         tmp.unlink(missing_ok=True)
-
-
-def checkpoint_path(path: str | os.PathLike) -> Path:
-    """Where the checkpoint of a running trajectory ``path`` lives: ``<path>.ckpt``."""
-    return Path(f"{os.fspath(path)}.ckpt")
-
-
-def save_checkpoint(path: str | os.PathLike, **state: Any) -> None:
-    """Atomically write the checkpoint of trajectory ``path`` (temp file, fsync, rename).
-
-    Values are numbers, strings or numeric arrays.
-
-    Raises
-    ------
-    StorageError
-        When it cannot be written; the previous checkpoint is then intact and no temporary
-        file is left.
-    """
-    target = checkpoint_path(path)
-    tmp = target.with_name(target.name + ".tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **{k: np.asarray(v) for k, v in state.items()})
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except OSError as exc:
-        raise StorageError(f"{target}: writing the checkpoint failed ({_reason(exc)})") from None
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
-def discard_checkpoint(path: str | os.PathLike) -> None:
-    """Delete the checkpoint file of trajectory ``path`` (if any)."""
-    checkpoint_path(path).unlink(missing_ok=True)
-
-
-def _embed_checkpoint(f: h5py.File, state: dict[str, Any]) -> None:
-    if "checkpoint" in f:
-        del f["checkpoint"]
-    group = f.create_group("checkpoint")
-    for key, value in state.items():
-        value = np.asarray(value)
-        if value.dtype.kind in "US":
-            group.attrs[key] = str(value)
-        else:
-            group.create_dataset(key, data=value)
-
-
-def _embedded_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray] | None:
-    try:
-        with _open_for_reading(Path(path)) as f:
-            group = f.get("checkpoint")
-            if not isinstance(group, h5py.Group):
-                return None
-            state = {key: np.asarray(group[key][()]) for key in group}
-            state.update({key: np.asarray(str(value)) for key, value in group.attrs.items()})
-            return state
-    except (TrajectoryError, OSError, KeyError):
-        return None
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict[str, np.ndarray]:
-    """The checkpoint of trajectory ``path``: ``<path>.ckpt``, else the one stored in the file.
-
-    Raises
-    ------
-    TrajectoryError
-        If there is none, or it cannot be read.
-    """
-    target = checkpoint_path(path)
-    if target.is_file():
-        try:
-            with np.load(target) as data:
-                return {k: data[k] for k in data.files}
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
-            raise TrajectoryError(f"{target}: not a readable checkpoint ({exc})") from None
-    embedded = _embedded_checkpoint(path)
-    if embedded is None:
-        raise TrajectoryError(f"{target}: no checkpoint to resume from")
-    return embedded

@@ -268,8 +268,13 @@ _SECTION_TYPES = {
 }
 
 
-def _parse_section(name: str, raw: dict[str, Any]) -> dict[str, Any]:
-    return parse_table(name, raw, SCHEMA[name])
+def _parse_section(name: str, raw: dict[str, Any], errors: list[SceneError]) -> dict[str, Any]:
+    return parse_table(name, raw, SCHEMA[name], errors)
+
+
+def _usable(values: dict[str, Any], *keys: str) -> bool:
+    """Whether ``keys`` all parsed (a bad key is missing from its section's values)."""
+    return all(key in values for key in keys)
 
 
 def parse(data: dict[str, Any], text: str = "", source: Path | None = None) -> Scene:
@@ -286,37 +291,61 @@ def parse(data: dict[str, Any], text: str = "", source: Path | None = None) -> S
     Raises
     ------
     SceneError
-        On the first invalid key, naming it.
+        Naming every invalid key, one line each (:attr:`SceneError.errors`). A check that
+        relates keys is made only when they are valid each.
     """
+    errors: list[SceneError] = []
     top_keys = [k for k in SCHEMA if k]
+    tables = {}
     for key, value in data.items():
         if key in SCHEMA[""]:
             continue
         if key not in top_keys:
-            raise unknown_key("", key, list(SCHEMA[""]) + top_keys)
-        if not isinstance(value, dict):
-            raise SceneError(f"{key}: must be a table [{key}]")
-    top = _parse_section("", {k: v for k, v in data.items() if k in SCHEMA[""]})
-    sections = {name: _parse_section(name, data.get(name, {})) for name in top_keys}
+            errors.append(unknown_key("", key, list(SCHEMA[""]) + top_keys))
+        elif not isinstance(value, dict):
+            errors.append(SceneError(f"{key}: must be a table [{key}]"))
+        else:
+            tables[key] = value
+    top = _parse_section("", {k: v for k, v in data.items() if k in SCHEMA[""]}, errors)
+    sections = {
+        name: _parse_section(name, tables.get(name, {}), errors)
+        for name in top_keys
+        if name in tables or name not in data  # a section that is no table is not judged
+    }
 
-    fibre = sections["fibre"]
-    if fibre["closed"] and fibre["beads"] < 3:
-        raise SceneError(f"fibre.beads = {fibre['beads']}: a loop (closed = true) needs >= 3 beads")
-    initial = sections["initial"]
-    if initial["shape"] == "line" and fibre["closed"]:
-        raise SceneError('initial.shape = "line": only for an open fibre (fibre.closed = false)')
-    if initial["shape"] == "file":
+    fibre = sections.get("fibre", {})
+    if _usable(fibre, "closed", "beads") and fibre["closed"] and fibre["beads"] < 3:
+        errors.append(
+            SceneError(f"fibre.beads = {fibre['beads']}: a loop (closed = true) needs >= 3 beads")
+        )
+    initial = sections.get("initial", {})
+    if (
+        _usable(initial, "shape")
+        and _usable(fibre, "closed")
+        and initial["shape"] == "line"
+        and fibre["closed"]
+    ):
+        errors.append(
+            SceneError('initial.shape = "line": only for an open fibre (fibre.closed = false)')
+        )
+    if _usable(initial, "shape", "file") and initial["shape"] == "file":
         path = Path(initial["file"]).expanduser()
         if not path.is_absolute() and source is not None:
             path = source.parent / path
         if not path.is_file():
-            raise SceneError(f"initial.file = {initial['file']!r}: no such file ({path})")
-        initial["file"] = path.resolve()
-    run = sections["run"]
-    if run["output_every"] > run["t_end"]:
-        raise SceneError(
-            f"run.output_every = {run['output_every']}: must not exceed run.t_end = {run['t_end']}"
+            errors.append(SceneError(f"initial.file = {initial['file']!r}: no such file ({path})"))
+        else:
+            initial["file"] = path.resolve()
+    run = sections.get("run", {})
+    if _usable(run, "output_every", "t_end") and run["output_every"] > run["t_end"]:
+        errors.append(
+            SceneError(
+                f"run.output_every = {run['output_every']}: "
+                f"must not exceed run.t_end = {run['t_end']}"
+            )
         )
+    if errors:
+        raise SceneError.combine(errors)
     built = {
         name: kind(values) if issubclass(kind, Section) else kind(**values)
         for name, values in sections.items()
@@ -335,15 +364,33 @@ def loads(text: str, source: Path | None = None) -> Scene:
     return parse(data, text=text, source=source)
 
 
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+"""The first bytes of an HDF5 file (a trajectory given where a scene is expected)."""
+
+
 def load(path: str | Path) -> Scene:
     """Read and validate a scene file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise SceneError(f"{path}: no such scene file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except IsADirectoryError:
+        raise SceneError(f"{path}: is a directory, not a scene file") from None
+    except OSError as exc:
         raise SceneError(f"{path}: cannot read scene file ({exc})") from None
+    if raw.startswith(HDF5_SIGNATURE):
+        raise SceneError(
+            f"{path}: is an HDF5 file (a trajectory?), not a scene: a scene is a TOML text file; "
+            f"read a trajectory with tiloop analyze, plot or render, and continue its run with "
+            f"tiloop run SCENE.toml -o {path} --resume"
+        )
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise SceneError(
+            f"{path}: is a binary file, not a scene (a scene is a TOML text file, UTF-8)"
+        ) from None
     return loads(text, source=path.resolve())
 
 

@@ -24,7 +24,30 @@ else:  # pragma: no cover
 
 
 class SceneError(ValueError):
-    """A scene file that cannot be run; the message names the key and what is allowed."""
+    """A scene file that cannot be run; the message names the key and what is allowed.
+
+    Parameters
+    ----------
+    *errors : str
+        One line per bad key; the message is these lines, one per line (a validator reports
+        every error of a file at once).
+
+    Attributes
+    ----------
+    errors : tuple of str
+    """
+
+    def __init__(self, *errors: str) -> None:
+        super().__init__(*errors)
+        self.errors = tuple(str(e) for e in errors)
+
+    def __str__(self) -> str:
+        return "\n".join(self.errors)
+
+    @classmethod
+    def combine(cls, errors: list[SceneError]) -> SceneError:
+        """One error holding the lines of all of ``errors`` (in their order)."""
+        return cls(*(line for error in errors for line in error.errors))
 
 
 @dataclass(frozen=True)
@@ -109,33 +132,60 @@ def unknown_key(dotted_prefix: str, key: str, valid: list[str]) -> SceneError:
     )
 
 
-def parse_table(name: str, raw: dict[str, Any], schema: dict[str, Key]) -> dict[str, Any]:
+def parse_table(
+    name: str,
+    raw: dict[str, Any],
+    schema: dict[str, Key],
+    errors: list[SceneError] | None = None,
+) -> dict[str, Any]:
     """The values of table ``name`` (dotted, "" for the top level) checked against ``schema``,
     in its order, defaults filled in; None for a key whose ``when`` is false.
+
+    Every unknown, missing, misplaced or bad key is an error. A key whose ``when`` depends on a
+    bad key is left out (it cannot be judged), and so are bad keys themselves.
+
+    Parameters
+    ----------
+    errors : list of SceneError, optional
+        Where to append the errors; the values returned then lack the bad keys. Without it, the
+        errors are raised.
 
     Raises
     ------
     SceneError
-        For the first unknown, missing, misplaced or bad key, naming it.
+        Without ``errors``: one error naming every bad key of the table, one line each.
     """
+    found: list[SceneError] = []
     for key in raw:
         if key not in schema:
-            raise unknown_key(name, key, list(schema))
+            found.append(unknown_key(name, key, list(schema)))
     values: dict[str, Any] = {}
     for key, spec in schema.items():
         dotted = _dotted(name, key)
-        applies = spec.when is None or spec.when(values)
+        try:
+            applies = spec.when is None or spec.when(values)
+        except KeyError:  # depends on a key that is bad itself
+            continue
         if not applies:
             if key in raw:
-                raise SceneError(
-                    f"{dotted}: has no effect here; it is allowed only with {spec.when_rule}"
+                found.append(
+                    SceneError(
+                        f"{dotted}: has no effect here; it is allowed only with {spec.when_rule}"
+                    )
                 )
             values[key] = None
             continue
-        if key in raw:
-            values[key] = convert(dotted, raw[key], spec)
-        elif spec.default is None:
-            raise SceneError(f"{dotted}: missing; must be {spec.rule or describe(spec.kind)}")
-        else:
-            values[key] = spec.default
+        try:
+            if key in raw:
+                values[key] = convert(dotted, raw[key], spec)
+            elif spec.default is None:
+                raise SceneError(f"{dotted}: missing; must be {spec.rule or describe(spec.kind)}")
+            else:
+                values[key] = spec.default
+        except SceneError as exc:
+            found.append(exc)
+    if errors is not None:
+        errors.extend(found)
+    elif found:
+        raise SceneError.combine(found)
     return values

@@ -17,29 +17,58 @@ import platform
 import shlex
 import signal
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from tiloop.io.trajectory import (
-    StorageError,
-    TrajectoryError,
-    TrajectoryWriter,
-    checkpoint_path,
-    load_checkpoint,
-)
+from tiloop.io.checkpoint import checkpoint_path, load_checkpoint, solver_state
+from tiloop.io.trajectory import StorageError, TrajectoryError, TrajectoryWriter
 from tiloop.model import methods
 from tiloop.model import scene as scenes
 from tiloop.model import system as systems
 from tiloop.run.integrate import RunResult, State, Status
-from tiloop.run.writers import Checkpoint, ProgressLine, Rerun, Trajectory, solver_state
+from tiloop.run.writers import Checkpoint, ProgressLine, Rerun, Trajectory
 
 MAX_FRAMES = 10**8
 """Most frames a run may write (``t_end / output_every``); more is a scene error."""
 
 EXIT_INTERRUPTED = 128 + signal.SIGINT
-"""Exit status of an interrupted ``tiloop run`` (SIGINT or SIGTERM), as a shell reports Ctrl-C."""
+"""Exit status of a ``tiloop run`` interrupted by SIGINT (Ctrl-C), as a shell reports it."""
+
+EXIT_TERMINATED = 128 + signal.SIGTERM
+"""Exit status of a ``tiloop run`` stopped by SIGTERM (``kill``, a batch system), by convention."""
+
+
+def exit_status(signum: int | None) -> int:
+    """The exit status of a command that ``signum`` stopped: 128 + its number (130 for SIGINT,
+    143 for SIGTERM); :data:`EXIT_INTERRUPTED` for a stop that no signal asked for."""
+    return 128 + int(signum) if signum else EXIT_INTERRUPTED
+
+
+class Terminated(KeyboardInterrupt):
+    """A signal that ends the process at once (a second signal during a run, SIGTERM to a
+    sweep), raised from its handler; ``signum`` says which."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+@dataclass
+class Interrupted(RunResult):
+    """The result of a run that a signal (or a requested stop) ended, status
+    :data:`Status.INTERRUPTED`; ``signum`` is the signal, None for a request."""
+
+    signum: int | None = None
+
+    @property
+    def exit_status(self) -> int:
+        """The command's exit status (:func:`exit_status`)."""
+        return exit_status(self.signum)
+
 
 DENSE_MATRICES = 8
 """(3N, 3N) float64 matrices a run holds at once (mobility, Jacobians, LU factors, work)."""
@@ -82,6 +111,7 @@ def run(
     rrd: str | os.PathLike | None = None,
     *,
     overwrite: bool = False,
+    started: Callable[[Path, Path], None] | None = None,
 ) -> RunResult:
     """Run a scene and write its trajectory.
 
@@ -101,12 +131,16 @@ def run(
         Also record the loop shapes as a rerun ``.rrd`` file.
     overwrite : bool
         Replace ``output_path`` if it exists (else that is an error).
+    started : callable, optional
+        Called as ``started(scene_path, output_path)`` once the scene, the paths and the sizes
+        are checked, before Taichi starts (the command line says there what it runs).
 
     Returns
     -------
     RunResult
-        Status :data:`~tiloop.run.integrate.INTERRUPTED` after SIGINT or SIGTERM; its message
-        says where the run stopped and how to continue it.
+        An :class:`Interrupted` after SIGINT or SIGTERM (status
+        :data:`~tiloop.run.integrate.Status.INTERRUPTED`); its message says where the run
+        stopped, how many frames the trajectory keeps and how to continue it.
 
     Raises
     ------
@@ -129,6 +163,8 @@ def run(
     _check_size(scene)
     ckpt = _prior_checkpoint(output, scene, resume, overwrite)
     backend.request(arch)
+    if started is not None:
+        started(path, output)
     if ckpt is not None and bool(ckpt["finished"]):
         stats = json.loads(str(ckpt["counters"]))
         ended = Status.ATTRACTOR if stats.get("certify", {}).get("certified") else Status.FINISHED
@@ -190,9 +226,10 @@ def run(
             result = sim.run(should_stop=stop)
             if result.status == Status.INTERRUPTED:
                 name = signal.Signals(stop.received).name if stop.received else "request"
+                result = Interrupted(**_fields(result), signum=stop.received)
                 result.message = (
                     f"interrupted by {name} at t = {result.t:.6g}; "
-                    f"{_kept(checkpoint.state, sim.times)}; continue with: {again}"
+                    f"{_kept(checkpoint.state, sim.times, sim.frames)}; continue with: {again}"
                 )
             sim.close(result)
     except StorageError as exc:
@@ -208,11 +245,33 @@ def resume_command(scene_path: Path, output: Path, arch: str | None = None) -> s
     return shlex.join(words)
 
 
-def _kept(state: State | None, times: np.ndarray) -> str:
-    """What a resume starts from: the frames of the last checkpoint."""
+def _fields(result: RunResult) -> dict[str, Any]:
+    return {f.name: getattr(result, f.name) for f in fields(result)}
+
+
+def _kept(state: State | None, times: np.ndarray, frames: int | None = None) -> str:
+    """What the trajectory keeps and what a resume starts from.
+
+    Parameters
+    ----------
+    state : State or None
+        The state of the last checkpoint (its frames are in the file).
+    times : ndarray, shape (F,), float64 [tau_b]
+    frames : int, optional
+        Frames in the file, when known (an interrupted run writes the frames of its unfinished
+        block too, after its checkpoint); else those of the checkpoint.
+    """
     if state is None:
+        if frames:
+            return f"kept: {frames} frames to t = {times[frames - 1]:.6g}, no checkpoint"
         return "kept: no checkpoint"
-    return f"kept: {state.frames} frames to t = {times[state.frames - 1]:.6g} and their checkpoint"
+    at = f"t = {times[state.frames - 1]:.6g}"
+    if frames is None or frames == state.frames:
+        return f"kept: {state.frames} frames to {at} and their checkpoint"
+    return (
+        f"kept: {frames} frames to t = {times[frames - 1]:.6g}, the checkpoint at frame "
+        f"{state.frames} ({at}), where a resume continues"
+    )
 
 
 def _check_output(path: Path, flag: str) -> None:
@@ -304,8 +363,9 @@ class _StopOnSignal:
     """SIGINT and SIGTERM ask the run to stop after the current solver step.
 
     Called, it says whether a signal came (the integrator asks once per step). A second signal
-    stops at once (KeyboardInterrupt). The handlers are installed only in the main thread
-    (Python allows no other; a Dask worker runs tasks in threads) and restored on exit.
+    stops at once (:class:`Terminated`, a KeyboardInterrupt). The handlers are installed only in
+    the main thread (Python allows no other; a Dask worker runs tasks in threads) and restored on
+    exit.
     """
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -319,7 +379,7 @@ class _StopOnSignal:
 
     def _handle(self, signum: int, frame: Any) -> None:
         if self.received is not None:
-            raise KeyboardInterrupt
+            raise Terminated(signum)
         self.received = signum
 
     def __enter__(self) -> _StopOnSignal:

@@ -27,11 +27,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from tiloop.io.trajectory import (
-    TrajectoryWriter,
-    discard_checkpoint,
-    save_checkpoint,
-)
+from tiloop.io.checkpoint import SOLVER, discard_checkpoint, save_checkpoint
+from tiloop.io.trajectory import TrajectoryWriter
 from tiloop.run.integrate import RunResult, State, Status
 
 if TYPE_CHECKING:
@@ -182,10 +179,6 @@ class Trajectory(Writer):
         self.file.close(final, finished)
 
 
-SOLVER = "solver_"
-"""Prefix of the integrator's own state in a checkpoint."""
-
-
 class Checkpoint(Writer):
     """Save the state at the end of every complete block to ``<trajectory>.ckpt``, atomically.
 
@@ -240,11 +233,6 @@ class Checkpoint(Writer):
     def _close(self, result: RunResult | None) -> None:
         if result is not None and result.success:
             discard_checkpoint(self.path)
-
-
-def solver_state(checkpoint: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The solver's own state stored in a checkpoint (keys without the prefix)."""
-    return {k.removeprefix(SOLVER): v for k, v in checkpoint.items() if k.startswith(SOLVER)}
 
 
 class Rerun(Writer):
