@@ -217,3 +217,52 @@ def test_perturbation_table_puts_sizes_side_by_side(first):
     assert table[0] == "| model | B | perturbation 1e-08 d | perturbation 1e-06 d |"
     assert len(table) == 3 and table[2].startswith("| rpy | 300 | tilted")
     assert f"| {rows[0]['mode']}" in table[2]
+
+
+def test_phase_takes_b_and_model_from_the_recorded_settings(first, tmp_path):
+    """The runs' rows come from what the trajectories record, not from the scene files beside
+    them: a scene file edited (or removed) after the run changes nothing."""
+    root, path, out, state, folder = first
+    moved = tmp_path / "runs"
+    shutil.copytree(out, moved)
+    for scene in moved.glob("*.toml"):
+        scene.write_text(scene.read_text().replace('model = "rpy"', 'model = "free-draining"'))
+    (moved / "flat_B000900.toml").unlink()
+    rows = [phase.result_row(moved, run, None) for run in phase.runs_of(moved)]
+    assert [(r["B"], r["model"], r["perturbation"]) for r in rows] == [
+        (300.0, "rpy", 1e-6),
+        (900.0, "rpy", 1e-6),
+    ]
+
+
+def test_phase_diagram_of_a_folder_that_is_not_a_sweep_exits_2(tmp_path, capsys):
+    (tmp_path / "scene.toml").write_text(SCENE)
+    assert cli.main(["phase-diagram", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "not a sweep folder (no sweep.json)" in err and "\n" not in err.strip()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.toml"]  # nothing written
+
+
+def test_fits_below_r2_09_are_flagged_not_reported():
+    fits = {
+        "T_g divergence": {
+            "values": {"t0": 5019.0, "B_crit": 1290.07, "p": 4.3e-11},
+            "errors": {"t0": 2.8e5, "B_crit": 0.0, "p": 5.7},
+            "points": 5,
+            "r2": -0.0,
+        },
+        "growth rate lambda -> 0": {
+            "values": {"slope": 3.4e-6, "B_crit": 15160.3},
+            "errors": {"slope": float("nan"), "B_crit": float("nan")},
+            "points": 2,
+            "r2": 1.0,
+        },
+    }
+    text = phase.markdown([], fits)
+    assert "R^2 = -0.000): unreliable (R^2 < 0.9): no value given" in text
+    assert "1290" not in text and "nan" not in text and "B_crit = 15160.3" in text
+    cell = phase._cell({"status": "finished"}, "fit:T_g divergence:B_crit", fits, "m")
+    assert phase._cell(
+        {}, "fit:T_g divergence:B_crit", {f"m: {k}": v for k, v in fits.items()}, "m"
+    ) == ("unreliable fit (5 points, R² -0.00)")
+    assert cell == "no fit"

@@ -27,13 +27,19 @@ side-by-side table, the fits and the list of runs into ``DIR/README.md`` between
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
 from typing import Any
 
+from tiloop.analysis import fitting, modes
+from tiloop.analysis.modes import PARAMETERS, jsonable
+from tiloop.campaign import chain
 from tiloop.campaign.sweep import MANIFEST, done_path
-from tiloop.model.schema import SceneError, tomllib
+from tiloop.io.trajectory import TrajectoryError
+from tiloop.model import scene as scene_module
+from tiloop.model.schema import SceneError
 
 COLUMNS = (
     "name",
@@ -100,23 +106,8 @@ MODEL_COLUMNS = (
 
 NOT_RUN = "not run yet"
 
-COLOURS = {
-    "vertical": "#1f77b4",
-    "tilted": "#ff7f0e",
-    "rocking": "#2ca02c",
-    "grtt": "#d62728",
-    "frozen_rotating": "#9467bd",
-    "tank_treading": "#8c564b",
-    "swinging": "#e377c2",
-    "flapping": "#17becf",
-    "irregular": "#7f7f7f",
-    "transient": "#bcbd22",
-}
-
 
 def _result_columns() -> tuple[str, ...]:
-    from tiloop.analysis.modes import PARAMETERS
-
     head = ("B", "start", "model", "t_end", "window_start", "mode")
     return head + tuple(PARAMETERS) + RESULT_EXTRAS
 
@@ -130,27 +121,28 @@ TEXT_COLUMNS = ("start", "model", "mode", "attractor", "status", "reason", "name
 
 
 def runs_of(folder: Path) -> list[dict[str, Any]]:
-    """Runs of a sweep folder: from ``sweep.json``, else from the scene files with a trajectory.
+    """Runs of a sweep folder, from its ``sweep.json``.
 
     Returns
     -------
     list of dict
         ``name``, ``B``, ``initial``, ``trajectory`` (Path), ``done`` (recorded outcome or None).
+
+    Raises
+    ------
+    SceneError
+        If the folder is not a sweep folder (no ``sweep.json``).
     """
     manifest = folder / MANIFEST
-    runs = []
-    if manifest.is_file():
-        for run in json.loads(manifest.read_text())["runs"]:
-            runs.append({**run, "trajectory": folder / run["trajectory"]})
-    else:
-        for scene in sorted(folder.glob("*.toml")):
-            try:
-                b = float(tomllib.loads(scene.read_text())["fibre"]["B"])
-            except (KeyError, ValueError, tomllib.TOMLDecodeError):
-                continue
-            runs.append(
-                {"name": scene.stem, "B": b, "initial": "", "trajectory": scene.with_suffix(".h5")}
-            )
+    if not manifest.is_file():
+        raise SceneError(
+            f"{folder}: not a sweep folder (no {MANIFEST}); give the output folder of "
+            f"tiloop sweep, or a study folder with {RESULTS}"
+        )
+    runs = [
+        {**run, "trajectory": folder / run["trajectory"]}
+        for run in json.loads(manifest.read_text())["runs"]
+    ]
     for run in runs:
         try:
             run["done"] = json.loads(done_path(run["trajectory"]).read_text())
@@ -159,13 +151,30 @@ def runs_of(folder: Path) -> list[dict[str, Any]]:
     return sorted(runs, key=lambda r: (r["initial"], r["B"]))
 
 
+def recorded_scene(traj: Any) -> dict[str, Any]:
+    """The settings a run used, every default filled in, as its trajectory records them.
+
+    The run's resolved scene (``settings.scene`` of ``/parameters``); for a file without it,
+    its recorded scene text validated again (:func:`tiloop.model.scene.loads`), so that B and
+    the model never come from defaults of this module.
+
+    Parameters
+    ----------
+    traj : tiloop.io.trajectory.Trajectory
+    """
+    settings = traj.parameters.get("settings")
+    if isinstance(settings, dict) and isinstance(settings.get("scene"), dict):
+        return settings["scene"]
+    return scene_module.loads(str(traj.parameters.get("scene") or "")).resolved()
+
+
 def model_label(scene: dict[str, Any]) -> str:
-    """Short name of a scene's hydrodynamic model: ``free-draining``, ``rpy``, ``L2+lub``, ..."""
-    hydro = scene.get("hydrodynamics", {})
-    model = hydro.get("model", "rpy")
-    if model != "multipole":
-        return str(model)
-    return f"L{hydro.get('order', 2)}" + ("+lub" if hydro.get("lubrication", True) else "")
+    """Short name of a resolved scene's hydrodynamic model (:func:`recorded_scene`):
+    ``free-draining``, ``rpy``, ``L2+lub``, ..."""
+    hydro = scene["hydrodynamics"]
+    if hydro["model"] != "multipole":
+        return str(hydro["model"])
+    return f"L{hydro['order']}" + ("+lub" if hydro["lubrication"] else "")
 
 
 def _statistics(segments: list[dict[str, Any]]) -> tuple[float | None, float | None]:
@@ -190,15 +199,11 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         The :data:`RESULT_COLUMNS` of the run, plus ``classification`` (the ModeResult);
         None if the run has no trajectory here.
     """
-    from tiloop.analysis import modes
-    from tiloop.campaign import chain
-    from tiloop.io.trajectory import TrajectoryError
-
     try:
         traj = chain.read_run(folder, run["name"])
     except TrajectoryError:
         return None
-    scene = tomllib.loads((folder / f"{run['name']}.toml").read_text())
+    scene = recorded_scene(traj)
     result = modes.classify(traj, after)
     row: dict[str, Any] = dict.fromkeys(RESULT_COLUMNS)
     row.update(result.parameters.defined())
@@ -218,8 +223,8 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         reason = "; ".join(filter(None, [f"cut short at t = {t_end:g} ({status})", reason]))
     per_time, hours = _statistics(traj.parameters["segments"])
     row.update(
-        B=float(run["B"]),
-        start=run["initial"] or scene["initial"].get("shape", ""),
+        B=float(scene["fibre"]["B"]),
+        start=run["initial"] or scene["initial"]["shape"],
         model=model_label(scene),
         t_end=t_end,
         window_start=result.window[0],
@@ -228,7 +233,7 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         attractor="yes" if result.mode != "transient" else "no",
         t_target=target,
         status=status,
-        perturbation=float(scene["initial"].get("perturbation", 0.0)),
+        perturbation=float(scene["initial"]["perturbation"]),
         evaluations_per_time=per_time,
         wall_hours=hours,
         reason=reason,
@@ -243,8 +248,13 @@ def display_row(result: dict[str, Any]) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
     row.update(name=result.get("name"), B=result["B"], initial=result.get("start", ""))
     row["mode"] = result["mode"]
+    # theta lies in [0, 90]: a value outside (an old extrapolated theta_F) is no result
     row["theta"] = next(
-        (result.get(k) for k in ("theta_F", "theta_0", "theta_mean") if result.get(k) is not None),
+        (
+            result.get(k)
+            for k in ("theta_F", "theta_0", "theta_mean")
+            if result.get(k) is not None and -0.5 <= result[k] <= 90.5
+        ),
         None,
     )
     for key in ("theta_2", "phi_1", "t_char", "T_g", "T_tt", "v_z"):
@@ -275,15 +285,15 @@ def table(folder: str | Path, after: float | None = None) -> list[dict[str, Any]
     Raises
     ------
     SceneError
-        If the folder holds no runs.
+        If the folder is not a sweep folder or none of its runs has a trajectory.
     """
     folder = Path(folder)
     if not folder.is_dir():
         raise SceneError(f"{folder}: no such sweep folder")
-    runs = runs_of(folder)
-    if not runs:
-        raise SceneError(f"{folder}: no sweep.json and no scene files with B")
-    return [_row(folder, run, after) for run in runs]
+    rows = [_row(folder, run, after) for run in runs_of(folder)]
+    if not any(r["mode"] != "missing" for r in rows):
+        raise SceneError(f"{folder}: no run of this sweep has a trajectory yet (tiloop sweep)")
+    return rows
 
 
 def _fmt(value: Any) -> str:
@@ -301,11 +311,24 @@ def markdown(rows: list[dict[str, Any]], fits: dict[str, Any]) -> str:
     if fits:
         lines += ["", "Critical values of B:", ""]
         for name, fit in fits.items():
-            values = ", ".join(
-                f"{k} = {_fmt(v)} +- {_fmt(fit['errors'].get(k))}" for k, v in fit["values"].items()
-            )
+            if fit["r2"] < fitting.RELIABLE_R2:
+                values = f"unreliable (R^2 < {fitting.RELIABLE_R2:g}): no value given"
+            else:
+                values = ", ".join(
+                    _fit_value(k, v, fit["errors"].get(k), "+-") for k, v in fit["values"].items()
+                )
             lines.append(f"- {name} ({fit['points']} points, R^2 = {fit['r2']:.3f}): {values}")
     return "\n".join(lines) + "\n"
+
+
+def _fit_value(name: str, value: float, error: float | None, sign: str) -> str:
+    """``name = value +- error``; the error left out where there is none (two points fix a
+    line), the value where the error is larger (not resolved)."""
+    if error is None or not math.isfinite(error):
+        return f"{name} = {_fmt(value)}"
+    if error >= abs(value):
+        return f"{name} not resolved (uncertainty above the value)"
+    return f"{name} = {_fmt(value)} {sign} {_fmt(error)}"
 
 
 def csv_text(rows: list[dict[str, Any]]) -> str:
@@ -331,8 +354,6 @@ def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
         ``rocking theta_2 -> 0`` (line, >= 2 points), ``T_g divergence`` (power law, >= 3
         points), ``growth rate lambda -> 0`` (line, >= 2 points).
     """
-    from tiloop.analysis import fitting
-
     out: dict[str, Any] = {}
 
     def keep(label: str, fit: fitting.FitResult, points: int) -> None:
@@ -381,96 +402,11 @@ def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
 def figure(
     rows: list[dict[str, Any]], fits: dict[str, Any], path: str | Path, title: str = ""
 ) -> None:
-    """PNG: modes against B per initial shape (coloured bands); theta and the periods against B
-    for the settled (not transient) runs; dashed lines at the fitted critical B with R^2 >= 0.8."""
-    import matplotlib
+    """The figure of the rows (:func:`tiloop.viz.phase.figure`)."""
+    # matplotlib is heavy and only the figure needs it: imported when a figure is drawn
+    from tiloop.viz import phase as phase_figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
-
-    bs = [r["B"] for r in rows]
-    log = min(bs) > 0 and max(bs) / min(bs) > 5
-    initials = sorted({r["initial"] for r in rows})
-    fig, axes = plt.subplots(
-        3, 1, figsize=(10, 9), sharex=True, height_ratios=[1, 2, 2], layout="constrained"
-    )
-    ax = axes[0]
-    for k, initial in enumerate(initials):
-        group = sorted((r for r in rows if r["initial"] == initial), key=lambda r: r["B"])
-        edges = [g["B"] for g in group]
-        for j, r in enumerate(group):
-            lo = edges[j] if j == 0 else _mid(edges[j - 1], edges[j], log)
-            hi = edges[j] if j == len(group) - 1 else _mid(edges[j], edges[j + 1], log)
-            colour = COLOURS.get(r["mode"], "white")
-            ax.fill_between([lo, hi], k - 0.35, k + 0.35, color=colour, alpha=0.35, lw=0)
-            ax.plot(r["B"], k, "o", color=colour, mec="k", ms=7)
-    ax.set_yticks(range(len(initials)), [i or "sweep" for i in initials])
-    ax.set_ylim(-0.6, len(initials) - 0.4)
-    ax.set_title(f"{title}: dynamical mode against B" if title else "dynamical mode against B")
-    present = [m for m in COLOURS if any(r["mode"] == m for r in rows)]
-    ax.legend(
-        handles=[Patch(color=COLOURS[m], label=m) for m in present],
-        loc="upper left",
-        bbox_to_anchor=(1.01, 1.0),
-        fontsize=8,
-    )
-    ax = axes[1]
-    settled = [r for r in rows if r["mode"] != "transient"]
-    for r in settled:
-        if r["theta"] is None:
-            continue
-        spread = r["theta_2"] or 0.0
-        ax.errorbar(
-            r["B"], r["theta"], yerr=spread, fmt="o", color=COLOURS.get(r["mode"], "k"), mec="k"
-        )
-    ax.set_ylabel(r"$\theta_F$, $\theta_0 \pm \theta_2$ [deg]")
-    ax = axes[2]
-    markers = {"period": "o", "T_g": "s", "T_tt": "^", "t_char": "x"}
-    for key, marker in markers.items():
-        points = [(r["B"], r[key], r["mode"]) for r in settled if r[key] is not None and r[key] > 0]
-        if points:
-            style = {"edgecolors": "k"} if marker != "x" else {}
-            ax.scatter(
-                [p[0] for p in points],
-                [p[1] for p in points],
-                c=[COLOURS.get(p[2], "k") for p in points],
-                marker=marker,
-                label=key if key != "period" else "main period",
-                **style,
-            )
-    times = [r[k] for r in settled for k in markers if r[k] is not None and r[k] > 0]
-    if times:
-        if max(times) / min(times) > 10:
-            ax.set_yscale("log")
-        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    ax.set_ylabel(r"time [$\tau_b$]")
-    ax.set_xlabel("B")
-    if log:
-        ax.set_xscale("log")
-    for fit in fits.values():
-        if fit["r2"] < 0.8:  # not a divergence or a clear zero: no line
-            continue
-        b_crit = fit["values"].get("B_crit")
-        if b_crit is not None and min(bs) <= b_crit <= max(bs):
-            for a in axes:
-                a.axvline(b_crit, color="k", ls="--", lw=0.8)
-            # the fit's name is in the Markdown table; here only its value
-            axes[0].text(
-                b_crit,
-                1.0,
-                f" {b_crit:.0f}",
-                transform=axes[0].get_xaxis_transform(),
-                fontsize=7,
-                va="bottom",
-                ha="center",
-            )
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def _mid(a: float, b: float, log: bool) -> float:
-    return math.sqrt(a * b) if log else 0.5 * (a + b)
+    phase_figure.figure(rows, fits, path, title)
 
 
 def write_diagram(
@@ -501,8 +437,6 @@ def write_diagram(
     text = markdown(rows, fits)
     Path(f"{stem}.md").write_text(text)
     Path(f"{stem}.csv").write_text(csv_text(rows))
-    from tiloop.analysis.modes import jsonable
-
     Path(f"{stem}.json").write_text(
         json.dumps(jsonable({"rows": rows, "fits": fits}), indent=1, default=str) + "\n"
     )
@@ -527,8 +461,6 @@ def read_results(path: Path) -> list[dict[str, Any]]:
     SceneError
         If the file lacks a column of :data:`RESULT_COLUMNS` before ``mode``.
     """
-    import csv
-
     with open(path, newline="") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in RESULT_COLUMNS[:6] if c not in (reader.fieldnames or [])]
@@ -554,7 +486,6 @@ def _key(row: dict[str, Any]) -> tuple[str, str, float]:
 
 def write_results(path: Path, rows: list[dict[str, Any]]) -> None:
     """Write ``results.csv`` (sorted by model, start, B; floats to 7 significant digits)."""
-    import csv
 
     def cell(value: Any) -> str:
         if value is None:
@@ -598,8 +529,6 @@ def collect(folders: list[Path], study: Path, after: float | None = None) -> lis
 def read_paper(path: Path) -> list[dict[str, Any]]:
     """Rows of ``paper.csv`` (``start``, ``B`` (None for fits), ``quantity``, ``paper``,
     ``note``); none if the file is absent."""
-    import csv
-
     if not path.is_file():
         return []
     with open(path, newline="") as fh:
@@ -630,9 +559,14 @@ def _cell(row: dict[str, Any] | None, quantity: str, fits: dict[str, Any], label
         fit = fits.get(f"{label}: {name}")
         if fit is None:
             return NOT_RUN if row is None else "no fit"
-        error = fit["errors"].get(key)
+        quality = f"{fit['points']} points, R² {fit['r2']:.2f}"
+        if fit["r2"] < fitting.RELIABLE_R2:
+            return f"unreliable fit ({quality})"
+        value, error = fit["values"][key], fit["errors"].get(key)
+        if error is not None and math.isfinite(error) and error >= abs(value):
+            return f"not resolved ({quality})"
         spread = f" ± {_short(error)}" if error is not None and math.isfinite(error) else ""
-        return f"{_short(fit['values'][key])}{spread} ({fit['points']} points, R² {fit['r2']:.2f})"
+        return f"{_short(value)}{spread} ({quality})"
     if row is None:
         return NOT_RUN
     mark = "" if row["status"] == "finished" else f" (t = {row['t_end']:g}, {row['status']})"
@@ -769,8 +703,6 @@ def render(study: Path) -> dict[str, Any]:
     dict
         ``rows``, ``fits``, ``figures`` (paths), ``agreement`` (one line per model).
     """
-    from tiloop.analysis.modes import jsonable
-
     rows = read_results(study / RESULTS)
     paper = read_paper(study / PAPER)
     fits = study_fits(rows)

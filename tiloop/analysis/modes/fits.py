@@ -124,13 +124,14 @@ def steady(
 
 def limit_measured(theta_f: float, error: float | None, theta_end: float, tol: Tolerances) -> bool:
     """Whether a fitted limit theta_F [degrees] is a measurement: inside theta's domain
-    [0, 90] (within ``tol.steady_deg``) and known better than its distance from the last theta
-    (or ``tol.steady_deg``). An extrapolation beyond either is no result."""
+    [0, 90] (within ``tol.steady_deg``) and, where the fit gives an uncertainty, known better
+    than its distance from the last theta (or ``tol.steady_deg``). An extrapolation beyond
+    either is no result."""
     if not math.isfinite(theta_f) or not -tol.steady_deg <= theta_f <= 90.0 + tol.steady_deg:
         return False
-    if error is None:
+    if error is None or not math.isfinite(error):  # a constant theta: no covariance
         return True
-    return math.isfinite(error) and error < max(abs(theta_f - theta_end), tol.steady_deg)
+    return error < max(abs(theta_f - theta_end), tol.steady_deg)
 
 
 def run_longer(
