@@ -337,3 +337,82 @@ def test_recording_in_the_web_viewer(tmp_path):
     pixels = viewer_check.screenshot(tmp_path / "ring.rrd", tmp_path / "ring.png", settle=3.0)
     failed = [(n, m) for n, ok, m in viewer_check.check(pixels) if not ok]
     assert not failed, failed
+
+
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_plot_format_option(ring_file, tmp_path, capsys, fmt):
+    outdir = tmp_path / fmt
+    assert main(["plot", str(ring_file), "-o", str(outdir), "--format", fmt]) == 0
+    printed = capsys.readouterr().out.split()
+    assert [Path(p).suffix for p in printed] == [f".{fmt}"] * 6
+    head = (outdir / f"theta.{fmt}").read_bytes()[:200]
+    assert (b"<svg" in head or b"<?xml" in head) if fmt == "svg" else head.startswith(b"%PDF")
+
+
+def test_plot_marks_window_and_fit_and_speaks_the_settling_convention(tmp_path):
+    """theta.png shades the analysis window and, for a vertical approach, adds the
+    log-distance panel; velocity.png plots the settling speed -v_z (positive downwards)."""
+    from tiloop.viz import plot as P
+
+    times = np.arange(0.0, 3001.0, 5.0)
+    theta = 90.0 - 74.0 * np.exp(-times / 300.0)
+    positions = []
+    angle = 2 * np.pi * np.arange(N_BEADS) / N_BEADS
+    radius = 1.0 / (2.0 * np.sin(np.pi / N_BEADS))
+    for k, th in enumerate(np.radians(theta)):
+        ring = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros(N_BEADS)], 1)
+        c, s = np.cos(th), np.sin(th)
+        ring = ring @ np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]).T
+        positions.append(ring + [0.0, 0.0, -1.6 * times[k]])
+    path = tmp_path / "approach.h5"
+    writer = TrajectoryWriter(path, N_BEADS, closed=True, parameters={"scene": 'title = "t"'})
+    writer.append(np.arange(len(times)), times, np.array(positions))
+    writer.close()
+    traj = read(path)
+    from tiloop.analysis import modes
+
+    mode = modes.classify(traj)
+    fig = P._theta_figure(
+        traj.times, observables.compute(traj.times, traj.positions)["theta"], mode, None
+    )
+    top, bottom = fig.axes
+    assert top.patches and bottom.get_yscale() == "log"  # the window, the log panel
+    assert any("t_{char}" in t.get_label() for t in bottom.get_lines())
+    P.plot(traj, tmp_path / "figs")
+    assert (tmp_path / "figs" / "velocity.png").stat().st_size > 10_000
+    assert "settling speed" in P.SETTLING_LABEL
+
+
+def test_phase_figure_without_settled_runs_says_so(tmp_path):
+    from tiloop.viz import phase as V
+
+    rows = [
+        {
+            "B": b,
+            "initial": "flat",
+            "mode": "transient",
+            "theta": None,
+            "theta_2": None,
+            "period": None,
+            "T_g": None,
+            "T_tt": None,
+            "t_char": None,
+        }
+        for b in (5000.0, 8000.0)
+    ]
+    texts = []
+    import matplotlib.axes
+
+    original = matplotlib.axes.Axes.text
+
+    def spy(self, *args, **kwargs):
+        texts.append(args[2])
+        return original(self, *args, **kwargs)
+
+    matplotlib.axes.Axes.text = spy
+    try:
+        V.figure(rows, {}, tmp_path / "phase.png")
+    finally:
+        matplotlib.axes.Axes.text = original
+    assert any("no run in an attracting mode" in t for t in texts)
+    assert (tmp_path / "phase.png").stat().st_size > 5_000

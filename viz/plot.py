@@ -1,22 +1,29 @@
-"""``tiloop plot``: PNG figures of a trajectory's observables (matplotlib, Agg backend).
+"""``tiloop plot``: figures of a trajectory's observables (matplotlib, Agg backend).
 
-Figures written to the output folder, in paper units (t [tau_b], lengths [d], angles [deg],
-velocities [d/tau_b])::
+Figures written to the output folder (PNG by default, or PDF or SVG), in paper units (t [τ_b],
+lengths [d], angles [deg], velocities [d/τ_b])::
 
-    theta.png        polar angle of the loop normal, theta(t)
+    theta.png        theta(t) with the analysis window shaded, the time the mode is reached and
+                     theta_F marked; below, log10 |theta_F - theta| and the paper's t_char fit
+                     (a straight line) where the run approaches a steady theta_F
     phi.png          unwrapped azimuth of the loop normal, phi(t)
-    com_xy.png       horizontal projection of the centre-of-mass path, y_CM against x_CM
-    velocity.png     v_CM,z(t) and v_CM,h(t)
-    curvature.png    local curvature at two beads against t
-    shapes.png       3D shapes at chosen times, centre of mass subtracted
+    com_xy.png       horizontal path of the centre of mass, coloured by time, framed on the path
+    velocity.png     settling speed -v_CM,z(t) (positive downwards, as ``tiloop analyze``) and
+                     lateral speed v_CM,h(t)
+    curvature.png    local curvature of every bead against t (a bead-by-time map), the beads
+                     of ``beads`` marked
+    shapes.png       3D shapes at chosen times (centre of mass subtracted) above side views
+                     (x-z), gravity drawn, bead 0 black and the hue running along the loop
 
-theta and phi have gaps where they are undefined (NaN, see :mod:`tiloop.analysis.observables`).
+The window, the mode and its fit are those of ``tiloop analyze`` (:func:`tiloop.analysis.modes.
+classify` on the second half of the run). theta and phi have gaps where they are undefined (NaN,
+see :mod:`tiloop.analysis.observables`).
 
 Examples
 --------
 Shell::
 
-    tiloop plot RUN.h5 -o figures --beads 0 18 --times 0 4000 88000
+    tiloop plot RUN.h5 -o figures --beads 0 18 --times 0 4000 88000 --format pdf
 """
 
 from __future__ import annotations
@@ -74,6 +81,12 @@ def _time_axes(ax: Any, values: np.ndarray) -> None:
         ax.set_ylim(centre - 50 * least_span, centre + 50 * least_span)
 
 
+FORMATS = ("png", "pdf", "svg")
+"""File formats of :func:`plot`."""
+
+SETTLING_LABEL = r"settling speed $-v_{CM,z}$ [$d/\tau_b$]"
+
+
 def _save(fig: Any, path: Path, dpi: int) -> Path:
     fig.savefig(path, dpi=dpi)
     return path
@@ -85,8 +98,9 @@ def plot(
     beads: tuple[int, int] | None = None,
     times: list[float] | None = None,
     dpi: int = 120,
+    fmt: str = "png",
 ) -> list[Path]:
-    """Write the figures of a trajectory as PNG files.
+    """Write the figures of a trajectory.
 
     Parameters
     ----------
@@ -94,12 +108,14 @@ def plot(
     outdir : path-like
         Folder for the figures (created if missing).
     beads : pair of int, optional
-        Beads whose local curvature is plotted (default 0 and N // 2).
+        Beads marked on the curvature map (default 0 and N // 2).
     times : list of float, optional
         Times of the 3D snapshots [tau_b], each shown at the nearest frame (default: first,
         middle and last frame).
     dpi : int
         Resolution of the PNG files.
+    fmt : str
+        ``png``, ``pdf`` or ``svg`` (:data:`FORMATS`).
 
     Returns
     -------
@@ -109,15 +125,17 @@ def plot(
     Raises
     ------
     ValueError
-        If a bead index is out of range or the trajectory has no frames.
+        If a bead index is out of range, the format unknown or the trajectory has no frames.
     """
     import matplotlib
 
     matplotlib.use("Agg")
-    from tiloop.analysis import observables
+    from tiloop.analysis import modes, observables
 
     from . import frames
 
+    if fmt not in FORMATS:
+        raise ValueError(f"format {fmt!r}: use one of {', '.join(FORMATS)}")
     n_frames, n_beads = trajectory.positions.shape[:2]
     if n_frames == 0:
         raise ValueError("the trajectory has no frames")
@@ -135,84 +153,215 @@ def plot(
     title = trajectory.title
     t = trajectory.times
     obs = observables.compute(t, trajectory.positions, trajectory.closed)
+    mode = modes.classify(trajectory) if n_frames >= 2 else None
     written = []
-    with matplotlib.rc_context(FONT):
-        for key, label in (("theta", r"$\theta$ [deg]"), ("phi", r"$\varphi$ [deg]")):
-            fig = _figure(title, figsize=(7, 4))
-            ax = fig.add_subplot()
-            ax.plot(t, obs[key], lw=1.2)
-            ax.set(xlabel=T_LABEL, ylabel=label, title=f"{label.split(' ')[0]} of the loop normal")
-            _time_axes(ax, obs[key])
-            if key == "theta":
-                ax.set(ylim=(0.0, 90.0), yticks=np.arange(0.0, 91.0, 15.0))
-            written.append(_save(fig, outdir / f"{key}.png", dpi))
 
-        fig = _figure(title, figsize=(6, 6))
+    def save(fig: Any, name: str) -> None:
+        written.append(_save(fig, outdir / f"{name}.{fmt}", dpi))
+
+    with matplotlib.rc_context(FONT):
+        save(_theta_figure(t, obs["theta"], mode, title), "theta")
+
+        fig = _figure(title, figsize=(7, 4))
         ax = fig.add_subplot()
-        com = obs["com"]
-        ax.plot(com[:, 0], com[:, 1], lw=1.0, color="0.3")
-        ax.plot(com[0, 0], com[0, 1], "o", color="tab:green", label=f"t = {t[0]:g}")
-        ax.plot(com[-1, 0], com[-1, 1], "s", color="tab:red", label=f"t = {t[-1]:g}")
-        ax.set(
-            xlabel=r"$x_{CM}$ [$d$]",
-            ylabel=r"$y_{CM}$ [$d$]",
-            title="centre of mass, horizontal projection",
-        )
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.legend()
-        ax.grid(alpha=0.3)
-        written.append(_save(fig, outdir / "com_xy.png", dpi))
+        ax.plot(t, obs["phi"], lw=1.2)
+        ax.set(xlabel=T_LABEL, ylabel=r"$\varphi$ [deg]", title=r"$\varphi$ of the loop normal")
+        _time_axes(ax, obs["phi"])
+        save(fig, "phi")
+
+        save(_com_figure(t, obs["com"], title), "com_xy")
 
         velocity = obs["com_velocity"]
         fig = _figure(title, figsize=(7, 6))
         top, bottom = fig.subplots(2, 1, sharex=True)
+        settling = -velocity[:, 2]
         speed_h = np.hypot(velocity[:, 0], velocity[:, 1])
-        top.plot(t, velocity[:, 2], lw=1.2, color="tab:green")
-        top.set(ylabel=r"$v_{CM,z}$ [$d/\tau_b$]", title="centre-of-mass velocity")
+        top.plot(t, settling, lw=1.2, color="tab:green")
+        top.set(ylabel=SETTLING_LABEL, title="centre-of-mass velocity (positive downwards)")
         bottom.plot(t, speed_h, lw=1.2, color="tab:red")
-        bottom.set(xlabel=T_LABEL, ylabel=r"$v_{CM,h}$ [$d/\tau_b$]")
-        _time_axes(top, velocity[:, 2])
+        bottom.set(xlabel=T_LABEL, ylabel=r"lateral speed $v_{CM,h}$ [$d/\tau_b$]")
+        _time_axes(top, settling)
         _time_axes(bottom, speed_h)
-        written.append(_save(fig, outdir / "velocity.png", dpi))
+        save(fig, "velocity")
 
-        fig = _figure(title, figsize=(7, 4))
-        ax = fig.add_subplot()
-        for bead, style in zip(beads, ("-", "--"), strict=True):
-            ax.plot(t, obs["curvature"][:, bead], style, lw=1.2, label=f"bead {bead}")
-        ax.set(xlabel=T_LABEL, ylabel=r"$\kappa$ [$1/d$]", title="local curvature")
-        ax.legend()
-        _time_axes(ax, obs["curvature"][:, list(beads)].ravel())
-        written.append(_save(fig, outdir / "curvature.png", dpi))
-
-        written.append(
-            _save(
-                _shapes_figure(trajectory, snapshot_frames, title, frames),
-                outdir / "shapes.png",
-                dpi,
-            )
-        )
+        save(_curvature_figure(t, obs["curvature"], beads, title), "curvature")
+        save(_shapes_figure(trajectory, snapshot_frames, title, frames), "shapes")
     return written
+
+
+def _theta_figure(t: np.ndarray, theta: np.ndarray, mode: Any, title: str | None) -> Any:
+    """theta(t) with the analysed window, the time the mode is reached and theta_F; below it,
+    log10 |theta_F - theta| with the paper's t_char fit, where the mode has a theta_F."""
+    from tiloop.analysis import fitting
+
+    theta_f = None if mode is None else mode.parameters.theta_F
+    log_fit = None
+    if theta_f is not None:
+        good = np.isfinite(theta)
+        floor = max(1e-3, 3.0 * float(mode.diagnostics.get("approach_rms", 0.0)))
+        log_fit = fitting.fit_log_approach(t[good], theta[good], theta_f, floor)
+    fig = _figure(title, figsize=(7, 6.5 if theta_f is not None else 4))
+    if theta_f is not None:
+        top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
+    else:
+        top, bottom = fig.add_subplot(), None
+    top.plot(t, theta, lw=1.2, color="tab:blue")
+    top.set(ylabel=r"$\theta$ [deg]", ylim=(0.0, 90.0), yticks=np.arange(0.0, 91.0, 15.0))
+    top.set_title(r"$\theta$ of the loop normal" + ("" if mode is None else f": {mode.mode}"))
+    top.grid(alpha=0.3)
+    if mode is not None:
+        for ax in (top, bottom):
+            if ax is not None:
+                ax.axvspan(*mode.window, color="0.85", zorder=0, lw=0)
+        top.text(mode.window[0], 2.0, " analysis window", fontsize=9, color="0.35", va="bottom")
+        if mode.reached_at is not None:
+            for ax in (top, bottom):
+                if ax is not None:
+                    ax.axvline(mode.reached_at, color="tab:red", ls="--", lw=1.0)
+            top.text(
+                mode.reached_at,
+                88.0,
+                f"mode reached, t = {mode.reached_at:.0f} ",
+                color="tab:red",
+                fontsize=9,
+                ha="right",
+                va="top",
+            )
+        if theta_f is not None:
+            top.axhline(theta_f, color="k", ls=":", lw=1.0)
+            top.text(t[0], theta_f, rf" $\theta_F$ = {theta_f:.4g}", fontsize=9, va="bottom")
+    if bottom is None:
+        top.set_xlabel(T_LABEL)
+        return fig
+    distance = np.abs(theta_f - theta)
+    shown = np.isfinite(distance) & (distance > 0)
+    bottom.semilogy(t[shown], distance[shown], lw=1.2, color="tab:blue")
+    bottom.set(xlabel=T_LABEL, ylabel=r"$|\theta_F - \theta|$ [deg]")
+    bottom.grid(alpha=0.3, which="both")
+    if log_fit is not None:
+        a, t_char = log_fit.values["a"], log_fit.values["t_char"]
+        line = abs(theta_f) * np.exp(a - t / t_char)
+        ok = log_fit.r2[0] >= fitting.RELIABLE_R2
+        label = rf"fit: $t_{{char}}$ = {t_char:.4g} $\tau_b$ ($R^2$ = {log_fit.r2[0]:.3f})"
+        bottom.semilogy(
+            t,
+            line,
+            color="k" if ok else "0.5",
+            ls="--",
+            lw=1.0,
+            label=label if ok else label + ", unreliable",
+        )
+        low = max(float(distance[shown].min()) if shown.any() else 1e-3, 1e-4)
+        bottom.set_ylim(low / 3, 3 * max(float(distance[shown].max()), low))
+        bottom.legend(fontsize=9, loc="upper right")
+    return fig
+
+
+def _com_figure(t: np.ndarray, com: np.ndarray, title: str | None) -> Any:
+    """Horizontal path of the centre of mass coloured by time, framed on the path (equal scales
+    unless one extent is far smaller than the other)."""
+    from matplotlib.collections import LineCollection
+
+    fig = _figure(title, figsize=(6.5, 5.5))
+    ax = fig.add_subplot()
+    x, y = com[:, 0], com[:, 1]
+    points = np.stack([x, y], axis=1)
+    segments = np.stack([points[:-1], points[1:]], axis=1)
+    lines = LineCollection(segments, cmap="viridis", lw=2.0)
+    lines.set_array(0.5 * (t[:-1] + t[1:]) if len(t) > 1 else t)
+    ax.add_collection(lines)
+    fig.colorbar(lines, ax=ax, label=T_LABEL)
+    ax.plot(x[0], y[0], "o", color="k", mfc="w", label=f"start, t = {t[0]:g}")
+    ax.plot(x[-1], y[-1], "s", color="k", label=f"end, t = {t[-1]:g}")
+    spans = [max(float(np.ptp(v)), 1e-9) for v in (x, y)]
+    least = max(spans) / 20  # a path much narrower than long is shown stretched across
+    for v, setter, span in zip((x, y), (ax.set_xlim, ax.set_ylim), spans, strict=True):
+        span = max(span, least, 0.5)
+        centre = 0.5 * (float(v.min()) + float(v.max()))
+        setter(centre - 0.55 * span, centre + 0.55 * span)
+    if min(spans) >= least:
+        ax.set_aspect("equal", adjustable="box")
+    ax.set(
+        xlabel=r"$x_{CM}$ [$d$]",
+        ylabel=r"$y_{CM}$ [$d$]",
+        title="centre of mass, horizontal projection",
+    )
+    ax.ticklabel_format(useOffset=False)
+    ax.legend(fontsize=9)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def _curvature_figure(
+    t: np.ndarray, curvature: np.ndarray, beads: tuple[int, ...], title: str | None
+) -> Any:
+    """Local curvature of every bead against time, as a map; the chosen beads marked."""
+    fig = _figure(title, figsize=(8, 4.5))
+    ax = fig.add_subplot()
+    n = curvature.shape[1]
+    image = ax.imshow(
+        curvature.T,
+        aspect="auto",
+        origin="lower",
+        interpolation="nearest",
+        extent=(float(t[0]), float(t[-1]) if len(t) > 1 else float(t[0]) + 1, -0.5, n - 0.5),
+        cmap="magma",
+    )
+    fig.colorbar(image, ax=ax, label=r"local curvature $\kappa$ [$1/d$]")
+    for bead in beads:
+        ax.axhline(bead, color="w", ls=":", lw=0.8)
+        ax.text(float(t[-1]), bead, f" {bead}", color="k", fontsize=8, va="center")
+    ax.set(xlabel=T_LABEL, ylabel="bead", title="local curvature along the loop")
+    return fig
 
 
 def _shapes_figure(
     trajectory: Any, snapshot_frames: list[int], title: str | None, frames: Any
 ) -> Any:
-    """3D shapes at the given frames, centre of mass subtracted, on common equal axes."""
+    """3D shapes at the given frames (centre of mass subtracted, common equal axes) above their
+    side views (x-z); gravity drawn, the bead colours explained."""
     shapes = frames.to_com(trajectory.positions[snapshot_frames])
     colors = frames.bead_colors(trajectory.n_beads) / 255.0
     half = max(float(np.abs(shapes).max()), 0.5) * 1.1
+    count = len(snapshot_frames)
     # Constrained layout does not account for 3D axis labels: place the axes by hand.
-    fig = _figure(title, layout=None, figsize=(4.8 * len(snapshot_frames), 5.4))
-    fig.subplots_adjust(left=0.0, right=0.95, bottom=0.04, top=0.86, wspace=0.12)
+    fig = _figure(title, layout=None, figsize=(4.8 * count, 9.6))
+    fig.subplots_adjust(left=0.06, right=0.97, bottom=0.1, top=0.9, wspace=0.25, hspace=0.12)
     for k, (index, shape) in enumerate(zip(snapshot_frames, shapes, strict=True)):
-        ax = fig.add_subplot(1, len(snapshot_frames), k + 1, projection="3d")
         line = np.concatenate([shape, shape[:1]]) if trajectory.closed else shape
+        ax = fig.add_subplot(2, count, k + 1, projection="3d")
         ax.plot(line[:, 0], line[:, 1], line[:, 2], color="0.5", lw=1.0)
         ax.scatter(shape[:, 0], shape[:, 1], shape[:, 2], c=colors, s=40, depthshade=False)
+        ax.quiver(-0.9 * half, -0.9 * half, 0.6 * half, 0, 0, -0.5 * half, color="k", lw=1.5)
+        ax.text(-0.9 * half, -0.9 * half, 0.7 * half, "g", fontsize=11)
         ax.set(xlim=(-half, half), ylim=(-half, half), zlim=(-half, half))
         ax.set_box_aspect((1, 1, 1), zoom=0.82)
         ax.set_xlabel(r"$x - x_{CM}$ [$d$]", labelpad=6)
         ax.set_ylabel(r"$y - y_{CM}$ [$d$]", labelpad=6)
         ax.set_zlabel(r"$z - z_{CM}$ [$d$]", labelpad=6)
         ax.set_title(f"t = {trajectory.times[index]:g} " + r"$\tau_b$")
+        side = fig.add_subplot(2, count, count + k + 1)
+        side.plot(line[:, 0], line[:, 2], color="0.5", lw=1.0, zorder=1)
+        order = np.argsort(shape[:, 1])[::-1]  # far beads (large y) first: near ones on top
+        side.scatter(shape[order, 0], shape[order, 2], c=colors[order], s=40, zorder=2)
+        side.annotate(
+            "",
+            xy=(-0.85 * half, 0.35 * half),
+            xytext=(-0.85 * half, 0.85 * half),
+            arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.5},
+        )
+        side.text(-0.8 * half, 0.6 * half, "gravity", fontsize=9, va="center")
+        side.set(xlim=(-half, half), ylim=(-half, half), aspect="equal")
+        side.set_xlabel(r"$x - x_{CM}$ [$d$]")
+        side.set_ylabel(r"$z - z_{CM}$ [$d$]")
+        side.set_title("side view, seen along +y", fontsize=10)
+        side.grid(alpha=0.3)
+    fig.text(
+        0.5,
+        0.02,
+        f"bead 0 black, beads 1..{trajectory.n_beads - 1} coloured by their place along the "
+        "loop (hue wheel); gravity along -z",
+        ha="center",
+        fontsize=10,
+    )
     return fig

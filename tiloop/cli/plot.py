@@ -36,6 +36,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="times of the 3D snapshots [tau_b] (default: first, middle and last frame)",
     )
     parser.add_argument("--dpi", type=int, default=120, help="resolution of the PNGs (default 120)")
+    parser.add_argument(
+        "--format",
+        choices=("png", "pdf", "svg"),
+        default="png",
+        help="file format of the figures (default png)",
+    )
 
 
 def execute(args: argparse.Namespace) -> int:
@@ -49,7 +55,9 @@ def execute(args: argparse.Namespace) -> int:
     trajectory = read(args.trajectory)
     _warn_outside(args.times, trajectory.times)
     try:
-        paths = plot(trajectory, output, beads=args.beads, times=args.times, dpi=args.dpi)
+        paths = plot(
+            trajectory, output, beads=args.beads, times=args.times, dpi=args.dpi, fmt=args.format
+        )
     except ValueError as exc:
         print(f"tiloop plot: {args.trajectory}: {exc}", file=sys.stderr)
         return 2
