@@ -289,7 +289,8 @@ def integrate(
         policy.count(counters)
         end = policy.end_block(frames, snapshot)
         if stop := on_block(pending, np.asarray(out).reshape(-1, n, 3), end):
-            return RunResult(Status.ATTRACTOR, str(stop), policy.t, frames, snapshot())
+            t_stop = float(times[frames - 1])  # the last frame, where the state was certified
+            return RunResult(Status.ATTRACTOR, str(stop), t_stop, frames, snapshot())
     return RunResult(Status.FINISHED, "finished", policy.t, frames, snapshot())
 
 

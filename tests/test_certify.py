@@ -1,0 +1,207 @@
+"""The certified stop (``[run] stop = "attractor"``, tiloop.run.certify): scene keys, the
+decision on stable, unstable and marginal states, the trajectory left unchanged, resumption."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tiloop.model import scene as scenes
+from tiloop.model.system import build
+from tiloop.run.certify import KEY, Certifier, shape_distance
+from tiloop.run.integrate import State, Status
+from tiloop.run.simulation import Simulation, integrator_of, times_of
+from tiloop.run.writers import Memory
+
+ROOT = Path(__file__).resolve().parents[1]
+STATES = ROOT / "studies" / "paper" / "state" / "flat"
+
+BASE = """
+[fibre]
+beads = 6
+B = 100
+[hydrodynamics]
+model = "free-draining"
+[run]
+"""
+
+
+def _scene(run_keys: str) -> scenes.Scene:
+    end = "" if "t_end" in run_keys else "t_end = 2.0\n"
+    return scenes.loads(BASE + end + run_keys)
+
+
+# ---------------------------------------------------------------------------------------------
+# scene keys
+
+
+def test_defaults_leave_the_run_as_it_was():
+    run = _scene("").run
+    assert run.stop == "t_end"
+    assert run.certify_every is None and run.certify_margin is None
+    run = _scene('stop = "attractor"\n').run
+    assert (run.certify_every, run.certify_margin, run.certify_tolerance) == (500.0, 1e-5, 1e-3)
+
+
+@pytest.mark.parametrize(
+    ("keys", "match"),
+    [
+        ('stop = "never"\n', r"run\.stop = 'never': allowed values are 't_end', 'attractor'"),
+        ("stop = 1\n", r"run\.stop = 1: must be a string"),
+        ("certify_every = 100.0\n", r'run\.certify_every: has no effect.*stop = "attractor"'),
+        ("certify_margin = 1e-4\n", r"run\.certify_margin: has no effect"),
+        ("certify_tolerance = 1e-2\n", r"run\.certify_tolerance: has no effect"),
+        ('stop = "attractor"\ncertify_every = 0.0\n', r"run\.certify_every = 0\.0: must be"),
+        ('stop = "attractor"\ncertify_margin = -1e-5\n', r"run\.certify_margin = -1e-05"),
+        ('stop = "attractor"\ncertify_tolerance = 2.0\n', r"run\.certify_tolerance = 2\.0"),
+        ('stop = "attractor"\ncertify_evry = 5.0\n', r"did you mean 'run\.certify_every'"),
+    ],
+)
+def test_bad_keys_name_themselves(keys, match):
+    with pytest.raises(scenes.SceneError, match=match):
+        _scene(keys)
+
+
+def test_shape_distance_ignores_rigid_motions():
+    rng = np.random.default_rng(0)
+    r = rng.standard_normal((8, 3))
+    a = 0.7
+    turn = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0, 0, 1.0]])
+    assert shape_distance(r @ turn.T + [3.0, -2.0, 40.0], r) < 1e-12
+    bent = r.copy()
+    bent[0, 2] += 1e-3
+    assert shape_distance(bent, r) == pytest.approx(1e-3, rel=0.2)
+
+
+# ---------------------------------------------------------------------------------------------
+# decisions
+
+
+def test_a_neutral_state_never_ends_the_run():
+    """A free-draining ring settles as a rigid body in any orientation: its tilt is neutral
+    (eigenvalue 0), so the run goes to t_end however settled it is."""
+    scene = _scene('stop = "attractor"\ncertify_every = 1.0\nt_end = 40.0\nblock = 8\n')
+    sim = Simulation.from_scene(scene)
+    result = sim.run()
+    assert result.status == Status.FINISHED and result.t == 40.0
+    cert = result.certificate
+    assert cert["certified"] is False and cert["kind"] == "translating"
+    assert abs(cert["leading"]["re"]) < 1e-5 and "not below" in cert["reason"]
+    assert result.statistics[KEY]["solves"] == 1  # not solved again at the same state
+
+
+def _paper_state(name: str, run_keys: str, perturbation: float = 0.0, seed: int = 3):
+    state = json.loads((STATES / f"{name}.json").read_text())
+    text = re.sub(r"t_end = .*", run_keys, state["scene"])
+    scene = scenes.loads(text)
+    r = np.array(state["positions"])
+    r = r - r.mean(axis=0)
+    if perturbation:
+        r = r + perturbation * np.random.default_rng(seed).standard_normal(r.shape)
+    return scene, r
+
+
+def _simulation(scene, r, memory=None, certify=True):
+    system = build(scene)
+    certifier = Certifier.of_scene(scene, system) if certify else None
+    state = State(0.0, r.ravel(), None, 0, {})
+    writers = [memory] if memory is not None else []
+    return Simulation(system, integrator_of(scene), times_of(scene), state, writers, certifier)
+
+
+def _long_run(b: int) -> dict[str, str]:
+    with open(ROOT / "studies" / "paper" / "results.csv") as f:
+        for row in csv.DictReader(f):
+            if row["start"] == "flat" and row["model"] == "L2+lub" and float(row["B"]) == b:
+                return row
+    raise KeyError(b)
+
+
+@pytest.mark.slow
+def test_stable_tilted_state_is_certified_with_its_long_run_parameters():
+    """Started 1e-3 d off the tilted state of the study's B = 13501 run (t = 88000): the run
+    ends certified, with the long run's mode, v_z, v_h and theta_F to 1e-4, and every frame
+    up to the stop equal to those of the same run without the check."""
+    keys = 't_end = 3000.0\nstop = "attractor"\ncertify_every = 200.0\nblock = 128'
+    scene, r = _paper_state("flat_B013501", keys, perturbation=1e-3)
+    memory = Memory()
+    result = _simulation(scene, r, memory).run()
+    assert result.status == Status.ATTRACTOR and result.success
+    assert result.t < 3000.0
+    cert = result.certificate
+    long = _long_run(13501)
+    assert cert["certified"] and cert["mode"] == long["mode"] == "tilted"
+    assert cert["kind"] == "translating" and cert["period"] is None
+    assert cert["distance"] <= 1e-3 and cert["residual"] < 1e-9
+    assert cert["leading"]["re"] < -1e-5
+    for ours, theirs in (("v_z", "v_z"), ("v_h", "v_h"), ("theta", "theta_F")):
+        assert cert[ours] == pytest.approx(float(long[theirs]), rel=1e-4), ours
+    # the check does not change the trajectory
+    plain = Memory()
+    scene_plain, _ = _paper_state("flat_B013501", "t_end = 3000.0\nblock = 128", 1e-3)
+    _simulation(scene_plain, r, plain, certify=False).run()
+    frames = len(memory.times)
+    assert np.array_equal(plain.times[:frames], memory.times)
+    assert np.array_equal(plain.positions[:frames], memory.positions)
+
+
+@pytest.mark.slow
+def test_a_resumed_run_decides_as_an_uninterrupted_one():
+    """Cut after its first block and continued from that state (the checkpoint's content),
+    the run stops at the same time with the same certificate."""
+    keys = 't_end = 3000.0\nstop = "attractor"\ncertify_every = 100.0\nblock = 128'
+    scene, r = _paper_state("flat_B013501", keys, perturbation=1e-3)
+    whole = _simulation(scene, r).run()
+    assert whole.status == Status.ATTRACTOR
+    first = _simulation(scene, r)
+
+    def after_one_block() -> bool:
+        return first.frames > 128 and first.state.frames > 1
+
+    first.run(should_stop=after_one_block)
+    saved = first.state
+    assert saved.frames == 129 and KEY in saved.counters
+    system = build(scene)
+    again = Simulation(
+        system,
+        integrator_of(scene),
+        times_of(scene),
+        saved,
+        (),
+        Certifier.of_scene(scene, system, saved.counters[KEY]),
+    ).run()
+    assert again.status == Status.ATTRACTOR and again.t == whole.t
+    assert again.certificate["velocity"] == pytest.approx(whole.certificate["velocity"], 1e-9)
+
+
+@pytest.mark.slow
+def test_unstable_tilted_state_never_ends_the_run():
+    """The tilted state of the study's B = 15000 run is above its Hopf point (leading pair
+    with positive real part): however settled the run looks, it goes to t_end."""
+    keys = 't_end = 1200.0\nstop = "attractor"\ncertify_every = 100.0\nblock = 128'
+    scene, r = _paper_state("flat_B015000", keys)
+    result = _simulation(scene, r).run()
+    assert result.status == Status.FINISHED and result.t == 1200.0
+    cert = result.certificate
+    assert cert["certified"] is False and cert["mode"] == "tilted"
+    assert cert["leading"]["re"] > 0 and abs(cert["leading"]["im"]) > 0.01
+    assert result.statistics[KEY]["solves"] == 1
+
+
+@pytest.mark.slow
+def test_frozen_rotating_state_is_certified_with_its_period():
+    keys = 't_end = 3000.0\nstop = "attractor"\ncertify_every = 200.0\nblock = 128'
+    scene, r = _paper_state("flat_B022497", keys, perturbation=1e-3)
+    result = _simulation(scene, r).run()
+    assert result.status == Status.ATTRACTOR
+    cert = result.certificate
+    long = _long_run(22497)
+    assert cert["mode"] == long["mode"] == "frozen_rotating" and cert["kind"] == "rotating"
+    assert abs(cert["omega"]) == pytest.approx(abs(float(long["omega_fr"])), rel=1e-4)
+    assert cert["period"] == pytest.approx(float(long["T_fr"]), rel=1e-4)
+    assert cert["v_z"] == pytest.approx(float(long["v_z"]), rel=1e-4)
