@@ -333,7 +333,13 @@ def critical(
             f"--critical {b_lo:g} {b_hi:g}: the unstable eigenvalue at one end does not cross "
             f"zero within the bracket (Re {f_lo:+.3e} and {f_hi:+.3e} / tau_b)"
         )
+    # the tightest bracket among the points the continuation computed on the way
+    inside = [p for p in branch.points if b_lo <= p.b <= b_hi]
     a, fa, b, fb = b_lo, f_lo, b_hi, f_hi
+    for p, q in zip(inside, inside[1:], strict=False):
+        if (p.eigenvalue.real > 0) != (q.eigenvalue.real > 0):
+            a, fa, b, fb = p.b, p.eigenvalue.real, q.b, q.eigenvalue.real
+            break
     side = 0
     point = lo
     for _ in range(max_iterations):

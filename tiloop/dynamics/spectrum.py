@@ -84,6 +84,22 @@ class Spectrum:
         """The eigenvalue of largest real part that is not the beads' drift [1 / tau_b]."""
         return complex(self.eigenvalues[self.leading_index()])
 
+    def coordinates(self, perturbation: np.ndarray) -> np.ndarray:
+        """Modal amplitudes of a perturbation: ``c`` with ``P x = sum_k c_k v_k``, ``P`` the
+        projection out of the rigid modes.
+
+        Parameters
+        ----------
+        perturbation : ndarray, shape (N, 3) or (3N,), float64 [d]
+
+        Returns
+        -------
+        ndarray, shape (3N - 4,), complex128 [d]
+            Under the linearized dynamics ``c_k(t) = c_k(0) exp(lambda_k t)``.
+        """
+        x = np.asarray(perturbation, dtype=np.float64).ravel()
+        return np.linalg.lstsq(self.vectors, x.astype(complex), rcond=None)[0]
+
     def table(self, count: int = 8) -> list[dict]:
         """The first ``count`` eigenvalues as ``{"re", "im", "parity", "drift"}``
         [1 / tau_b]; ``drift`` is true for the quasi-neutral drift of the beads."""

@@ -1,0 +1,291 @@
+"""Steady states, their spectra and the critical B (tiloop.dynamics), on small RPY loops."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from tiloop.cli import main
+from tiloop.dynamics import critical, equilibrium, jacobian, sources, spectrum, symmetry
+from tiloop.model import overrides
+from tiloop.model.scene import SceneError, parse
+from tiloop.model.system import build
+
+N = 12
+L0 = 1.01
+
+
+def scene(b: float, model: str = "rpy", n: int = N, **hydro):
+    return parse(
+        {
+            "fibre": {"beads": n, "B": b},
+            "hydrodynamics": {"model": model, **hydro},
+            "run": {"t_end": 1.0},
+        }
+    )
+
+
+def scene_text(b: float) -> str:
+    return f'[fibre]\nbeads = {N}\nB = {b}\n[hydrodynamics]\nmodel = "rpy"\n[run]\nt_end = 1.0\n'
+
+
+def wavy(n: int = N, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return equilibrium.ring(n, L0, "y") + 0.001 * rng.standard_normal((n, 3))
+
+
+@pytest.fixture(scope="module")
+def horizontal():
+    system = build(scene(1000.0))
+    state = equilibrium.solve(system, equilibrium.ring(N, L0, "z"))
+    return system, state, spectrum.of_equilibrium(state)
+
+
+@pytest.fixture(scope="module")
+def vertical():
+    system = build(scene(300.0))
+    state = equilibrium.solve(system, equilibrium.ring(N, L0, "y"))
+    return system, state, spectrum.of_equilibrium(state)
+
+
+# ---------------------------------------------------------------------------------------------
+# the Jacobian
+
+
+@pytest.mark.parametrize(
+    "model, hydro", [("rpy", {}), ("multipole", {"order": 1, "lubrication": True})]
+)
+def test_jacobian_matches_differences_of_the_velocities(model, hydro):
+    n = 8 if model == "multipole" else N
+    system = build(scene(500.0, model, n=n, **hydro))
+    r = wavy(n)
+    jac = jacobian.jacobian(system, r)
+    h = 1e-6
+    fd = np.empty_like(jac.matrix)
+    for k in range(r.size):
+        x = r.ravel().copy()
+        x[k] += h
+        plus = system.rhs(0.0, x)
+        x[k] -= 2 * h
+        fd[:, k] = (plus - system.rhs(0.0, x)) / (2 * h)
+    scale = np.abs(jac.matrix).max()
+    assert np.abs(jac.matrix - fd).max() < 1e-6 * scale
+    # the mobility's own derivative matters: mu dF/dr alone is off by much more
+    assert np.abs(jacobian.force_part(system, r) - fd).max() > 1e3 * np.abs(jac.matrix - fd).max()
+    assert jac.step_error < 1e-8 * scale
+    assert jac.mobility_evaluations == 4 * r.size + 12 + 1
+
+
+def test_step_follows_the_smallest_gap():
+    r = np.array([[0.0, 0.0, 0.0], [1.001, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    assert jacobian.default_step(r) == pytest.approx(0.02 * 0.001)
+    assert jacobian.default_step(r * 2) == jacobian.DEFAULT_STEP
+    with pytest.raises(ValueError, match="step"):
+        jacobian.mobility_derivative(build(scene(100.0, n=3)), r * 2, step=-1.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# steady states and spectra
+
+
+def test_rigid_modes_are_zero_to_rounding(vertical, horizontal):
+    for _, _state, spec in (vertical, horizontal):
+        assert spec.rigid.max() < 1e-9
+        assert len(spec.eigenvalues) == 3 * N - 4
+
+
+def test_horizontal_circle_is_stationary_but_unstable(horizontal):
+    _, state, spec = horizontal
+    assert state.kind == "translating" and state.residual < 1e-10
+    r = state.positions
+    assert np.ptp(r[:, 2]) < 1e-10  # stays flat and horizontal
+    radius = np.linalg.norm(r[:, :2], axis=1)
+    assert np.ptp(radius) < 1e-10
+    assert abs(state.velocity[0]) + abs(state.velocity[1]) < 1e-12
+    assert len(symmetry.mirror_planes(r)) == N  # the dihedral group of the ring
+    lead = spec.leading()
+    assert lead.real > 1e-4 and abs(lead.imag) < 1e-12
+    # the tilt about x and the tilt about y: a pair, one of each parity
+    assert spec.eigenvalues[1].real == pytest.approx(lead.real, rel=1e-6)
+    assert {spec.parities[0], spec.parities[1]} == {"symmetric", "antisymmetric"}
+
+
+def test_vertical_ring_is_stable_at_small_b(vertical):
+    _, state, spec = vertical
+    assert state.kind == "translating" and state.residual < 1e-10
+    assert len(spec.mirrors) == 2
+    others = ~spec.quasi_neutral()
+    assert spec.eigenvalues[others].real.max() < -1e-5
+    # the beads' drift along the loop: one quasi-neutral mode
+    assert spec.quasi_neutral().sum() == 1
+    assert abs(spec.eigenvalues[spec.quasi_neutral()][0]) < 1e-8
+    # the slowest mode tilts the loop out of its own plane (the first mirror)
+    assert spec.parities[spec.leading_index()] == "antisymmetric"
+
+
+def test_eigenvector_grows_at_its_eigenvalue():
+    system = build(scene(10000.0))
+    state = equilibrium.solve(system, equilibrium.ring(N, L0, "z"))
+    spec = spectrum.of_equilibrium(state)
+    k = spec.leading_index()
+    rate = spec.leading().real
+    eps = 1e-6
+    start = state.positions + eps * spec.vectors[:, k].real.reshape(-1, 3)
+    t_end = 1.5 / rate
+    sol = solve_ivp(
+        system.rhs,
+        (0.0, t_end),
+        start.ravel(),
+        method="Radau",
+        jac=system.jacobian,
+        rtol=1e-10,
+        atol=1e-13,
+        t_eval=[0.0, t_end],
+    )
+    assert sol.success
+    amplitudes = []
+    for y in sol.y.T:
+        r = y.reshape(-1, 3)
+        amplitudes.append(abs(spec.coordinates(r - r.mean(axis=0) - state.positions)[k]))
+    measured = np.log(amplitudes[1] / amplitudes[0]) / t_end
+    assert measured == pytest.approx(rate, rel=0.05)
+
+
+def test_mirror_planes_of_shapes():
+    assert len(symmetry.mirror_planes(equilibrium.ring(8, 1.0, "y"))) == 2
+    assert symmetry.mirror_planes(wavy()) == []
+    first = symmetry.mirror_planes(equilibrium.ring(8, 1.0, "y"))[0]
+    assert symmetry.fixed_beads(first) == 8  # the ring's own plane first
+    s = first.matrix()
+    assert np.allclose(s @ s, np.eye(24))
+    r, planes = symmetry.symmetrize(equilibrium.ring(8, 1.0, "y") + 1e-7)
+    assert len(planes) == 2 and symmetry.mirror_planes(r, 1e-14)
+
+
+def test_rotating_kind_solves_for_omega(vertical):
+    system, state, _ = vertical
+    forced = equilibrium.solve(system, state.positions, kind="rotating", symmetrize=None)
+    assert forced.kind == "rotating" and abs(forced.omega) < 1e-9
+    with pytest.raises(ValueError, match="kind"):
+        equilibrium.solve(system, state.positions, kind="spinning")
+
+
+def test_newton_reports_a_start_far_from_a_state():
+    system = build(scene(300.0))
+    with pytest.raises(equilibrium.NewtonError, match="residual"):
+        equilibrium.solve(system, wavy(seed=1) * 1.004, max_iterations=1, tol=1e-14)
+
+
+# ---------------------------------------------------------------------------------------------
+# critical B
+
+
+def test_critical_b_of_the_vertical_ring_is_a_pitchfork(vertical):
+    system, state, _ = vertical
+    res = critical.critical(scene(300.0), state.positions, 3000.0, 10000.0)
+    assert res.kind == "pitchfork" and res.frequency is None
+    assert 3000.0 < res.b_critical < 10000.0
+    assert abs(res.eigenvalue.real) < 1e-8
+    assert res.parity == "antisymmetric"
+    # the followed eigenvalue changes sign across the critical B
+    below = critical.continuation(scene(300.0), state.positions, [0.99 * res.b_critical])[0]
+    assert below.spectrum.leading().real < 0
+
+
+def test_bracket_without_a_crossing_is_an_error(vertical):
+    _, state, _ = vertical
+    with pytest.raises(ValueError, match="stable at both ends"):
+        critical.critical(scene(300.0), state.positions, 300.0, 400.0)
+
+
+# ---------------------------------------------------------------------------------------------
+# scene overrides
+
+
+def test_overrides_validate_through_the_schema():
+    text = scene_text(100.0)
+    assert overrides.loads(text, ["fibre.B=250"]).fibre.B == 250.0
+    assert overrides.parse_assignment("title=x") == ("", "title", "x")
+    with pytest.raises(SceneError, match="did you mean 'hydrodynamics.model'"):
+        overrides.loads(text, ["hydrodynamics.modl=rpy"])
+    with pytest.raises(SceneError, match="fibre.B"):
+        overrides.loads(text, ["fibre.B=-3"])
+    with pytest.raises(SceneError, match="SECTION.KEY=VALUE"):
+        overrides.loads(text, ["fibre.B"])
+    with pytest.raises(SceneError, match="did you mean 'fibre'"):
+        overrides.loads(text, ["fibr.B=3"])
+
+
+# ---------------------------------------------------------------------------------------------
+# the command line
+
+
+def state_file(tmp_path, positions, b=300.0, scene=True):
+    data = {
+        "format": sources.STATE_FORMAT,
+        "name": "ring",
+        "B": b,
+        "t": 0.0,
+        "t_end": 1.0,
+        "status": "finished",
+        "positions": np.asarray(positions).tolist(),
+    }
+    if scene:
+        data["scene"] = scene_text(b)
+    path = tmp_path / "ring.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_cli_json_keys(tmp_path, capsys, vertical):
+    path = state_file(tmp_path, vertical[1].positions)
+    assert main(["stability", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("kind", "residual", "velocity", "omega", "period", "eigenvalues", "cpu_seconds"):
+        assert key in out
+    assert out["kind"] == "translating" and len(out["velocity"]) == 3
+    assert len(out["eigenvalues"]) >= 8
+    res = [e["re"] for e in out["eigenvalues"]]
+    assert res == sorted(res, reverse=True)
+    assert set(out["eigenvalues"][0]) >= {"re", "im", "parity"}
+    assert out["eigenvalues"][1]["parity"] in ("symmetric", "antisymmetric")
+
+    assert (
+        main(["stability", str(path), "--json", "--B", "9000", "--critical", "3000", "10000"]) == 0
+    )
+    out = json.loads(capsys.readouterr().out)
+    for key in ("B_critical", "kind", "frequency", "eigenvalues_at_bracket", "cpu_seconds"):
+        assert key in out
+    assert out["kind"] == "pitchfork" and 3000 < out["B_critical"] < 10000
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--set", "hydrodynamics.modl=rpy"], "did you mean 'hydrodynamics.model'"),
+        (["--set", "fibre.B=-1"], "fibre.B"),
+        (["--critical", "500", "400"], "B_LO < B_HI"),
+        (["--count", "3"], "at least 8"),
+    ],
+)
+def test_cli_bad_input_exits_2_with_one_line(tmp_path, capsys, vertical, extra, message):
+    path = state_file(tmp_path, vertical[1].positions)
+    assert main(["stability", str(path), *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and message in err
+
+
+def test_cli_missing_file_or_scene(tmp_path, capsys, vertical):
+    assert main(["stability", str(tmp_path / "nothing.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
+    path = state_file(tmp_path, vertical[1].positions, scene=False)
+    assert main(["stability", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--scene" in err
+    toml = tmp_path / "ring.toml"
+    toml.write_text(scene_text(300.0))
+    assert main(["stability", str(path), "--scene", str(toml), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["kind"] == "translating"
