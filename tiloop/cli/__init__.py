@@ -29,6 +29,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "tiloop.cli.phase_diagram",
         "table and figure of B -> mode from a sweep folder",
     ),
+    "stability": (
+        "tiloop.cli.stability",
+        "steady state or periodic orbit of a state, its spectrum, and its critical B",
+    ),
 }
 
 
