@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -219,7 +220,17 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
     else:  # running, interrupted, or killed (still marked running)
         status = str(traj.parameters["segments"][-1]["status"] or "running")
     reason = result.reason
-    if status != "finished":
+    certificate = traj.parameters.get("certificate") if status == "attractor" else None
+    if isinstance(certificate, dict) and certificate.get("certified"):
+        # ended on purpose at a certified stable equilibrium: its mode, not the window's
+        status, reason = "certified", f"certified at t = {certificate['t']:g}"
+        result = replace(result, mode=certificate["mode"], reason="")
+        row.update(v_z=certificate["v_z"], v_h=certificate["v_h"])  # the converged state's
+        if certificate["kind"] == "rotating":
+            row.update(omega_fr=certificate["omega"], T_fr=certificate["period"])
+        else:
+            row.update(theta_F=certificate["theta"])
+    elif status != "finished":
         reason = "; ".join(filter(None, [f"cut short at t = {t_end:g} ({status})", reason]))
     per_time, hours = _statistics(traj.parameters["segments"])
     row.update(
