@@ -220,7 +220,8 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
     else:  # running, interrupted, or killed (still marked running)
         status = str(traj.parameters["segments"][-1]["status"] or "running")
     reason = result.reason
-    certificate = traj.parameters.get("certificate") if status == "attractor" else None
+    ended = traj.parameters["segments"][-1]["status"]
+    certificate = traj.parameters.get("certificate") if ended == "attractor" else None
     if isinstance(certificate, dict) and certificate.get("certified"):
         # ended on purpose at a certified stable equilibrium: its mode, not the window's
         status, reason = "certified", f"certified at t = {certificate['t']:g}"
