@@ -19,12 +19,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--overwrite", action="store_true", help="replace the trajectory file if it exists"
     )
     parser.add_argument("--rrd", help="also record the loop shapes as a rerun .rrd file")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="change the scene (repeatable); the changed scene is written to <output>.scene.toml",
+    )
 
 
 def execute(args: argparse.Namespace) -> int:
     path = Path(args.scene) if args.scene else scenes.default_scene_path()
     output = Path(args.output) if args.output else runner.default_output(path)
     quiet = getattr(args, "verbosity", 0) < 0
+    if args.set:
+        from tiloop.model import overrides
+
+        path = overrides.write_changed(
+            path, args.set, output.with_name(output.name + ".scene.toml")
+        )
 
     def started(scene: Path, trajectory: Path) -> None:  # the scene and the paths are valid
         if not quiet:

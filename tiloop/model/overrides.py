@@ -163,3 +163,39 @@ def dumps(data: dict[str, Any]) -> str:
         if isinstance(table, dict):
             lines += ["", f"[{key}]"] + [f"{k} = {_value(v)}" for k, v in table.items()]
     return "\n".join(lines) + "\n"
+
+
+def write_changed(scene_path: str | Path, assignments: Iterable[str], target: str | Path) -> Path:
+    """Write the scene file ``scene_path`` with the assignments applied to ``target``.
+
+    A relative ``initial.file`` is made absolute (it was relative to the original's folder),
+    so the written scene runs from anywhere. The changed scene is validated first.
+
+    Parameters
+    ----------
+    scene_path : path-like
+    assignments : iterable of str
+        ``SECTION.KEY=VALUE`` each.
+    target : path-like
+        Where to write the changed scene TOML.
+
+    Returns
+    -------
+    Path
+        ``target``.
+
+    Raises
+    ------
+    SceneError
+        For a missing or bad scene file, or a bad assignment (naming the key).
+    """
+    assignments = list(assignments)
+    original = scenes.load(scene_path)
+    changed = loads(original.text, assignments, source=original.source)
+    data = apply(tomllib.loads(original.text), assignments)
+    if changed.initial.file is not None:
+        data.setdefault("initial", {})["file"] = str(changed.initial.file)
+    target = Path(target)
+    header = f"# {scene_path} with --set {' '.join(assignments)}\n"
+    target.write_text(header + dumps(data))
+    return target
