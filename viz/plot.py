@@ -33,6 +33,9 @@ from typing import Any
 
 import numpy as np
 
+from tiloop.analysis import fitting, modes, observables
+from tiloop.viz import frames
+
 T_LABEL = r"$t$ [$\tau_b$]"
 FONT = {
     "font.size": 12,
@@ -130,10 +133,6 @@ def plot(
     import matplotlib
 
     matplotlib.use("Agg")
-    from tiloop.analysis import modes, observables
-
-    from . import frames
-
     if fmt not in FORMATS:
         raise ValueError(f"format {fmt!r}: use one of {', '.join(FORMATS)}")
     n_frames, n_beads = trajectory.positions.shape[:2]
@@ -192,8 +191,6 @@ def plot(
 def _theta_figure(t: np.ndarray, theta: np.ndarray, mode: Any, title: str | None) -> Any:
     """theta(t) with the analysed window, the time the mode is reached and theta_F; below it,
     log10 |theta_F - theta| with the paper's t_char fit, where the mode has a theta_F."""
-    from tiloop.analysis import fitting
-
     theta_f = None if mode is None else mode.parameters.theta_F
     log_fit = None
     if theta_f is not None:

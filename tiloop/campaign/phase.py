@@ -415,8 +415,7 @@ def figure(
     rows: list[dict[str, Any]], fits: dict[str, Any], path: str | Path, title: str = ""
 ) -> None:
     """The figure of the rows (:func:`tiloop.viz.phase.figure`)."""
-    # matplotlib is heavy and only the figure needs it: imported when a figure is drawn
-    from tiloop.viz import phase as phase_figure
+    from tiloop.viz import phase as phase_figure  # matplotlib: only when a figure is drawn
 
     phase_figure.figure(rows, fits, path, title)
 
