@@ -68,6 +68,8 @@ def run(starts: list[str]) -> None:
         LEDGER.write_text(json.dumps(ledger, indent=1) + "\n")
         print(f"{task.name}: {outcome['status']} {outcome['message']} ({used:.1f} CPU s)")
         sys.stdout.flush()
+        if outcome["status"] == 1:  # interrupted (SIGINT / SIGTERM): stop here, resumable
+            break
 
 
 def _reference() -> dict[tuple[str, float], dict]:
@@ -199,7 +201,22 @@ def _markdown(rows: list[dict]) -> None:
             f"{pair(r['T_fr'], r['T_fr_88000'])} | {lead} | "
             f"{cpu_text(r['cpu_s'])} |"
         )
-    lines.append("")
+    lines += [
+        "",
+        "Rows not listed have not run yet. Continue (resumes killed rows from their checkpoints,",
+        "skips complete ones), then write this table again:",
+        "",
+        "```sh",
+        "OMP_NUM_THREADS=1 python studies/paper/certified.py run",
+        "python studies/paper/certified.py table",
+        "```",
+        "",
+        "or, without the per-row CPU ledger,",
+        "`tiloop sweep tiloop/scenes/sweep_paper_flat_certified.toml",
+        "--out studies/paper/runs/flat_certified --state studies/paper/state/flat_certified",
+        "--workers 1` (and the same with `nonplanar`).",
+        "",
+    ]
     (HERE / "certified.md").write_text("\n".join(lines))
 
 
