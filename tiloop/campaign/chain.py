@@ -32,7 +32,10 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.model.schema import tomllib
+from tiloop.io.checkpoint import load_checkpoint
+from tiloop.io.trajectory import Trajectory, TrajectoryError, TrajectoryWriter, read
+from tiloop.model.scene import SceneError
+from tiloop.model.schema import dumps, tomllib
 from tiloop.run.integrate import Status
 
 STATE_FORMAT = "tiloop sweep state 1"
@@ -96,7 +99,6 @@ def _write_segments(folder: Path, name: str, segments: list[Segment]) -> None:
 def last_frame(path: Path) -> tuple[float, np.ndarray, dict[str, Any]] | None:
     """Time [tau_b] (in the file), positions, shape (N, 3), float64 [d], and parameters of the
     last complete frame of a trajectory; None if it is missing or unreadable."""
-    from tiloop.io.trajectory import TrajectoryError, read
 
     if not path.is_file():
         return None
@@ -114,8 +116,6 @@ def _time_label(t: float) -> str:
 def _continuation(folder: Path, name: str, t_start: float, start: Path, target: float) -> str:
     """Write the scene of a segment of run ``name`` from frame -1 of ``start`` at ``t_start``;
     return its stem."""
-    from tiloop.campaign.sweep import dumps
-
     data = tomllib.loads((folder / f"{name}.toml").read_text())
     stem = f"{name}.from{_time_label(t_start)}"
     data["initial"] = {"shape": "file", "file": start.name, "frame": -1}
@@ -128,7 +128,6 @@ def _continuation(folder: Path, name: str, t_start: float, start: Path, target: 
 
 def write_start(state: dict[str, Any], path: Path) -> Path:
     """Write a state's frame as a one-frame trajectory, usable as a scene's ``initial.file``."""
-    from tiloop.io.trajectory import TrajectoryWriter
 
     positions = np.asarray(state["positions"], dtype=np.float64)
     writer = TrajectoryWriter(path, positions.shape[0], True, {"scene": state["scene"]})
@@ -273,8 +272,6 @@ def _state_of(task: Any) -> dict[str, Any] | None:
     SceneError
         If the state file holds a run of another scene.
     """
-    from tiloop.campaign.sweep import same_but_t_end
-    from tiloop.model.scene import SceneError
 
     state = read_state(task.state, task.name)
     if state is not None and not same_but_t_end(state["scene"], Path(task.scene).read_text()):
@@ -299,8 +296,6 @@ def run_chain(task: Any, run_one: Callable[..., Any]) -> tuple[int, str, bool]:
         Status of the last segment run (0 finished), its message, and whether a segment was
         resumed or continued rather than started afresh.
     """
-    from tiloop.io.checkpoint import load_checkpoint
-    from tiloop.io.trajectory import TrajectoryError
 
     folder = Path(task.scene).parent
     segments = read_segments(folder, task.name)
@@ -376,7 +371,6 @@ def read_run(folder: str | os.PathLike, name: str) -> Any:
     TrajectoryError
         If no segment of the run can be read.
     """
-    from tiloop.io.trajectory import Trajectory, TrajectoryError, read
 
     folder = Path(folder)
     times: list[np.ndarray] = []
@@ -465,3 +459,11 @@ def status_of(task: Any, done: dict[str, Any] | None, now: float | None = None) 
     if label in ("running", "stopped"):
         message = f"last written {age / 60:.0f} min ago"
     return {**row, "state": label, "t": t, "message": message}
+
+
+def same_but_t_end(old: str, new: str) -> bool:
+    """Whether two run scenes differ at most in ``run.t_end`` (a raised or lowered target)."""
+    a, b = tomllib.loads(old), tomllib.loads(new)
+    a.get("run", {}).pop("t_end", None)
+    b.get("run", {}).pop("t_end", None)
+    return a == b

@@ -39,15 +39,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from tiloop.campaign import chain
+from tiloop.model import scene as scenes
 from tiloop.model.schema import (
     Key,
     SceneError,
     convert,
+    dumps,
     parse_table,
     positive,
     tomllib,
     unknown_key,
 )
+from tiloop.run.integrate import Status
+from tiloop.run.runner import Terminated
 
 DEFAULT_RUNNER = "tiloop.run.runner:run"
 """The function that runs one scene: ``run(scene_path, output_path, resume=...) -> RunResult``."""
@@ -288,7 +293,6 @@ def load(path: str | os.PathLike) -> Sweep:
         initials=_initials(data.get("initial"), folder),
         overrides=overrides,
     )
-    from tiloop.model import scene as scenes
 
     for name, initial in sweep.initials:
         text = scene_text(sweep, sweep.b_values[0], initial)
@@ -304,31 +308,6 @@ def load(path: str | os.PathLike) -> Sweep:
 
 # ---------------------------------------------------------------------------------------------
 # scene files
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write {value} to a scene")
-        return repr(value)
-    if isinstance(value, (str, Path)):
-        return json.dumps(str(value))
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to a scene")
-
-
-def dumps(data: dict[str, Any]) -> str:
-    """TOML text of a scene: top-level values, then one ``[table]`` of values per section."""
-    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for key, table in data.items():
-        if isinstance(table, dict):
-            lines += ["", f"[{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
 
 
 def _label(b: float) -> str:
@@ -382,20 +361,11 @@ def read_done(task: Task) -> dict[str, Any] | None:
         return None
 
 
-def same_but_t_end(old: str, new: str) -> bool:
-    """Whether two run scenes differ at most in ``run.t_end`` (a raised or lowered target)."""
-    a, b = tomllib.loads(old), tomllib.loads(new)
-    a.get("run", {}).pop("t_end", None)
-    b.get("run", {}).pop("t_end", None)
-    return a == b
-
-
 def _start_of(initial: dict[str, Any] | None, name: str, out: Path) -> dict[str, Any] | None:
     """An ``[initial]`` whose ``file`` is a run's state file (``.json``, the frame another run
     reached) points at a one-frame trajectory written from it into ``out``."""
     if initial is None or not str(initial.get("file", "")).endswith(".json"):
         return initial
-    from tiloop.campaign import chain
 
     try:
         state = chain.load_state(initial["file"])
@@ -427,7 +397,7 @@ def prepare(
     for task in all_tasks:
         text = scene_text(sweep, task.b, initials[task.initial])
         path = Path(task.scene)
-        if path.is_file() and same_but_t_end(path.read_text(), text):
+        if path.is_file() and chain.same_but_t_end(path.read_text(), text):
             continue
         if path.is_file() and (read_done(task) or Path(task.output).is_file()):
             raise SceneError(
@@ -477,8 +447,6 @@ def run_task(task: Task) -> dict[str, Any]:
         ``name``, ``B``, ``status`` (0 finished, < 0 failed), ``message``, ``resumed``,
         ``wall_seconds``.
     """
-    from tiloop.campaign import chain
-    from tiloop.run.integrate import Status
 
     for variable in THREAD_VARIABLES:
         os.environ[variable] = "1"
@@ -560,7 +528,6 @@ def _terminate_as_interrupt() -> Any:
         return None
 
     def interrupt(signum: int, frame: Any) -> None:
-        from tiloop.run.runner import Terminated
 
         raise Terminated(signum)
 
@@ -581,7 +548,7 @@ def _lost(task: Task, exc: BaseException) -> dict[str, Any]:
 
 def _dask(pending: list[Task], scheduler: str) -> Iterator[dict[str, Any]]:
     try:
-        from distributed import Client, as_completed
+        from distributed import Client, as_completed  # optional: the cluster extra
     except ImportError:
         raise SceneError(
             f'--scheduler {scheduler}: needs Dask (pip install "dask[distributed]")'
@@ -645,7 +612,6 @@ def run_sweep(
     all_tasks = prepare(sweep, folder, runner, None if state is None else Path(state).resolve())
     outcomes: dict[str, dict[str, Any]] = {}
     pending = []
-    from tiloop.campaign import chain
 
     for task in all_tasks:
         done = read_done(task)
@@ -680,7 +646,6 @@ def status(
     SceneError
         If the output folder does not exist.
     """
-    from tiloop.campaign import chain
 
     sweep = load(path)
     folder = Path(out) if out is not None else sweep.source.with_suffix("")

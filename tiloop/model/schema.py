@@ -11,10 +11,12 @@ imported from here by every module that reads TOML.
 from __future__ import annotations
 
 import difflib
+import json
 import math
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 if sys.version_info >= (3, 11):
@@ -189,3 +191,39 @@ def parse_table(
     elif found:
         raise SceneError.combine(found)
     return values
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"cannot write {value} to a scene")
+        return repr(value)
+    if isinstance(value, (str, Path)):
+        return json.dumps(str(value))
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {type(value).__name__} to a scene")
+
+
+def dumps(data: dict[str, Any]) -> str:
+    """TOML text of a scene table: top-level values, then one ``[table]`` of values per section.
+
+    Parameters
+    ----------
+    data : dict
+        As tomllib reads a scene (values: bool, int, finite float, str or Path, lists of them).
+
+    Raises
+    ------
+    ValueError, TypeError
+        For a value TOML cannot hold (NaN, infinity) or a type a scene has not.
+    """
+    lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for key, table in data.items():
+        if isinstance(table, dict):
+            lines += ["", f"[{key}]"] + [f"{k} = {_toml_value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
