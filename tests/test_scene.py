@@ -136,6 +136,7 @@ def test_schema_comes_from_the_registries():
         "order": MAX_ORDER,
         "lubrication": True,
         "lubrication_range": float("inf"),
+        "rotation": True,
     }
     with pytest.raises(S.SceneError, match=rf"1\.\.{MAX_ORDER}"):
         S.parse(with_("hydrodynamics", model="multipole", order=MAX_ORDER + 1))

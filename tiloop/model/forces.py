@@ -361,6 +361,70 @@ class KratkyPorod(_Bending):
     choice = "kratky-porod"
 
 
+class HarmonicLocalBending(_Bending):
+    """Bending harmonic in the angle with the prefactor from the actual bond lengths,
+    ``U_B = sum_j A / (2 m_j) beta_j^2`` with ``m_j = (l_{j-1} + l_j) / 2`` the mean of the two
+    bonds that meet at bead j (the arc length a bead stands for), instead of the rest length
+    ``l0`` of the paper's law; the same at rest. A model variant, not the paper's.
+
+    Parameters
+    ----------
+    n_beads : int
+    closed : bool
+    A : float
+        Bending stiffness [(G/N) d^2].
+    l0 : float
+        Rest bond length [d] (kept in the settings; the law does not use it).
+    """
+
+    name = "harmonic-local-bending"
+    law = laws.BEND_HARMONIC
+    choice = "harmonic-local"
+
+    def _terms(self, r: np.ndarray, want_hess: bool):
+        from tiloop.kernels import forces as kern  # Taichi: compiled only when a force is used
+
+        energy, grad, hess = self._buffers(want_hess)
+        if not len(self.elements):
+            return energy, grad, hess
+        # the angle's part g = A beta^2 / 2 from the harmonic kernel, then U = g / m
+        kern.angle_terms(r, self.elements, self.law, self.A, int(want_hess), energy, grad, hess)
+        i0, i1, i2 = self.elements.T
+        vec = np.stack([r[i1] - r[i0], r[i2] - r[i1]], axis=1)  # (E, 2, 3): a, b
+        length = np.linalg.norm(vec, axis=2)  # (E, 2)
+        unit = vec / length[:, :, None]
+        m = 0.5 * length.sum(axis=1)  # (E,)
+        dm = 0.5 * unit  # dm / d(a, b), (E, 2, 3)
+        g, dg = energy.copy(), grad.copy()
+        energy[:] = g / m
+        grad[:] = dg / m[:, None, None] - (g / m**2)[:, None, None] * dm
+        if want_hess:
+            e = len(m)
+            dg6, dm6 = dg.reshape(e, 6), dm.reshape(e, 6)
+            eye = np.eye(3)
+            d2m = np.zeros((e, 6, 6))
+            for v in range(2):
+                block = (eye - unit[:, v, :, None] * unit[:, v, None, :]) / (
+                    2.0 * length[:, v, None, None]
+                )
+                d2m[:, 3 * v : 3 * v + 3, 3 * v : 3 * v + 3] = block
+            cross = dg6[:, :, None] * dm6[:, None, :]
+            hess[:] = (
+                hess / m[:, None, None]
+                - (cross + cross.transpose(0, 2, 1)) / (m**2)[:, None, None]
+                + (2.0 * g / m**3)[:, None, None] * dm6[:, :, None] * dm6[:, None, :]
+                - (g / m**2)[:, None, None] * d2m
+            )
+        return energy, grad, hess
+
+    def _forces(self, r: np.ndarray) -> np.ndarray:
+        _, grad, _ = self._terms(r, False)
+        per_bead = np.einsum("vp,eva->epa", self.local, grad)  # (E, 3, 3)
+        out = np.zeros((self.n_beads, 3))
+        np.add.at(out, self.elements, -per_bead)  # elements in order: a deterministic sum
+        return out
+
+
 class _NonBondedPair(_PairForce):
     """A pair law of the non-bonded beads with a strength and a range, the scene options
     ``<effect>_strength`` and ``<effect>_range``."""
@@ -499,6 +563,7 @@ REGISTRY: tuple[type[Force], ...] = (
     HarmonicStretching,
     HarmonicBending,
     KratkyPorod,
+    HarmonicLocalBending,
     Gravity,
     SoftRepulsion,
     Contact,

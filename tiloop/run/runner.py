@@ -30,7 +30,7 @@ from tiloop.model import methods
 from tiloop.model import scene as scenes
 from tiloop.model import system as systems
 from tiloop.run.integrate import RunResult, State, Status
-from tiloop.run.writers import Checkpoint, ProgressLine, Rerun, Trajectory
+from tiloop.run.writers import Checkpoint, Progress, Rerun, Trajectory
 
 MAX_FRAMES = 10**8
 """Most frames a run may write (``t_end / output_every``); more is a scene error."""
@@ -222,7 +222,7 @@ def run(
                 raise
             sim.writers.append(checkpoint)
             if progress:
-                sim.writers.append(ProgressLine(scene.run.t_end))
+                sim.writers.append(Progress(scene.run.t_end))
             result = sim.run(should_stop=stop)
             if result.status == Status.INTERRUPTED:
                 name = signal.Signals(stop.received).name if stop.received else "request"
@@ -314,6 +314,9 @@ def _same_scene(ckpt: dict[str, np.ndarray], scene: scenes.Scene) -> bool:
         return False
     if isinstance(old.get("run"), dict):  # checkpoints older than run.stop ran to t_end
         old["run"].setdefault("stop", "t_end")
+    hydro = old.get("hydrodynamics")
+    if isinstance(hydro, dict) and hydro.get("model") == "multipole":
+        hydro.setdefault("rotation", True)  # checkpoints older than hydrodynamics.rotation
     return old == scene.resolved()
 
 

@@ -79,6 +79,9 @@ class LubricatedMultipole(Multipole):
         positions. A finite range switches it off abruptly there, as some multipole codes do
         (HYDROLIB: 2.0, 1.9, 1.5, 1.3 d for L = 1 .. 4): a model choice to compare with, not an
         approximation to prefer.
+    rotation : bool
+        Beads free to rotate (the default); False holds them from rotating
+        (:class:`~tiloop.model.hydro.multipole.Multipole`).
 
     Examples
     --------
@@ -91,8 +94,10 @@ class LubricatedMultipole(Multipole):
 
     lubrication = True
 
-    def __init__(self, order: int = 2, lubrication_range: float = math.inf) -> None:
-        super().__init__(order)
+    def __init__(
+        self, order: int = 2, lubrication_range: float = math.inf, rotation: bool = True
+    ) -> None:
+        super().__init__(order, rotation=rotation)
         if isinstance(lubrication_range, bool) or not isinstance(
             lubrication_range, (int, float, np.integer, np.floating)
         ):

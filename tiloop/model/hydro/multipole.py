@@ -522,6 +522,9 @@ class Multipole(Mobility):
     ----------
     order : int
         Multipole order ``L``, ``1 <= L <= MAX_ORDER``; ``3 L (L + 2)`` unknowns per sphere.
+    rotation : bool
+        True (the default): torque-free beads, free to rotate. False: beads held from rotating,
+        the translational mobility ``(zeta_tt)^-1`` (a model variant, not the paper's).
 
     Examples
     --------
@@ -542,22 +545,33 @@ class Multipole(Mobility):
             check=lambda x: x > 1.0,
             rule="a centre distance > 1 d (inf, the default: no cutoff)",
         ),
+        "rotation": Key(bool, default=True),
     }
     """``order``: ``L``; ``lubrication``: build the lubricated model
     (:class:`~tiloop.model.hydro.lubrication.LubricatedMultipole`; the default, in a scene and in
     :func:`tiloop.model.hydro.mobility` alike); ``lubrication_range``: the lubricated model's
-    abrupt cutoff [d], only with ``lubrication = true``."""
+    abrupt cutoff [d], only with ``lubrication = true``; ``rotation``: the beads are free to
+    rotate (torque-free, the default and the paper's model); ``false`` holds them from rotating,
+    so that the mobility is the inverse of the translational block of the friction alone (a
+    model variant for comparisons)."""
     lubrication: ClassVar[bool] = False
     """Whether the friction carries the pairwise lubrication correction (set by subclasses)."""
 
-    def __init__(self, order: int = 2) -> None:
+    def __init__(self, order: int = 2, rotation: bool = True) -> None:
         super().__init__()
         self.order = check_order(order)
+        if not isinstance(rotation, (bool, np.bool_)):
+            raise ValueError(f"rotation must be True or False, got {rotation!r}")
+        self.rotation = bool(rotation)
         self._buffer: np.ndarray | None = None  # the Galerkin matrix, factored in place
 
     def settings(self) -> dict[str, Any]:
-        """Options that define this model, for the trajectory metadata."""
-        return {"model": self.name, "order": self.order, "lubrication": self.lubrication}
+        """Options that define this model, for the trajectory metadata (``rotation`` only
+        when the beads are held from rotating)."""
+        out = {"model": self.name, "order": self.order, "lubrication": self.lubrication}
+        if not self.rotation:
+            out["rotation"] = False
+        return out
 
     def galerkin(self, positions: Any) -> np.ndarray:
         """Galerkin matrix ``M`` of the multipole equations (no correction).
@@ -612,12 +626,33 @@ class Multipole(Mobility):
         Returns
         -------
         ndarray, shape (6N, 6N), float64 [1 / (pi eta d), 1 / (pi eta d^2), 1 / (pi eta d^3)]
-            Maps ``(F, T)`` to ``(U, W)``; a lone sphere has 1/3 and 1.
+            Maps ``(F, T)`` to ``(U, W)``; a lone sphere has 1/3 and 1. With ``rotation =
+            False`` the beads do not rotate: the translational block is the inverse of the
+            friction's translational block, and the rotational blocks are zero (``W = 0``).
         """
-        return self._mobility_rows(as_positions(positions), None)
+        r = as_positions(positions)
+        if not self.rotation:
+            n = len(r)
+            out = np.zeros((6 * n, 6 * n))
+            out[: 3 * n, : 3 * n] = self._held_mobility(r)
+            return out
+        return self._mobility_rows(r, None)
 
     def _matrix(self, r: np.ndarray) -> np.ndarray:
+        if not self.rotation:
+            return self._held_mobility(r)
         return self._mobility_rows(r, 3 * len(r))
+
+    def _held_mobility(self, r: np.ndarray) -> np.ndarray:
+        """Translational mobility of beads held from rotating: ``(zeta_tt)^-1``, the inverse of
+        the translational block of the friction (:meth:`friction`, correction included)."""
+        import scipy.linalg as sla
+
+        n = len(r)
+        zeta = self.friction(r)[: 3 * n, : 3 * n]
+        factor = sla.cho_factor(zeta, lower=True, check_finite=False)
+        mu = sla.cho_solve(factor, np.eye(3 * n), check_finite=False)
+        return 0.5 * (mu + mu.T)
 
     def _friction_correction(self, r: np.ndarray) -> np.ndarray | None:
         """Correction added to the multipole friction, or None (this class: none).
