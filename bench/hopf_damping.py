@@ -64,15 +64,16 @@ def growth(scene, state, spec, k, eps, rtol, atol, t_end, every):
     system = build(scene)
     integrator = Integrator(scene.run.method, rtol, atol, scene.run.block)
     times = frame_times(t_end, every)
-    frames: list[np.ndarray] = []
-    stamps: list[float] = []
+    frames: list[np.ndarray] = [start]
+    stamps: list[float] = [0.0]
 
     def on_block(t, positions, _state):
         stamps.extend(np.asarray(t).tolist())
         frames.extend(np.asarray(positions))
 
     cpu = time.process_time()
-    result = integrate(system, integrator, State(0.0, start.ravel(), None, 0, {}), times, on_block)
+    first = State(0.0, start.ravel(), None, 1, {})  # frame 0 (the start) counts as written
+    result = integrate(system, integrator, first, times, on_block)
     cpu = time.process_time() - cpu
     t = np.asarray(stamps)
     amp = np.array([abs(spec.coordinates(r - r.mean(axis=0) - state.positions)[k]) for r in frames])

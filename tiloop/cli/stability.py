@@ -93,14 +93,21 @@ def execute(args: argparse.Namespace) -> int:
         all_frames=periodic,
     )
     kind = "auto" if periodic else args.kind
-    if args.critical is not None:
-        out = _critical(args, src, kind, start)
-    elif args.branch is not None:
-        out = _branch(args, src, kind, start)
-    elif periodic:
-        out = _orbit(args, src, start)
-    else:
-        out = _steady(args, src, kind, start)
+    from tiloop.dynamics.critical import ContinuationError
+    from tiloop.dynamics.equilibrium import NewtonError
+
+    try:
+        if args.critical is not None:
+            out = _critical(args, src, kind, start)
+        elif args.branch is not None:
+            out = _branch(args, src, kind, start)
+        elif periodic:
+            out = _orbit(args, src, start)
+        else:
+            out = _steady(args, src, kind, start)
+    except (NewtonError, ContinuationError) as exc:  # a numerical result, not bad input
+        print(f"tiloop stability: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
     if args.json:
         print(json.dumps(out, allow_nan=False))
     return 0

@@ -33,6 +33,18 @@ KINDS = ("auto", "translating", "rotating")
 ROTATION_TOL = 1e-7
 """Rotation rate [1 / tau_b] below which ``auto`` calls a state translating."""
 
+RCOND = 1e-7
+"""Relative singular value below which a direction is left out of the Newton step: the
+beads' quasi-neutral drift along the loop (eigenvalue of order 1e-8 / tau_b or smaller, below
+the error of the differenced mobility derivative), which the step would otherwise throw about."""
+
+STALL_TOL = 1e-8
+"""Residual [d / tau_b] at which a Newton iteration that no longer improves is accepted (the
+part of the residual along the left-out drift direction); the result reports its residual."""
+
+START_ROTATION_TOL = 1e-6
+"""Rotation rate [1 / tau_b] of a start above which it is not made mirror symmetric."""
+
 E_Z = np.array([0.0, 0.0, 1.0])
 
 
@@ -239,7 +251,7 @@ def solve(
         raise ValueError(f"positions: {len(r0)} beads, the system has {system.n_beads}")
     r0 -= r0.mean(axis=0)
     planes: list[symmetry.Mirror] = []
-    if symmetrize is not None:
+    if symmetrize is not None and kind != "rotating" and not _turns(system, r0):
         r0, planes = symmetry.symmetrize(r0, symmetrize)
     if derivative is None:
         derivative = jac.mobility_derivative(system, r0, step=step, check=False, extrapolate=False)[
@@ -265,6 +277,16 @@ def solve(
         jacobian=full,
         cpu_seconds=time.process_time() - start,
     )
+
+
+def _turns(system: System, r: np.ndarray) -> bool:
+    """Whether the start turns about the vertical (least-squares rate above
+    :data:`START_ROTATION_TOL`): a nearly planar turning loop is close to mirror symmetric
+    about its own plane, yet its velocities are not."""
+    v = system.mobility.velocities(r, system.total_forces(r))
+    g = rotation_generator(r)
+    omega = float(np.sum(g * (v - v.mean(axis=0))) / max(np.sum(g * g), 1e-300))
+    return abs(omega) > START_ROTATION_TOL
 
 
 def _newton(
@@ -295,7 +317,7 @@ def _newton(
         if norm < tol:
             return r, velocity, omega, iteration - 1
         m = _bordered(system, r, derivative, omega, r0, fixed_omega)
-        delta = np.linalg.lstsq(m, -g_now, rcond=None)[0]
+        delta = np.linalg.lstsq(m, -g_now, rcond=RCOND)[0]
         for perm, refl in reflections:
             dr = delta[:n3].reshape(r.shape)
             delta[:n3] = (0.5 * (dr + dr[perm] @ refl.T)).ravel()
@@ -314,6 +336,8 @@ def _newton(
                 break
             scale /= 2.0
         else:
+            if norm < STALL_TOL:  # what is left lies along the beads' drift (see RCOND)
+                return r, velocity, omega, iteration
             raise NewtonError(
                 f"Newton for a relative equilibrium stalled at residual {norm:.3g} "
                 f"(iteration {iteration}): the start is too far from a steady state"
