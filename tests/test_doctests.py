@@ -15,7 +15,7 @@ MODULES = [
     "tiloop.model.hydro.multipole",
     "tiloop.model.hydro.lubrication",
     "tiloop.model.hydro.resistance",
-    "tiloop.run.progress",
+    "tiloop.io.progress",
     "tiloop.model.methods",
     "tiloop.run.simulation",
     "tiloop.run.writers",

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from tiloop.analysis import fitting, modes, observables
-from tiloop.io.trajectory import Trajectory
+from tiloop.io.trajectory import Record
 from tiloop.model.forces import bonds
 
 N = 36
@@ -24,8 +24,8 @@ RADIUS = 1.01 / (2 * math.sin(math.pi / N))
 S = 2 * math.pi * np.arange(N) / N
 
 
-def _traj(times: np.ndarray, positions: np.ndarray) -> Trajectory:
-    return Trajectory(
+def _traj(times: np.ndarray, positions: np.ndarray) -> Record:
+    return Record(
         times=times,
         steps=np.arange(len(times)),
         positions=positions,

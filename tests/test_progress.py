@@ -1,10 +1,10 @@
-"""The stderr progress bar (tiloop.run.progress)."""
+"""The stderr progress bar (tiloop.io.progress)."""
 
 from __future__ import annotations
 
 import io
 
-from tiloop.run.progress import Progress
+from tiloop.io.progress import ProgressBar
 
 
 class FakeTerminal(io.StringIO):
@@ -14,7 +14,7 @@ class FakeTerminal(io.StringIO):
 
 def test_off_when_not_a_terminal():
     stream = io.StringIO()
-    bar = Progress(10, "run", stream=stream)
+    bar = ProgressBar(10, "run", stream=stream)
     bar.update(5)
     bar.close()
     assert not bar.enabled and stream.getvalue() == ""
@@ -23,7 +23,7 @@ def test_off_when_not_a_terminal():
 def test_off_when_switched_off_by_environment(monkeypatch):
     monkeypatch.setenv("TILOOP_PROGRESS", "0")
     stream = FakeTerminal()
-    bar = Progress(10, "run", stream=stream)
+    bar = ProgressBar(10, "run", stream=stream)
     bar.update(5)
     bar.close()
     assert not bar.enabled and stream.getvalue() == ""
@@ -32,7 +32,7 @@ def test_off_when_switched_off_by_environment(monkeypatch):
 def test_on_for_a_terminal_shows_fraction_extra_and_wall_time(monkeypatch):
     monkeypatch.delenv("TILOOP_PROGRESS", raising=False)
     stream = FakeTerminal()
-    bar = Progress(200.0, "run", stream=stream)
+    bar = ProgressBar(200.0, "run", stream=stream)
     assert bar.enabled
     bar.update(50.0, extra="t = 50.0")
     text = stream.getvalue()
@@ -45,7 +45,7 @@ def test_on_for_a_terminal_shows_fraction_extra_and_wall_time(monkeypatch):
 
 def test_rate_limited_and_close_is_idempotent():
     stream = io.StringIO()
-    bar = Progress(10_000, "render", stream=stream, enabled=True, min_interval=60.0)
+    bar = ProgressBar(10_000, "render", stream=stream, enabled=True, min_interval=60.0)
     for done in range(10_000):
         bar.update(done)
     assert bar.draws == 1
@@ -55,5 +55,5 @@ def test_rate_limited_and_close_is_idempotent():
 
 
 def test_zero_total_counts_as_done():
-    bar = Progress(0, "sweep", stream=io.StringIO(), enabled=True)
+    bar = ProgressBar(0, "sweep", stream=io.StringIO(), enabled=True)
     assert "100.0%" in bar.line()

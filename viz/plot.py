@@ -107,7 +107,7 @@ def plot(
 
     Parameters
     ----------
-    trajectory : tiloop.io.trajectory.Trajectory
+    trajectory : tiloop.io.trajectory.Record
     outdir : path-like
         Folder for the figures (created if missing).
     beads : pair of int, optional

@@ -20,6 +20,8 @@ from __future__ import annotations
 import os
 from typing import Any
 
+from tiloop.io.progress import ProgressBar
+
 BLOCK = 8192
 """Frames logged per ``send_columns`` call when rendering a file."""
 
@@ -35,7 +37,7 @@ def render(
 
     Parameters
     ----------
-    trajectory : tiloop.io.trajectory.Trajectory
+    trajectory : tiloop.io.trajectory.Record
     path : path-like
         Output ``.rrd`` file (overwritten).
     frame : {"lab", "com", "corotating"}
@@ -50,15 +52,13 @@ def render(
     int
         Number of frames written.
     """
-    from tiloop.run.progress import Progress
-
-    from .recorder import RerunRecorder
+    from .recorder import RerunRecorder  # rerun-sdk, imported only to record
 
     if every < 1:
         raise ValueError(f"every must be a positive integer, got {every}")
     times = trajectory.times[::every]
     positions = trajectory.positions[::every]
-    bar = Progress(len(times), "render", enabled=None if show_progress else False)
+    bar = ProgressBar(len(times), "render", enabled=None if show_progress else False)
     with RerunRecorder(
         path,
         trajectory.n_beads,

@@ -17,7 +17,7 @@ import numpy as np
 
 from tiloop.analysis import fitting, modes, observables
 from tiloop.io.trajectory import (
-    Trajectory,
+    Record,
     TrajectoryError,
     observables_path,
     read,
@@ -29,7 +29,7 @@ MAX_LISTED_OVERLAPS = 5
 
 
 @dataclass
-class Contact:
+class Approach:
     """Two non-bonded beads at their closest, or overlapping.
 
     Attributes
@@ -64,7 +64,7 @@ def non_bonded_pairs(n_beads: int, closed: bool) -> tuple[np.ndarray, np.ndarray
 
 def contacts(
     times: np.ndarray, positions: np.ndarray, closed: bool, diameter: float = 1.0
-) -> tuple[list[Contact], Contact | None]:
+) -> tuple[list[Approach], Approach | None]:
     """Overlapping non-bonded beads, and the closest non-bonded approach, over a trajectory.
 
     Parameters
@@ -76,9 +76,9 @@ def contacts(
 
     Returns
     -------
-    overlaps : list of Contact
+    overlaps : list of Approach
         One per pair that overlaps in some frame, by the time the overlap starts.
-    closest : Contact or None
+    closest : Approach or None
         The closest pair of beads three or more bonds apart over the run (next-nearest
         neighbours are always about two bond lengths apart), None if there is none.
     """
@@ -107,14 +107,14 @@ def contacts(
         count += inside.sum(axis=0)
         smallest = np.minimum(smallest, np.where(inside, distance, np.inf).min(axis=0))
     overlaps = [
-        Contact(float(times[first[p]]), (int(i[p]), int(j[p])), float(smallest[p]), int(count[p]))
+        Approach(float(times[first[p]]), (int(i[p]), int(j[p])), float(smallest[p]), int(count[p]))
         for p in np.nonzero(first >= 0)[0]
     ]
     overlaps.sort(key=lambda c: (c.time, c.distance))
     d, frame, pair = closest
     if not math.isfinite(d):
         return overlaps, None
-    return overlaps, Contact(float(times[frame]), (int(i[pair]), int(j[pair])), d)
+    return overlaps, Approach(float(times[frame]), (int(i[pair]), int(j[pair])), d)
 
 
 def bond_lengths(positions: np.ndarray, closed: bool) -> np.ndarray:
@@ -149,8 +149,8 @@ class Summary:
     radius_of_gyration : float [d], last frame
     curvature_range, z_rel_range : tuple of float [1/d], [d], last frame
     bond_lengths : list of float [d], last frame, bond i joins beads i and i + 1
-    closest : Contact or None, the closest non-bonded approach of the run
-    overlaps : list of Contact, non-bonded beads closer than one diameter
+    closest : Approach or None, the closest non-bonded approach of the run
+    overlaps : list of Approach, non-bonded beads closer than one diameter
     """
 
     frames: int
@@ -166,11 +166,11 @@ class Summary:
     curvature_range: tuple[float, float]
     z_rel_range: tuple[float, float]
     bond_lengths: list[float]
-    closest: Contact | None
-    overlaps: list[Contact] = field(default_factory=list)
+    closest: Approach | None
+    overlaps: list[Approach] = field(default_factory=list)
 
 
-def summarize(traj: Trajectory, obs: dict[str, np.ndarray], after: float) -> Summary:
+def summarize(traj: Record, obs: dict[str, np.ndarray], after: float) -> Summary:
     """Summary of a trajectory over the window ``t >= after`` (at least its last two frames)."""
     t = traj.times
     mask = t >= after

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from tiloop.io.checkpoint import load_checkpoint
-from tiloop.io.trajectory import Trajectory, TrajectoryError, TrajectoryWriter, read
+from tiloop.io.trajectory import Record, TrajectoryError, TrajectoryWriter, read
 from tiloop.model.scene import SceneError
 from tiloop.model.schema import dumps, tomllib
 from tiloop.run.integrate import Status
@@ -361,7 +361,7 @@ def read_run(folder: str | os.PathLike, name: str) -> Any:
 
     Returns
     -------
-    tiloop.io.trajectory.Trajectory
+    tiloop.io.trajectory.Record
         ``times`` shape (F,) [tau_b], ``positions`` shape (F, N, 3) [d]; ``parameters`` those
         of the first present segment plus ``segments`` (per segment: trajectory, t_start,
         status, run_statistics, duration [tau_b]).
@@ -402,7 +402,7 @@ def read_run(folder: str | os.PathLike, name: str) -> Any:
     if first is None:
         raise TrajectoryError(f"{folder / name}: no readable segment")
     joined = np.concatenate(times)
-    return Trajectory(
+    return Record(
         times=joined,
         steps=np.arange(len(joined)),
         positions=np.concatenate(positions),

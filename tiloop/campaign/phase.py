@@ -161,7 +161,7 @@ def recorded_scene(traj: Any) -> dict[str, Any]:
 
     Parameters
     ----------
-    traj : tiloop.io.trajectory.Trajectory
+    traj : tiloop.io.trajectory.Record
     """
     settings = traj.parameters.get("settings")
     if isinstance(settings, dict) and isinstance(settings.get("scene"), dict):

@@ -1,20 +1,20 @@
 """A one-line progress bar on stderr for long commands (run, render, sweep).
 
 The bar is drawn only when its stream is a terminal and ``TILOOP_PROGRESS`` is not ``0``; it is
-redrawn at most ten times a second, so calling :meth:`Progress.update` in a tight loop is cheap.
+redrawn at most ten times a second, so calling :meth:`ProgressBar.update` in a tight loop is cheap.
 With ``lines=True`` a stream that is not a terminal (a log file, a batch job's output) gets one
 plain line per update instead, so that logs show life; callers then update once per block.
 
 Examples
 --------
 >>> import io
->>> bar = Progress(100.0, "run", stream=io.StringIO())   # not a terminal: draws nothing
+>>> bar = ProgressBar(100.0, "run", stream=io.StringIO())   # not a terminal: draws nothing
 >>> bar.enabled
 False
 >>> bar.update(50.0, extra="t = 50.0")
 >>> bar.close()
 >>> log = io.StringIO()
->>> bar = Progress(100.0, "run", stream=log, lines=True)
+>>> bar = ProgressBar(100.0, "run", stream=log, lines=True)
 >>> bar.update(50.0, extra="t = 50, 64 frames")
 >>> log.getvalue().split(" | ")[0]
 'run:  50.0% t = 50, 64 frames'
@@ -39,7 +39,7 @@ def _clock(seconds: float) -> str:
     return f"{hours}:{minutes:02d}:{secs:02d}" if hours else f"{minutes}:{secs:02d}"
 
 
-class Progress:
+class ProgressBar:
     """A rate-limited progress bar: fraction done, wall time elapsed and an estimate of the rest.
 
     Parameters
@@ -155,7 +155,7 @@ class Progress:
             self.stream.write("\n")
             self.stream.flush()
 
-    def __enter__(self) -> Progress:
+    def __enter__(self) -> ProgressBar:
         return self
 
     def __exit__(self, *exc_info: object) -> None:

@@ -71,7 +71,7 @@ UNIT_SYMBOLS = {
 
 
 @dataclass(frozen=True)
-class Trajectory:
+class Record:
     """A trajectory read back from disk.
 
     Attributes
@@ -123,7 +123,7 @@ def _json_attrs(group: h5py.Group) -> dict[str, Any]:
     return out
 
 
-def read(path: str | os.PathLike, frame: int | None = None) -> Trajectory:
+def read(path: str | os.PathLike, frame: int | None = None) -> Record:
     """Read a trajectory (all frames, or only frame ``frame``, negative counting from the end).
 
     A file that a run is still writing, or that a killed run or a full disk left behind, reads
@@ -148,7 +148,7 @@ def read(path: str | os.PathLike, frame: int | None = None) -> Trajectory:
         time.sleep(0.05)
 
 
-def _read(f: h5py.File, path: Path, frame: int | None) -> Trajectory:
+def _read(f: h5py.File, path: Path, frame: int | None) -> Record:
     for name in ("step", "time", "value"):
         if not isinstance(f.get(f"{POSITION}/{name}"), h5py.Dataset):
             raise TrajectoryError(f"{path}: not a tiloop trajectory (no /{POSITION}/{name})")
@@ -168,7 +168,7 @@ def _read(f: h5py.File, path: Path, frame: int | None) -> Trajectory:
     bonds = f["connectivity/bonds"][()] if "connectivity/bonds" in f else np.empty((0, 2))
     parameters = _json_attrs(f["parameters"]) if "parameters" in f else {}
     n_beads = shape[1]
-    return Trajectory(
+    return Record(
         times=pos["time"][sel].astype(np.float64),
         steps=pos["step"][sel].astype(np.int64),
         positions=pos["value"][sel].astype(np.float64),

@@ -6,6 +6,6 @@ Layer 5 (imports the layers below).
 - :mod:`~tiloop.run.integrate`: one driver over scipy's OdeSolver interface (``RunResult``).
 - :mod:`~tiloop.run.simulation`: ``Simulation`` (system + integrator + times + writers).
 - :mod:`~tiloop.run.writers`: ``Writer`` and the writers (memory, trajectory, checkpoint, rerun).
-- :mod:`~tiloop.run.progress`: the progress line.
+- :mod:`~tiloop.io.progress`: the progress line.
 - :mod:`~tiloop.run.runner`: a scene file to a trajectory file, resumable (``tiloop run``).
 """

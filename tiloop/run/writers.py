@@ -4,7 +4,7 @@ A simulation integrates in blocks of frames (``run.block``) and after each block
 ``write(block)`` on every writer, in the order given; at the end of the run it calls
 ``close(result)``. A writer only reads the block: it never changes the state of the run.
 The writers here are the H5MD trajectory (:class:`Trajectory`), the checkpoint beside it
-(:class:`Checkpoint`), a rerun recording (:class:`Rerun`), a progress line (:class:`ProgressLine`)
+(:class:`Checkpoint`), a rerun recording (:class:`Rerun`), a progress line (:class:`Progress`)
 and the frames in memory (:class:`Memory`).
 
 Examples
@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from tiloop.io.checkpoint import SOLVER, discard_checkpoint, save_checkpoint
+from tiloop.io.progress import ProgressBar
 from tiloop.io.trajectory import TrajectoryWriter
 from tiloop.run.integrate import RunResult, State, Status
 
@@ -246,7 +247,7 @@ class Rerun(Writer):
     """
 
     def __init__(self, path: str | os.PathLike, n_beads: int, closed: bool) -> None:
-        from tiloop.viz.recorder import RerunRecorder
+        from tiloop.viz.recorder import RerunRecorder  # rerun-sdk, only when a movie is asked for
 
         super().__init__()
         self.recorder = RerunRecorder(path, n_beads, closed)
@@ -258,7 +259,7 @@ class Rerun(Writer):
         self.recorder.close()
 
 
-class ProgressLine(Writer):
+class Progress(Writer):
     """Progress over simulated time on stderr: a bar on a terminal, else one line per block.
 
     Parameters
@@ -267,10 +268,8 @@ class ProgressLine(Writer):
     """
 
     def __init__(self, t_end: float) -> None:
-        from tiloop.run.progress import Progress
-
         super().__init__()
-        self.bar = Progress(t_end, "run", lines=True)
+        self.bar = ProgressBar(t_end, "run", lines=True)
 
     def _write(self, block: Block) -> None:
         state = block.state

@@ -31,7 +31,7 @@ def classify(
 
     Parameters
     ----------
-    traj : tiloop.io.trajectory.Trajectory
+    traj : tiloop.io.trajectory.Record
         ``times`` shape (F,) [tau_b], ``positions`` shape (F, N, 3) [d], ``closed``.
     after : float, optional [tau_b]
         Start of the analysed window; default :func:`default_after` (the middle of the run).
