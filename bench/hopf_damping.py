@@ -6,15 +6,18 @@ of the paper study's B = 15000 state (L = 2 + lubrication, N = 36) has a mirror-
 complex pair ``lambda = +1.8e-4 +- 0.0199 i`` (unstable, Hopf). The state plus ``eps`` times the
 real part of that eigenvector (scaled so that the largest bead displacement is ``eps`` [d]) is
 integrated with the scene's default method (``run.method = "auto"``) for ``--t-end`` time units
-at each rtol, atol fixed (default 1e-6, the scene default); the amplitude of the mode is read
-from every frame as its modal coordinate (rigid modes removed), and the growth rate is the
-slope of a least-squares line through ``ln |c(t)|`` over the second half of the window (the
-first half lets the integrator's start transients pass).
+at each rtol, with atol = rtol / 10 (the scene defaults 1e-5 and 1e-6 keep that ratio). The
+mode rocks the loop's normal out of the mirror plane: its amplitude is read, period by period,
+from the normal's component along the mirror's normal (:func:`envelope`), and the growth rate
+is the slope of a least-squares line through its logarithm over the second half of the window.
+(The modal coordinate of the bead displacements is no good here: the beads' quasi-neutral drift
+along the loop, antisymmetric too, collects the integration error and reaches 1e-5 d within a
+period.)
 
 Usage (from the repository root)::
 
-    python bench/hopf_damping.py [--t-end 3000] [--rtol 1e-5 1e-6 1e-7 1e-8]
-        [--eps 1e-8 1e-6 1e-4] [--out bench/results/hopf_damping.md]
+    python bench/hopf_damping.py [--t-end 6000] [--rtol 1e-5 1e-6 1e-7 1e-8]
+        [--atol-ratio 0.1] [--eps 1e-5 1e-4 1e-3] [--out bench/results/hopf_damping.md]
 """
 
 from __future__ import annotations
@@ -47,6 +50,38 @@ def reference():
     return src.scene, state, spec, k
 
 
+def loop_normal(r: np.ndarray) -> np.ndarray:
+    """Unit normal (3,) of a loop (gyration eigenvector of the smallest eigenvalue), n_z >= 0."""
+    rel = r - r.mean(axis=0)
+    n = np.linalg.eigh(rel.T @ rel)[1][:, 0]
+    return n if n[2] >= 0 else -n
+
+
+def state_mirror_normal(state) -> np.ndarray:
+    """Normal (3,) of the steady state's vertical mirror plane."""
+    from tiloop.dynamics import symmetry
+
+    return symmetry.mirror_planes(state.positions)[0].normal
+
+
+def envelope(t: np.ndarray, x: np.ndarray, omega: float) -> tuple[np.ndarray, np.ndarray]:
+    """Amplitude of the oscillation of ``x`` at angular frequency ``omega``, one value per
+    period: least squares of ``c0 + c1 t + a cos(omega t) + b sin(omega t)`` over each period
+    (the constant and the slope take up the slow turn of the whole loop about the vertical)."""
+    period = 2 * np.pi / omega
+    centres, amps = [], []
+    start = t[0]
+    while start + period <= t[-1] + 1e-9:
+        m = (t >= start) & (t <= start + period)
+        tt = t[m] - start
+        basis = np.stack([np.ones_like(tt), tt, np.cos(omega * tt), np.sin(omega * tt)], axis=1)
+        coef = np.linalg.lstsq(basis, x[m], rcond=None)[0]
+        centres.append(start + 0.5 * period)
+        amps.append(np.hypot(coef[2], coef[3]))
+        start += period
+    return np.array(centres), np.array(amps)
+
+
 def growth(scene, state, spec, k, eps, rtol, atol, t_end, every):
     """Integrate the seeded state; return the fitted growth rate [1 / tau_b], the amplitude
     series and the cost counters."""
@@ -76,19 +111,23 @@ def growth(scene, state, spec, k, eps, rtol, atol, t_end, every):
     result = integrate(system, integrator, first, times, on_block)
     cpu = time.process_time() - cpu
     t = np.asarray(stamps)
-    amp = np.array([abs(spec.coordinates(r - r.mean(axis=0) - state.positions)[k]) for r in frames])
-    late = t >= 0.5 * t_end
-    slope = float(np.polyfit(t[late], np.log(amp[late]), 1)[0])
-    return slope, t, amp, result, cpu
+    normal = np.array([loop_normal(r) for r in frames])
+    side = normal @ state_mirror_normal(state)  # zero on the mirror, odd in the mode
+    centres, amp = envelope(t, side, abs(spec.eigenvalues[k].imag))
+    late = centres >= 0.5 * t_end
+    slope = float(np.polyfit(centres[late], np.log(amp[late]), 1)[0])
+    return slope, centres, amp, result, cpu
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--t-end", type=float, default=3000.0)
-    parser.add_argument("--every", type=float, default=10.0)
+    parser.add_argument("--t-end", type=float, default=6000.0)
+    parser.add_argument("--every", type=float, default=5.0)
     parser.add_argument("--rtol", type=float, nargs="+", default=[1e-5, 1e-6, 1e-7, 1e-8])
-    parser.add_argument("--eps", type=float, nargs="+", default=[1e-8, 1e-6, 1e-4])
-    parser.add_argument("--atol", type=float, default=1e-6)
+    parser.add_argument(
+        "--atol-ratio", type=float, default=0.1, help="atol = ratio * rtol [d] (scene: 0.1)"
+    )
+    parser.add_argument("--eps", type=float, nargs="+", default=[1e-5, 1e-4, 1e-3])
     parser.add_argument("--out", default="bench/results/hopf_damping.md")
     args = parser.parse_args()
 
@@ -111,12 +150,15 @@ def main() -> None:
                 f"{scene.fibre.B:g}), Newton residual {state.residual:.1e}; unstable "
                 f"mirror-antisymmetric pair lambda = {lam.real:+.4e} +- {abs(lam.imag):.5f} i "
                 "(`tiloop stability`). Seed: eps times the real part of its eigenvector (largest "
-                f"bead displacement eps [d]); method `{scene.run.method}`, atol = {args.atol:g} "
-                f"[d]; {args.t_end:g} time units, growth fitted over the second half.",
+                f"bead displacement eps [d]); method `{scene.run.method}`, atol = "
+                f"{args.atol_ratio:g} rtol; {args.t_end:g} time units, output every "
+                f"{args.every:g}. Amplitude: the loop normal's component out of the mirror "
+                "plane, period by period; growth fitted over the second half. The noise floor "
+                "is that amplitude (median over the second half) in the same run without seed.",
                 "",
-                "| rtol | eps [d] | eps / atol | growth rate [1/tau_b] | growth / Re lambda "
-                "| mobility evaluations | CPU s |",
-                "| --- | --- | --- | --- | --- | --- | --- |",
+                "| rtol | atol [d] | eps [d] | eps / atol | first period | noise floor "
+                "| growth rate [1/tau_b] | growth / Re lambda | mobility evaluations | CPU s |",
+                "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
                 *rows,
                 "",
             ]
@@ -125,14 +167,24 @@ def main() -> None:
         return text
 
     for rtol in args.rtol:
+        atol = args.atol_ratio * rtol
+        _, centres, floor_amp, result, cpu = growth(
+            scene, state, spec, k, 0.0, rtol, atol, args.t_end, args.every
+        )
+        floor = float(np.median(floor_amp[centres >= 0.5 * args.t_end]))
+        rows.append(
+            f"| {rtol:g} | {atol:g} | 0 | 0 | {floor_amp[0]:.2e} | {floor:.2e} | - | - | "
+            f"{result.statistics.get('mobility_evaluations', '?')} | {cpu:.0f} |"
+        )
+        print(rows[-1], flush=True)
         for eps in args.eps:
-            slope, _, _, result, cpu = growth(
-                scene, state, spec, k, eps, rtol, args.atol, args.t_end, args.every
+            slope, centres, amp, result, cpu = growth(
+                scene, state, spec, k, eps, rtol, atol, args.t_end, args.every
             )
             evaluations = result.statistics.get("mobility_evaluations", "?")
             rows.append(
-                f"| {rtol:g} | {eps:g} | {eps / args.atol:g} | {slope:+.4e} | "
-                f"{slope / lam.real:.3f} | {evaluations} | {cpu:.0f} |"
+                f"| {rtol:g} | {atol:g} | {eps:g} | {eps / atol:g} | {amp[0]:.2e} | {floor:.2e} "
+                f"| {slope:+.4e} | {slope / lam.real:.3f} | {evaluations} | {cpu:.0f} |"
             )
             print(rows[-1], flush=True)
             write()
