@@ -114,7 +114,7 @@ def paired_ratio(fn: Callable[[], Any], repeats: int, budget: float = 5.0) -> tu
 def available_ladder(max_order: int) -> list[Model]:
     """Free-draining, RPY and every multipole order up to ``max_order``, with and without
     lubrication."""
-    from tiloop.model.hydro.multipole import MAX_ORDER
+    from tiloop.model.hydro.multipole import MAX_ORDER  # heavy: only as a benchmark runs
 
     models = [Model("free-draining", {}), Model("rpy", {})]
     for order in range(1, min(max_order, MAX_ORDER) + 1):
@@ -126,7 +126,7 @@ def available_ladder(max_order: int) -> list[Model]:
 
 def mobility_ladder(models: list[Model], repeats: int) -> list[dict[str, Any]]:
     """Rows of table 1; the reference is the last (most precise) model of ``models``."""
-    import tiloop
+    import tiloop  # heavy: only as a benchmark runs
 
     rows = []
     for orientation, tilt in RINGS:
@@ -173,10 +173,10 @@ atol = {atol}
 
 def _run(model: Model, B: float, t_end: float, method: str, rtol: float):
     """One run in memory; its result, and theta and the centre of mass at the end."""
-    from tiloop.analysis import observables
-    from tiloop.model.scene import loads
-    from tiloop.run.simulation import Simulation
-    from tiloop.run.writers import Memory
+    from tiloop.analysis import observables  # heavy: only as a benchmark runs
+    from tiloop.model.scene import loads  # heavy: only as a benchmark runs
+    from tiloop.run.simulation import Simulation  # heavy: only as a benchmark runs
+    from tiloop.run.writers import Memory  # heavy: only as a benchmark runs
 
     text = SCENE.format(
         B=B,
@@ -221,7 +221,7 @@ def integrator_ladder(
 
 def scaling(model: Model, sizes: list[int], repeats: int) -> list[dict[str, Any]]:
     """Rows of table 3 for one model; the last row holds the fitted exponent."""
-    import tiloop
+    import tiloop  # heavy: only as a benchmark runs
 
     mob = tiloop.mobility(model.name, **model.options)
     rows = []
@@ -260,7 +260,7 @@ def _cell(value: Any) -> str:
 
 def machine() -> str:
     """One line describing this machine and the backend."""
-    from tiloop.kernels import backend
+    from tiloop.kernels import backend  # heavy: only as a benchmark runs
 
     info = backend.get()
     try:
@@ -339,7 +339,7 @@ def report(out: Path, tables: tuple[str, ...] = TABLES, quick: bool = False) -> 
                 write_table(rows, out, "integrators", f"Integrator ladder, t in [0, {t_end:g}]")
             )
         if "modes" in tables:
-            from tiloop.bench import modes as bench_modes
+            from tiloop.bench import modes as bench_modes  # heavy: only as a benchmark runs
 
             t_window = 200.0 if quick else 1000.0
             cases = bench_modes.CASES[:1] if quick else bench_modes.CASES

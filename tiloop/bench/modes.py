@@ -167,11 +167,11 @@ def integrate_window(
     folder: Path, case: ModeCase, method: str, rtol: float, t_end: float
 ) -> Window:
     """Run one rung from the case's start over [0, t_end] and read off the window."""
-    from tiloop.analysis import observables
-    from tiloop.io.trajectory import TrajectoryWriter
-    from tiloop.model.scene import loads
-    from tiloop.run.simulation import Simulation
-    from tiloop.run.writers import Memory
+    from tiloop.analysis import observables  # heavy: only as a benchmark runs
+    from tiloop.io.trajectory import TrajectoryWriter  # heavy: only as a benchmark runs
+    from tiloop.model.scene import loads  # heavy: only as a benchmark runs
+    from tiloop.run.simulation import Simulation  # heavy: only as a benchmark runs
+    from tiloop.run.writers import Memory  # heavy: only as a benchmark runs
 
     start = folder / f"start_B{case.B:g}.h5"
     if not start.exists():

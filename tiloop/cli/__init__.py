@@ -86,7 +86,7 @@ class _Version(argparse.Action):
         super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
 
     def __call__(self, parser, namespace, values, option_string=None) -> None:
-        from tiloop.cli.version import text
+        from tiloop.cli.version import text  # loaded when the command runs, not to build the parser
 
         print(text(getattr(namespace, "arch", None)))
         parser.exit()
@@ -111,11 +111,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tiloop`` console script; returns the exit status."""
-    from tiloop.io.trajectory import StorageError
-    from tiloop.kernels.backend import BackendError
-
     args = _parser().parse_args(argv)
-    from tiloop.kernels import backend
+    # h5py and Taichi: loaded once a command runs, not to build the parser or print --help
+    from tiloop.io.trajectory import StorageError  # (h5py)
+    from tiloop.kernels import backend  # (Taichi)
+    from tiloop.kernels.backend import BackendError  # (Taichi)
 
     backend.show_taichi_log(args.verbosity > 0)
     try:

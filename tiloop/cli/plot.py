@@ -46,7 +46,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     """Run ``tiloop plot``; prints the files written and returns the exit status."""
-    from tiloop.io.trajectory import read
+    from tiloop.io.trajectory import read  # loaded when the command runs, not to build the parser
 
     output = args.output or args.trajectory.with_name(args.trajectory.stem + "_figures")
     if output.exists() and not output.is_dir():

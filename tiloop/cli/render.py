@@ -37,7 +37,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
 
 def execute(args: argparse.Namespace) -> int:
     """Run ``tiloop render``; returns the exit status."""
-    from tiloop.io.trajectory import TrajectoryError, read
+    from tiloop.io.trajectory import (  # loaded when the command runs, not to build the parser
+        TrajectoryError,
+        read,
+    )
 
     output = args.output or args.trajectory.with_suffix(".rrd")
     if args.every < 1:

@@ -33,7 +33,7 @@ def execute(args: argparse.Namespace) -> int:
     output = Path(args.output) if args.output else runner.default_output(path)
     quiet = getattr(args, "verbosity", 0) < 0
     if args.set:
-        from tiloop.model import overrides
+        from tiloop.model import overrides  # loaded when the command runs, not to build the parser
 
         path = overrides.write_changed(
             path, args.set, output.with_name(output.name + ".scene.toml")

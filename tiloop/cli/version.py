@@ -24,7 +24,7 @@ def _version(distribution: str) -> str:
 
 
 def _backend(arch: str | None) -> str:
-    from tiloop.kernels import backend
+    from tiloop.kernels import backend  # loaded when the command runs, not to build the parser
 
     try:
         chosen = backend.choice(arch)
@@ -65,7 +65,7 @@ def commit(root: Path | None = None) -> str | None:
 
 def text(arch: str | None = None) -> str:
     """The lines ``tiloop --version`` prints; ``arch`` is a ``--arch`` given before it."""
-    from tiloop import __version__
+    from tiloop import __version__  # loaded when the command runs, not to build the parser
 
     first = f"tiloop {__version__}"
     where = commit()

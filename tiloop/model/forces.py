@@ -207,7 +207,7 @@ class _PairForce(Force):
         return ValueError(f"{self.name}: beads {i} and {j} are outside the law's domain")
 
     def _terms(self, r: np.ndarray, want_hess: bool):
-        from tiloop.kernels import forces as kern
+        from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
         energy, grad, hess = self._buffers(want_hess)
         status = np.zeros(len(self.elements), dtype=np.int32)
@@ -220,7 +220,7 @@ class _PairForce(Force):
         return energy, grad, hess
 
     def _forces(self, r: np.ndarray) -> np.ndarray:
-        from tiloop.kernels import forces as kern
+        from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
         out = np.zeros((self.n_beads, 3))
         if len(self.elements):
@@ -316,7 +316,7 @@ class _Bending(Force):
         return {"name": self.name, "A": self.A, "l0": self.l0}
 
     def _terms(self, r: np.ndarray, want_hess: bool):
-        from tiloop.kernels import forces as kern
+        from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
         energy, grad, hess = self._buffers(want_hess)
         if len(self.elements):
@@ -326,7 +326,7 @@ class _Bending(Force):
         return energy, grad, hess
 
     def _forces(self, r: np.ndarray) -> np.ndarray:
-        from tiloop.kernels import forces as kern
+        from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
         out = np.zeros((self.n_beads, 3))
         if len(self.elements):

@@ -24,12 +24,16 @@ from typing import Any
 
 import numpy as np
 
+from tiloop import __version__
 from tiloop.io.checkpoint import checkpoint_path, load_checkpoint, solver_state
 from tiloop.io.trajectory import StorageError, TrajectoryError, TrajectoryWriter
 from tiloop.model import methods
 from tiloop.model import scene as scenes
 from tiloop.model import system as systems
+from tiloop.run.certify import KEY as CERTIFY
+from tiloop.run.certify import Certifier
 from tiloop.run.integrate import RunResult, State, Status
+from tiloop.run.simulation import Simulation, integrator_of, times_of
 from tiloop.run.writers import Checkpoint, Progress, Rerun, Trajectory
 
 MAX_FRAMES = 10**8
@@ -91,8 +95,6 @@ def _versions() -> dict[str, str]:
     import h5py
     import scipy
 
-    from tiloop import __version__
-
     return {
         "tiloop": __version__,
         "python": platform.python_version(),
@@ -149,7 +151,7 @@ def run(
     StorageError
         Writing the trajectory or checkpoint failed (the message says what is kept).
     """
-    from tiloop.kernels import backend
+    from tiloop.kernels import backend  # Taichi: started only when a run does
 
     backend.check_environment()
     path = Path(scene_path) if scene_path is not None else scenes.default_scene_path()
@@ -170,10 +172,6 @@ def run(
         ended = Status.ATTRACTOR if stats.get("certify", {}).get("certified") else Status.FINISHED
         return RunResult(ended, "already finished", float(ckpt["t"]), int(ckpt["frames"]), stats)
     again = resume_command(path, output, arch)
-
-    from tiloop.run.certify import KEY as CERTIFY
-    from tiloop.run.certify import Certifier
-    from tiloop.run.simulation import Simulation, integrator_of, times_of
 
     if ckpt is None:
         sim = Simulation.from_scene(scene)

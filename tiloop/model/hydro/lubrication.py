@@ -200,8 +200,8 @@ def scalars_from_friction(zeta: np.ndarray) -> np.ndarray:
 
 def _source_key(order: int) -> str:
     """Hash of everything the multipole table depends on."""
-    import tiloop.kernels.multipole as kernel_module
-    import tiloop.model.hydro.multipole as multipole_module
+    import tiloop.kernels.multipole as kernel_module  # its source is hashed; starts Taichi
+    import tiloop.model.hydro.multipole as multipole_module  # its source is hashed
 
     digest = hashlib.sha256()
     for module in (multipole_module, kernel_module):
@@ -356,7 +356,7 @@ def friction_correction(positions: Any, order: int, reach: float = math.inf) -> 
 
 def _correction(r: np.ndarray, order: int, reach: float = math.inf) -> np.ndarray:
     """:func:`friction_correction` for validated, separated positions ``r`` (N, 3) [d]."""
-    from tiloop.kernels import lubrication as kernel
+    from tiloop.kernels import lubrication as kernel  # Taichi: compiled on first use
 
     n = len(r)
     out = np.empty((6 * n, 6 * n))  # the kernel writes every entry

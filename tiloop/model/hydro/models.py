@@ -200,6 +200,6 @@ class RPY(Mobility):
     name = "rpy"
 
     def _matrix(self, r: np.ndarray) -> np.ndarray:
-        from tiloop.kernels import rpy
+        from tiloop.kernels import rpy  # Taichi: compiled on first use
 
         return rpy.matrix(r)

@@ -586,7 +586,7 @@ class Multipole(Mobility):
             Index ``K i + alpha``; on each sphere alpha = 0..2 carry unit force, 3..5 unit
             torque, the others neither (see :func:`basis_densities`).
         """
-        from tiloop.kernels import multipole as kernel
+        from tiloop.kernels import multipole as kernel  # Taichi: compiled on first use
 
         r = as_positions(positions)
         check_separated(r)
@@ -710,7 +710,7 @@ class Multipole(Mobility):
         """
         from scipy.linalg import lapack
 
-        from tiloop.kernels import multipole as kernel
+        from tiloop.kernels import multipole as kernel  # Taichi: compiled on first use
 
         check_separated(r)
         tab = tables(self.order)
