@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from tiloop.cli import main
-from tiloop.dynamics import critical, equilibrium, jacobian, sources, spectrum, symmetry
+from tiloop.dynamics import critical, equilibrium, jacobian, orbit, sources, spectrum, symmetry
 from tiloop.model import overrides
 from tiloop.model.scene import SceneError, parse
 from tiloop.model.system import build
@@ -289,3 +289,39 @@ def test_cli_missing_file_or_scene(tmp_path, capsys, vertical):
     toml.write_text(scene_text(300.0))
     assert main(["stability", str(path), "--scene", str(toml), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["kind"] == "translating"
+
+
+# ---------------------------------------------------------------------------------------------
+# periodic orbits
+
+
+def test_floquet_multipliers_of_a_steady_state_are_exp_lambda_t(horizontal):
+    system, state, spec = horizontal
+    period = 100.0
+    as_orbit = orbit.PeriodicOrbit(
+        state.positions, period, state.velocity * period, 0.0, 0.0, 0, 0, 0.0
+    )
+    res = orbit.floquet(system, as_orbit, count=4, krylov=5)
+    expected = np.exp(spec.eigenvalues[:2].real * period)
+    assert np.abs(res.multipliers[:2]) == pytest.approx(expected, rel=1e-4)
+    assert sorted(res.parities[:2]) == ["antisymmetric", "symmetric"]
+    assert res.table(4)[0].keys() == {"abs", "arg", "parity"}
+
+
+def test_period_guess_and_rigid_fit_of_a_wobbling_ring():
+    base = equilibrium.ring(N, L0, "y")
+    bump = np.zeros_like(base)
+    bump[:, 0] = np.cos(2 * np.arange(N) * 2 * np.pi / N)
+    times = np.arange(0.0, 200.0, 1.0)
+    frames = np.array(
+        [
+            (base + 0.05 * np.cos(2 * np.pi * t / 47.3) * bump) @ orbit.turn_matrix(0.01 * t).T
+            + [0.1 * t, 0.0, -1.6 * t]
+            for t in times
+        ]
+    )
+    assert orbit.period_guess(frames, times) == pytest.approx(47.3, abs=0.3)
+    drift, turn, mismatch = orbit.rigid_fit(frames[0], frames[10])
+    assert turn == pytest.approx(0.1) and drift == pytest.approx([1.0, 0.0, -16.0])
+    with pytest.raises(orbit.OrbitError, match="steady state"):
+        orbit.period_guess(np.array([base + [0, 0, -t] for t in times]), times)
