@@ -44,15 +44,17 @@ def main() -> None:
 
     from tiloop.bench.ladder import machine
     from tiloop.bench.modes import CASES
-    from tiloop.model.scene import loads
+    from tiloop.model.scene import from_tables
     from tiloop.model.system import build
 
     case = CASES[0]
     r = case.positions()
-    scene = loads(
-        f"[fibre]\nbeads = 36\nB = {case.B}\n"
-        "[effects]\ncontact = true\ncontact_strength = 1.0\ncontact_range = 1e-4\n"
-        "[run]\nt_end = 1.0\n"
+    scene = from_tables(
+        {
+            "fibre": {"beads": 36, "B": case.B},
+            "effects": {"contact": True, "contact_strength": 1.0, "contact_range": 1e-4},
+            "run": {"t_end": 1.0},
+        }
     )
     chosen = [force for force in build(scene).forces if len(getattr(force, "elements", ()))]
     rows = []

@@ -19,23 +19,6 @@ import tempfile
 import time
 from pathlib import Path
 
-SCENE = """title = "paper run B = {B:g}, {method} rtol {rtol:g}"
-[fibre]
-beads = 36
-B = {B}
-[initial]
-tilt_deg = 16
-[hydrodynamics]
-model = "multipole"
-order = 2
-lubrication = true
-[run]
-t_end = {t_end}
-output_every = {every}
-method = "{method}"
-rtol = {rtol}
-"""
-
 ROWS = (
     (40000.0, "bdf", 1e-4, 1.0),
     (40000.0, "auto", 1e-5, 1.0),
@@ -59,6 +42,7 @@ def main() -> None:
     from tiloop.analysis import modes
     from tiloop.bench.ladder import machine
     from tiloop.io.trajectory import read
+    from tiloop.model.schema import dumps
     from tiloop.run import runner
 
     header = (
@@ -70,9 +54,14 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp, threadpool_limits(limits=1, user_api="blas"):
         for k, (B, method, rtol, every) in enumerate(ROWS):
             path = Path(tmp) / f"run{k}.toml"
-            path.write_text(
-                SCENE.format(B=B, method=method, rtol=rtol, t_end=args.t_end, every=every)
-            )
+            scene = {
+                "title": f"paper run B = {B:g}, {method} rtol {rtol:g}",
+                "fibre": {"beads": 36, "B": B},
+                "initial": {"tilt_deg": 16},
+                "hydrodynamics": {"model": "multipole", "order": 2, "lubrication": True},
+                "run": {"t_end": args.t_end, "output_every": every, "method": method, "rtol": rtol},
+            }
+            path.write_text(dumps(scene))
             cpu = time.process_time()
             result = runner.run(path, path.with_suffix(".h5"))
             cpu = time.process_time() - cpu

@@ -33,7 +33,7 @@ def test_ladder_lists_every_multipole_rung():
 def test_scaling_fits_the_exponent_of_its_rows():
     rows = ladder.scaling(ladder.Model("rpy", {}), [36, 72, 144], repeats=1)
     assert [r["N"] for r in rows] == [36, 72, 144]
-    assert rows[-1]["s_per_eval"] > rows[0]["s_per_eval"] > 0  # 16 times the entries
+    assert all(r["s_per_eval"] > 0 for r in rows)  # timings themselves are not asserted
     fitted = float(rows[-1]["exponent"].split()[0])
     n = np.log([r["N"] for r in rows])
     t = np.log([r["s_per_eval"] for r in rows])

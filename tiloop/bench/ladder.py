@@ -50,10 +50,9 @@ class Model:
         lub = " + lub" if self.options["lubrication"] else ""
         return f"multipole L={self.options['order']}{lub}"
 
-    def scene_table(self) -> str:
-        lines = [f'model = "{self.name}"']
-        lines += [f"{k} = {str(v).lower()}" for k, v in self.options.items()]
-        return "\n".join(lines)
+    def scene_table(self) -> dict[str, Any]:
+        """The scene's ``[hydrodynamics]`` table of this rung."""
+        return {"model": self.name, **self.options}
 
 
 RINGS = (("horizontal", 0.0), ("tilted 16", 16.0), ("vertical", 90.0))
@@ -154,41 +153,30 @@ def mobility_ladder(models: list[Model], repeats: int) -> list[dict[str, Any]]:
     return rows
 
 
-SCENE = """title = "bench: B = {B}, {label}, {method} rtol {rtol:g}"
-[fibre]
-beads = 36
-B = {B}
-[initial]
-tilt_deg = 16
-[hydrodynamics]
-{hydro}
-[run]
-t_end = {t_end}
-output_every = {t_end}
-method = "{method}"
-rtol = {rtol}
-atol = {atol}
-"""
-
-
 def _run(model: Model, B: float, t_end: float, method: str, rtol: float):
     """One run in memory; its result, and theta and the centre of mass at the end."""
     from tiloop.analysis import observables  # heavy: only as a benchmark runs
-    from tiloop.model.scene import loads  # heavy: only as a benchmark runs
+    from tiloop.model.scene import from_tables  # heavy: only as a benchmark runs
     from tiloop.run.simulation import Simulation  # heavy: only as a benchmark runs
     from tiloop.run.writers import Memory  # heavy: only as a benchmark runs
 
-    text = SCENE.format(
-        B=B,
-        label=model.label,
-        hydro=model.scene_table(),
-        t_end=t_end,
-        method=method,
-        rtol=rtol,
-        atol=rtol * 1e-2,
+    scene = from_tables(
+        {
+            "title": f"bench: B = {B:g}, {model.label}, {method} rtol {rtol:g}",
+            "fibre": {"beads": 36, "B": B},
+            "initial": {"tilt_deg": 16},
+            "hydrodynamics": model.scene_table(),
+            "run": {
+                "t_end": t_end,
+                "output_every": t_end,
+                "method": method,
+                "rtol": rtol,
+                "atol": rtol * 1e-2,
+            },
+        }
     )
     frames = Memory()
-    result = Simulation.from_scene(loads(text), [frames]).run()
+    result = Simulation.from_scene(scene, [frames]).run()
     obs = observables.compute(frames.times, frames.positions)
     return result, obs["theta"][-1], obs["com"][-1]
 

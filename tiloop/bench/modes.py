@@ -75,25 +75,6 @@ CASES = (
     ModeCase("frozen_rotating", 22497.0, "start_B22497_frozen_rotating.npy", "bead_x"),
 )
 
-SCENE = """title = "bench: {mode}, B = {B:g}, {method} rtol {rtol:g}"
-[fibre]
-beads = 36
-B = {B}
-[initial]
-shape = "file"
-file = "{start}"
-[hydrodynamics]
-model = "multipole"
-order = 2
-lubrication = true
-[run]
-t_end = {t_end}
-output_every = 1.0
-method = "{method}"
-rtol = {rtol}
-atol = {atol}
-"""
-
 
 @dataclass(frozen=True)
 class Window:
@@ -169,7 +150,7 @@ def integrate_window(
     """Run one rung from the case's start over [0, t_end] and read off the window."""
     from tiloop.analysis import observables  # heavy: only as a benchmark runs
     from tiloop.io.trajectory import TrajectoryWriter  # heavy: only as a benchmark runs
-    from tiloop.model.scene import loads  # heavy: only as a benchmark runs
+    from tiloop.model.scene import from_tables  # heavy: only as a benchmark runs
     from tiloop.run.simulation import Simulation  # heavy: only as a benchmark runs
     from tiloop.run.writers import Memory  # heavy: only as a benchmark runs
 
@@ -178,11 +159,23 @@ def integrate_window(
         writer = TrajectoryWriter(start, 36, True, {"scene": ""})
         writer.append([0], [0.0], case.positions()[None])
         writer.close()
-    text = SCENE.format(
-        mode=case.mode, B=case.B, start=start, t_end=t_end, method=method, rtol=rtol, atol=rtol
+    scene = from_tables(
+        {
+            "title": f"bench: {case.mode}, B = {case.B:g}, {method} rtol {rtol:g}",
+            "fibre": {"beads": 36, "B": case.B},
+            "initial": {"shape": "file", "file": str(start)},
+            "hydrodynamics": {"model": "multipole", "order": 2, "lubrication": True},
+            "run": {
+                "t_end": t_end,
+                "output_every": 1.0,
+                "method": method,
+                "rtol": rtol,
+                "atol": rtol,
+            },
+        }
     )
     frames = Memory()
-    simulation = Simulation.from_scene(loads(text), [frames])
+    simulation = Simulation.from_scene(scene, [frames])
     cpu = time.process_time()  # this process only: robust on a shared machine
     result = simulation.run()
     cpu = time.process_time() - cpu

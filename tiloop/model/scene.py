@@ -14,9 +14,27 @@ from pathlib import Path
 from typing import Any
 
 from tiloop.model import forces, hydro, methods
-from tiloop.model.schema import Key, SceneError, parse_table, positive, tomllib, unknown_key
+from tiloop.model.schema import (
+    Key,
+    SceneError,
+    dumps,
+    parse_table,
+    positive,
+    tomllib,
+    unknown_key,
+)
 
-__all__ = ["SCHEMA", "Key", "Scene", "SceneError", "default_scene_path", "load", "loads", "parse"]
+__all__ = [
+    "SCHEMA",
+    "Key",
+    "Scene",
+    "SceneError",
+    "default_scene_path",
+    "from_tables",
+    "load",
+    "loads",
+    "parse",
+]
 
 
 def _hydrodynamics_schema() -> dict[str, Key]:
@@ -362,6 +380,18 @@ def loads(text: str, source: Path | None = None) -> Scene:
         where = f"{source}: " if source else ""
         raise SceneError(f"{where}not valid TOML ({exc})") from None
     return parse(data, text=text, source=source)
+
+
+def from_tables(tables: dict[str, Any], source: Path | None = None) -> Scene:
+    """Validate a scene given as its tables, as tomllib reads a scene file (``{"fibre": {"B":
+    5000}, ...}``); the text it records is the TOML written from them (:func:`schema.dumps`).
+
+    Examples
+    --------
+    >>> from_tables({"fibre": {"beads": 8, "B": 100}, "run": {"t_end": 1.0}}).fibre.B
+    100.0
+    """
+    return parse(tables, text=dumps(tables), source=source)
 
 
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
