@@ -95,6 +95,7 @@ def execute(args: argparse.Namespace) -> int:
     kind = "auto" if periodic else args.kind
     from tiloop.dynamics.critical import ContinuationError
     from tiloop.dynamics.equilibrium import NewtonError
+    from tiloop.dynamics.orbit import OrbitError
 
     try:
         if args.critical is not None:
@@ -105,7 +106,7 @@ def execute(args: argparse.Namespace) -> int:
             out = _orbit(args, src, start)
         else:
             out = _steady(args, src, kind, start)
-    except (NewtonError, ContinuationError) as exc:  # a numerical result, not bad input
+    except (NewtonError, ContinuationError, OrbitError) as exc:  # numerical, not bad input
         print(f"tiloop stability: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     if args.json:
@@ -210,7 +211,12 @@ def _orbit(args: argparse.Namespace, src, start: float) -> dict:
     from tiloop.model.system import build
 
     system = build(src.scene)
-    found = orbit.from_frames(system, src.frames, src.times, period=args.period, log=_log(args))
+    if src.frames is None or len(src.frames) < 5:
+        if args.period is None:
+            raise ValueError(f"{args.state}: holds one frame; give a period guess with --period")
+        found = orbit.shoot(system, src.positions, args.period, log=_log(args))
+    else:
+        found = orbit.from_frames(system, src.frames, src.times, period=args.period, log=_log(args))
     floquet = orbit.floquet(system, found, count=args.count)
     out = {
         "kind": "periodic",

@@ -223,6 +223,7 @@ def shoot(
     max_iterations: int = 8,
     krylov: int = 30,
     log: Callable[[str], None] | None = None,
+    accept: float = 1e-4,
 ) -> PeriodicOrbit:
     """Newton-Krylov shooting for a periodic orbit through (near) ``start``.
 
@@ -241,11 +242,14 @@ def shoot(
     krylov : int
         GMRES vectors per Newton iteration.
     log : callable, optional
+    accept : float [d]
+        After ``max_iterations`` without reaching ``tol``, the orbit is still returned (its
+        ``residual`` says how well it closes) when the closure is below this.
 
     Raises
     ------
     OrbitError
-        When Newton does not converge.
+        When Newton does not bring the closure below ``accept``.
     """
     t0 = time.process_time()
     flow = flow or scipy_flow(system)
@@ -295,9 +299,9 @@ def shoot(
         g = equations(z)
         norm = float(np.abs(g[:n3]).max())
     else:
-        if norm >= tol:
+        if not norm < accept:
             raise OrbitError(
-                f"shooting reached closure {norm:.3g} d > tol {tol:g} after {its} iterations"
+                f"shooting reached closure {norm:.3g} d > {accept:g} d after {its} iterations"
             )
     x, t, d, theta = unpack(z)
     return PeriodicOrbit(
