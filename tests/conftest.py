@@ -48,3 +48,24 @@ def ring(n: int = 36, spacing: float = 1.01, plane: str = "xy") -> np.ndarray:
     radius = spacing / (2 * np.sin(np.pi / n))
     flat = np.stack([radius * np.cos(angle), radius * np.sin(angle), np.zeros(n)], axis=1)
     return flat if plane == "xy" else flat[:, [0, 2, 1]]
+
+
+def small_loop(**sections: dict) -> str:
+    """TOML text of the suite's small loop (12 beads, B = 300, flat start tilted by 30 degrees,
+    RPY), each given section's keys replacing or adding to the base, e.g.
+    ``small_loop(run={"t_end": 20.0, "block": 4})``."""
+    from tiloop.model.schema import dumps
+
+    tables: dict = {
+        "title": "small loop",
+        "fibre": {"beads": 12, "B": 300},
+        "initial": {"tilt_deg": 30},
+        "hydrodynamics": {"model": "rpy"},
+        "run": {},
+    }
+    for name, values in sections.items():
+        if isinstance(values, dict) and isinstance(tables.get(name), dict):
+            tables[name] = {**tables[name], **values}
+        else:
+            tables[name] = values
+    return dumps(tables)

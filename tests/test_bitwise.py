@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import small_loop
 
 from tiloop.io.trajectory import read
 from tiloop.model import scene
@@ -21,27 +22,11 @@ from tiloop.run import runner
 from tiloop.run.simulation import Simulation
 from tiloop.run.writers import Memory
 
-SCENE = """
-title = "fingerprint"
-[fibre]
-beads = 12
-B = 300
-[initial]
-tilt_deg = 30
-[hydrodynamics]
-{hydrodynamics}
-[run]
-t_end = {t_end}
-output_every = 1.0
-block = 16
-method = "{method}"
-"""
-
 CASES = {
-    "rpy-auto": ('model = "rpy"', 50.0, "auto"),
-    "rpy-bdf": ('model = "rpy"', 50.0, "bdf"),
+    "rpy-auto": ({"model": "rpy"}, 50.0, "auto"),
+    "rpy-bdf": ({"model": "rpy"}, 50.0, "bdf"),
     "multipole-L2-lubrication": (
-        'model = "multipole"\norder = 2\nlubrication = true',
+        {"model": "multipole", "order": 2, "lubrication": True},
         5.0,
         "auto",
     ),
@@ -63,7 +48,8 @@ some forces differently)."""
 
 def scene_text(case: str) -> str:
     hydrodynamics, t_end, method = CASES[case]
-    return SCENE.format(hydrodynamics=hydrodynamics, t_end=t_end, method=method)
+    run = {"t_end": t_end, "output_every": 1.0, "block": 16, "method": method}
+    return small_loop(title="fingerprint", hydrodynamics=hydrodynamics, run=run)
 
 
 def fingerprint(positions: np.ndarray) -> str:

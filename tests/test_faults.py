@@ -20,6 +20,7 @@ from types import SimpleNamespace
 import h5py
 import numpy as np
 import pytest
+from conftest import small_loop
 
 import tiloop
 from tiloop.campaign import sweep
@@ -29,21 +30,6 @@ from tiloop.io.trajectory import StorageError, TrajectoryError, TrajectoryWriter
 from tiloop.model.scene import SceneError
 from tiloop.run import runner
 from tiloop.run.integrate import Status
-
-SCENE = """
-title = "fault"
-[fibre]
-beads = 12
-B = 300
-[initial]
-tilt_deg = 30
-[hydrodynamics]
-model = "rpy"
-[run]
-t_end = {t_end}
-output_every = {output_every}
-block = 4
-"""
 
 ENV = {
     **os.environ,
@@ -56,7 +42,8 @@ ENV = {
 
 def scene_file(folder: Path, t_end: float = 20.0, output_every: float = 2.0, name="s") -> Path:
     path = folder / f"{name}.toml"
-    path.write_text(SCENE.format(t_end=t_end, output_every=output_every))
+    run = {"t_end": t_end, "output_every": output_every, "block": 4}
+    path.write_text(small_loop(title="fault", run=run))
     return path
 
 

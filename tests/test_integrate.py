@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import small_loop
 from scipy.integrate import solve_ivp
 
 from tiloop.model import scene as S
@@ -17,20 +18,10 @@ from tiloop.run.integrate import MovingFrame, StepwiseBDF
 
 REPO = Path(__file__).resolve().parents[1]
 
-SCENE = """
-[fibre]
-beads = 12
-B = 300
-[initial]
-tilt_deg = 30
-[run]
-t_end = 20.0
-"""
-
 
 @pytest.fixture(scope="module")
 def loop():
-    scene = S.loads(SCENE)
+    scene = S.loads(small_loop(run={"t_end": 20.0}))
     return build(scene), initial_positions(scene).ravel()
 
 

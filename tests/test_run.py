@@ -13,33 +13,18 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from conftest import small_loop
 
 from tiloop.cli import main
 from tiloop.io.checkpoint import load_checkpoint
 from tiloop.io.trajectory import TrajectoryError, TrajectoryWriter, read
 from tiloop.run import runner
 
-SMALL = """
-title = "small loop"
-[fibre]
-beads = 12
-B = 300
-[initial]
-tilt_deg = 30
-[hydrodynamics]
-model = "{model}"
-[run]
-t_end = {t_end}
-output_every = 2.0
-block = 16
-method = "{method}"
-rtol = {rtol}
-"""
-
 
 def scene_file(tmp_path: Path, name="s", model="rpy", t_end=200.0, method="auto", rtol=1e-6):
     path = tmp_path / f"{name}.toml"
-    path.write_text(SMALL.format(model=model, t_end=t_end, method=method, rtol=rtol))
+    run = {"t_end": t_end, "output_every": 2.0, "block": 16, "method": method, "rtol": rtol}
+    path.write_text(small_loop(hydrodynamics={"model": model}, run=run))
     return path
 
 
