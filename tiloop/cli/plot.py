@@ -4,20 +4,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
+from tiloop.cli import arguments
 from tiloop.viz.plot import plot
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``tiloop plot``."""
-    parser.add_argument("trajectory", type=Path, help="trajectory file (HDF5, H5MD layout)")
-    parser.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        default=None,
-        help="folder for the PNG files (default: <trajectory name>_figures next to it)",
+    arguments.trajectory_and_output(
+        parser, "folder for the figures (default: <trajectory name>_figures next to it)"
     )
     parser.add_argument(
         "--beads",

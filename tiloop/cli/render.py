@@ -5,23 +5,18 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
+from tiloop.cli import arguments
 from tiloop.viz.frames import FRAMES
 from tiloop.viz.render import render
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     """Add the arguments of ``tiloop render``."""
-    parser.add_argument("trajectory", type=Path, help="trajectory file (HDF5, H5MD layout)")
-    parser.add_argument(
-        "-o",
-        "--output",
-        type=Path,
-        default=None,
-        help="recording to write (default: the trajectory's name with suffix .rrd)",
+    arguments.trajectory_and_output(
+        parser, "recording to write (default: the trajectory's name with suffix .rrd)"
     )
     parser.add_argument(
         "--frame",
