@@ -29,12 +29,12 @@ for _name in ("TILOOP_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+from tiloop.dynamics import equilibrium, sources, spectrum  # noqa: E402
+from tiloop.model.system import build  # noqa: E402
+
 
 def leading_mode(path: str, b: float | None, assignments: list[str]):
     """The steady state near the state in ``path``, its spectrum and the leading index."""
-    from tiloop.dynamics import equilibrium, sources, spectrum
-    from tiloop.model.system import build
-
     src = sources.load(path, b=b, assignments=assignments)
     state = equilibrium.solve(build(src.scene), src.positions)
     spec = spectrum.of_equilibrium(state)
@@ -89,7 +89,7 @@ def mode_figure(state, spec, k: int, amplitude: float, png: Path, title: str) ->
 
 def mode_recording(scene, state, spec, k: int, amplitude: float, periods: float, rrd: Path) -> None:
     """Rerun recording of the state moving with its linear mode, grown at its rate."""
-    from tiloop.viz.recorder import RerunRecorder
+    from tiloop.viz.recorder import RerunRecorder  # rerun only when a recording is asked for
 
     lam = complex(spec.eigenvalues[k])
     v = spec.vectors[:, k].reshape(-1, 3)

@@ -10,6 +10,12 @@ import time
 
 import numpy as np
 
+from tiloop.dynamics import critical, equilibrium, orbit, sources, spectrum
+from tiloop.dynamics.critical import ContinuationError
+from tiloop.dynamics.equilibrium import NewtonError
+from tiloop.dynamics.orbit import OrbitError
+from tiloop.model.system import build
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("state", help="a trajectory (.h5) or a sweep state file (.json)")
@@ -74,7 +80,6 @@ def _eigen_text(rows: list[dict]) -> str:
 
 
 def execute(args: argparse.Namespace) -> int:
-    from tiloop.dynamics import sources
 
     start = time.process_time()
     if args.count < 8:
@@ -93,9 +98,6 @@ def execute(args: argparse.Namespace) -> int:
         all_frames=periodic,
     )
     kind = "auto" if periodic else args.kind
-    from tiloop.dynamics.critical import ContinuationError
-    from tiloop.dynamics.equilibrium import NewtonError
-    from tiloop.dynamics.orbit import OrbitError
 
     try:
         if args.critical is not None:
@@ -115,8 +117,6 @@ def execute(args: argparse.Namespace) -> int:
 
 
 def _steady(args: argparse.Namespace, src, kind: str, start: float) -> dict:
-    from tiloop.dynamics import equilibrium, spectrum
-    from tiloop.model.system import build
 
     system = build(src.scene)
     state = equilibrium.solve(system, src.positions, kind=kind)
@@ -155,7 +155,6 @@ def _steady(args: argparse.Namespace, src, kind: str, start: float) -> dict:
 
 
 def _critical(args: argparse.Namespace, src, kind: str, start: float) -> dict:
-    from tiloop.dynamics import critical
 
     lo, hi = args.critical
     res = critical.critical(src.scene, src.positions, lo, hi, kind=kind, log=_log(args))
@@ -185,7 +184,6 @@ def _critical(args: argparse.Namespace, src, kind: str, start: float) -> dict:
 
 
 def _branch(args: argparse.Namespace, src, kind: str, start: float) -> dict:
-    from tiloop.dynamics import critical
 
     lo, hi, count = args.branch
     if count < 2 or count != int(count) or not 0 < lo < hi:
@@ -207,8 +205,6 @@ def _branch(args: argparse.Namespace, src, kind: str, start: float) -> dict:
 
 
 def _orbit(args: argparse.Namespace, src, start: float) -> dict:
-    from tiloop.dynamics import orbit
-    from tiloop.model.system import build
 
     system = build(src.scene)
     if src.frames is None or len(src.frames) < 5:
