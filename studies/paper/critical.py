@@ -142,6 +142,16 @@ def load_cache() -> dict:
 
 
 def save_cache(cache: dict) -> None:
+    """Write the cache, keeping entries another run wrote meanwhile (this run's win)."""
+    disk = load_cache()
+    for key, value in disk.items():
+        if key not in cache:
+            cache[key] = value
+        elif isinstance(value, dict) and isinstance(cache[key], dict):
+            for sub, entry in value.items():
+                mine = cache[key].get(sub)
+                if mine is None or (isinstance(mine, dict) and "error" in mine):
+                    cache[key][sub] = entry
     tmp = CACHE.with_suffix(".tmp")
     tmp.write_text(json.dumps(cache, indent=1, sort_keys=True) + "\n")
     tmp.replace(CACHE)
@@ -189,7 +199,13 @@ HOMOTOPY_STEPS = 8
 """Steps of the continuation in a variant's ``path`` key (only where Newton fails at once)."""
 
 
-def start(state: str, variant: Variant, kind: str, b: float | None = None, tol: float = 1e-10):
+PATH_TOL = 1e-7
+"""Newton tolerance [d / tau_b] for a variant continued along its ``path``: with bonds closer to
+the FENE limit (l0 = 1.005) Newton stalls near 2e-8, which moves Re lambda by far less than the
+2e-4 in B the crossing is found to."""
+
+
+def start(state: str, variant: Variant, kind: str, b: float | None = None, tol: float = PATH_TOL):
     """Scene and positions of the variant's steady state near the study's ``state``: Newton
     directly, else continued along the variant's ``path`` (each step from the last)."""
     scene, r = source(state, variant, b=b)
@@ -593,12 +609,13 @@ def compute(variant: Variant, cache: dict, what: tuple[str, ...]) -> None:
             continue
         log(f"{variant.name}: {job}")
         try:
+            tol = 1e-10 if variant.path is None else PATH_TOL
             if job == "pitchfork":
                 scene, r = start("flat_B005000.json", variant, "translating")
-                entry[job] = crossing(scene, r, "pitchfork", guesses(cache, "pitchfork"))
+                entry[job] = crossing(scene, r, "pitchfork", guesses(cache, "pitchfork"), tol=tol)
             elif job == "hopf":
                 scene, r = start("flat_B015000.json", variant, "translating")
-                entry[job] = crossing(scene, r, "hopf", guesses(cache, "hopf"))
+                entry[job] = crossing(scene, r, "hopf", guesses(cache, "hopf"), tol=tol)
             elif job == "rotating":
                 scene, r = start("flat_B022497.json", variant, "rotating", tol=ROTATING_TOL[-1])
                 entry[job] = rotating(scene, r)
@@ -767,6 +784,36 @@ def rows_markdown(cache: dict) -> str:
     return out
 
 
+def appendix_markdown(cache: dict) -> str:
+    got = cache.get("appendix")
+    if not got:
+        return "Not computed yet.\n"
+    if "error" in got:
+        return f"Failed: {got['error']}\n"
+    c, v, h = got["vertical_circle_vz"], got["vertical_6282_bonds"], got["horizontal_6283"]
+    lead = _pairs(h["leading"])[0]
+    growth = f"{lead['re']:+.3e}" + (
+        f" +- {abs(lead['im']):.4f}i" if abs(lead["im"]) > HOPF_IMAG else ""
+    )
+    lines = [
+        "| check | paper | tiloop, L = 2 + lubrication |",
+        "|---|---|---|",
+        "| vertical circle at l0, v_z of beads 1 and 19 (bottom, top) against 10 and 28 (sides) "
+        f"| about 6 % smaller | {100 * (1 - c['ratio 1/10']):.1f} % (bottom) and "
+        f"{100 * (1 - c['ratio 19/10']):.1f} % (top) smaller: |v_z| "
+        f"{abs(c['bead 1 (bottom)']):.4f}, {abs(c['bead 19 (top)']):.4f} against "
+        f"{abs(c['bead 10 (side)']):.4f} |",
+        "| vertical steady state at 6282: bond lengths | smallest at the bottom, largest at the "
+        f"top | bottom bond {v['bottom bond']:.5f}, top bond {v['top bond']:.5f} (shortest "
+        f"{v['shortest']:.5f} at relative height {v['shortest at height']:.2f}, longest "
+        f"{v['longest']:.5f}); v_z {abs(v['v_z']):.4f} |",
+        "| horizontal circle at 6283 | stationary, unstable (leaves the horizontal plane) | "
+        f"steady state (residual {h['residual']:.1g}, v_z {abs(h['v_z']):.4f}), leading "
+        f"eigenvalue {growth}: {'unstable' if lead['re'] > 0 else 'stable'} |",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def _pairs(table: list[dict]) -> list[dict]:
     """One entry per complex pair (the member with Im > 0) and per real eigenvalue."""
     return [e for e in table if e["im"] >= -HOPF_IMAG]
@@ -774,6 +821,8 @@ def _pairs(table: list[dict]) -> list[dict]:
 
 BEGIN = "<!-- begin: written by critical.py -->"
 END = "<!-- end: written by critical.py -->"
+BEGIN_ROWS = "<!-- begin: written by critical.py (rows) -->"
+END_ROWS = "<!-- end: written by critical.py (rows) -->"
 
 
 def render(cache: dict) -> None:
@@ -835,17 +884,27 @@ def render(cache: dict) -> None:
         "see the script's docstring). Velocities are |v_z| [d / tau_b], periods [tau_b].\n\n"
         + text
         + "\n## The disputed rows: linear stability of the state each run ends in "
-        "(L = 2 + lubrication)\n\n" + disputed
+        "(L = 2 + lubrication)\n\n"
+        + disputed
+        + "\n## Appendix checks\n\n"
+        + appendix_markdown(cache)
     )
     readme = HERE / "README.md"
     if readme.is_file():
         old = readme.read_text()
-        if BEGIN in old and END in old:
-            head, rest = old.split(BEGIN, 1)
-            _, tail = rest.split(END, 1)
-            new = head + BEGIN + "\n" + text + END + tail
-            if new != old:
-                readme.write_text(new)
+        new = _between(old, BEGIN, END, text)
+        new = _between(new, BEGIN_ROWS, END_ROWS, disputed)
+        if new != old:
+            readme.write_text(new)
+
+
+def _between(text: str, begin: str, end: str, body: str) -> str:
+    """``text`` with what lies between the markers replaced by ``body`` (unchanged without)."""
+    if begin not in text or end not in text:
+        return text
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return head + begin + "\n" + body + end + tail
 
 
 def main(argv: list[str] | None = None) -> int:
