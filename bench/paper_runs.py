@@ -63,7 +63,7 @@ def main() -> None:
             }
             path.write_text(dumps(scene))
             cpu = time.process_time()
-            result = runner.run(path, path.with_suffix(".h5"))
+            result = runner.run_file(path, path.with_suffix(".h5"))
             cpu = time.process_time() - cpu
             stats = result.statistics
             traj = read(path.with_suffix(".h5"))

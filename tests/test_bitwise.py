@@ -64,7 +64,7 @@ def test_run_trajectory_is_bitwise_unchanged(tmp_path: Path, case: str, arch: st
         pytest.skip("the fingerprints were recorded on the cpu backend")
     scene = tmp_path / "scene.toml"
     scene.write_text(scene_text(case))
-    result = runner.run(scene, tmp_path / "run.h5")
+    result = runner.run_file(scene, tmp_path / "run.h5")
     assert result.success, result.message
     evaluations, digest = FINGERPRINTS[case]
     assert result.statistics["mobility_evaluations"] == evaluations

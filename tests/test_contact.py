@@ -344,7 +344,7 @@ def contact_run(tmp_path: Path, t_end: float, extra: str = ""):
     text = text.replace("[effects]", "[effects]\n" + extra)
     scene = tmp_path / "case.toml"
     scene.write_text(text)
-    result = runner.run(scene, tmp_path / "case.h5")
+    result = runner.run_file(scene, tmp_path / "case.h5")
     return result, read(tmp_path / "case.h5")
 
 

@@ -103,7 +103,7 @@ def test_existing_trajectory_is_not_overwritten(tmp_path, capsys):
 def test_rerun_over_an_interrupted_run_says_resume(tmp_path, capsys, monkeypatch):
     scene, out = scene_file(tmp_path), tmp_path / "run.h5"
     stop_after(monkeypatch, 3)
-    assert runner.run(scene, out).status == Status.INTERRUPTED
+    assert runner.run_file(scene, out).status == Status.INTERRUPTED
     monkeypatch.undo()
     frames = read(out).positions.shape[0]
     assert main(["run", str(scene), "-o", str(out)]) == 2
@@ -177,14 +177,14 @@ def test_too_many_frames_is_a_scene_error_with_the_count(tmp_path, capsys, nothi
     assert main(["run", str(scene), "-o", str(tmp_path / "big.h5")]) == 2
     one_line_error(capsys, "run.output_every", "1e+15 frames")
     with pytest.raises(SceneError, match="frames"):
-        runner.run(scene, tmp_path / "big.h5")
+        runner.run_file(scene, tmp_path / "big.h5")
 
 
 def test_too_many_beads_is_a_scene_error(tmp_path, nothing_starts):
     path = tmp_path / "huge.toml"
     path.write_text(scene_file(tmp_path).read_text().replace("beads = 12", "beads = 10000000"))
     with pytest.raises(SceneError, match="fibre.beads = 10000000"):
-        runner.run(path, tmp_path / "huge.h5")
+        runner.run_file(path, tmp_path / "huge.h5")
 
 
 def test_unreachable_scheduler_is_one_line(tmp_path, capsys, monkeypatch):
@@ -241,7 +241,7 @@ def test_mobility_option_of_another_model_is_named():
 def test_resume_with_a_checkpoint_but_no_trajectory_exits_2(tmp_path, capsys, monkeypatch):
     scene, out = scene_file(tmp_path), tmp_path / "gone.h5"
     stop_after(monkeypatch, 3)
-    assert runner.run(scene, out).status == Status.INTERRUPTED
+    assert runner.run_file(scene, out).status == Status.INTERRUPTED
     monkeypatch.undo()
     out.unlink()
     assert main(["run", str(scene), "-o", str(out), "--resume"]) == 2
@@ -251,13 +251,13 @@ def test_resume_with_a_checkpoint_but_no_trajectory_exits_2(tmp_path, capsys, mo
 
 def test_finished_run_keeps_its_checkpoint_inside_the_trajectory(tmp_path):
     scene, out = scene_file(tmp_path), tmp_path / "done.h5"
-    assert runner.run(scene, out).success
+    assert runner.run_file(scene, out).success
     assert not checkpoint_path(out).exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["done.h5", "s.toml"]
     final = load_checkpoint(out)
     assert bool(final["finished"]) and float(final["t"]) == 20.0 and int(final["frames"]) == 11
     np.testing.assert_array_equal(final["y"].reshape(-1, 3), read(out).positions[-1])
-    assert runner.run(scene, out, resume=True).message == "already finished"
+    assert runner.run_file(scene, out, resume=True).message == "already finished"
     assert read(out).parameters["status"] == "finished"
 
 
@@ -283,7 +283,7 @@ def test_sigint_stops_after_the_current_step_marked_interrupted(tmp_path, monkey
 
     monkeypatch.setattr(TrajectoryWriter, "append", append_then_interrupt)
     handler = signal.getsignal(signal.SIGINT)
-    result = runner.run(scene, out)
+    result = runner.run_file(scene, out)
     assert result.status == Status.INTERRUPTED
     assert "SIGINT" in result.message and f"-o {out} --resume" in result.message
     assert signal.getsignal(signal.SIGINT) is handler  # restored
@@ -291,7 +291,7 @@ def test_sigint_stops_after_the_current_step_marked_interrupted(tmp_path, monkey
     assert traj.parameters["status"] == "interrupted"
     assert 3 <= traj.positions.shape[0] < 21
     monkeypatch.undo()
-    assert runner.run(scene, out, resume=True).success
+    assert runner.run_file(scene, out, resume=True).success
     assert read(out).positions.shape[0] == 21
 
 
@@ -323,7 +323,7 @@ def _wait_for_frames(out: Path, proc: subprocess.Popen, frames: int) -> int:
 def test_sigterm_prints_the_resume_command_and_resume_gives_the_same_run(tmp_path):
     scene = scene_file(tmp_path, t_end=600.0)
     reference = tmp_path / "reference.h5"
-    assert runner.run(scene, reference).success
+    assert runner.run_file(scene, reference).success
     out = tmp_path / "term.h5"
     proc = _start(["run", str(scene), "-o", str(out)])
     _wait_for_frames(out, proc, 20)
@@ -428,7 +428,7 @@ def test_failed_checkpoint_write_leaves_no_temporary_file(tmp_path, monkeypatch)
 
     monkeypatch.setattr(np, "savez", savez_until_full)
     with pytest.raises(StorageError, match="checkpoint failed .No space left on device"):
-        runner.run(scene, out)
+        runner.run_file(scene, out)
     monkeypatch.undo()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ckpt.h5", "ckpt.h5.ckpt", "s.toml"]
     assert int(load_checkpoint(out)["frames"]) == 5
@@ -469,7 +469,7 @@ def test_full_disk_for_real_on_a_small_tmpfs(tmp_path):
         subprocess.run(["mount", "-o", "remount,size=4m", str(disk)], check=True)
         assert main(["run", str(scene), "-o", str(out), "--resume"]) == 0
         reference = tmp_path / "reference.h5"
-        assert runner.run(scene, reference).success
+        assert runner.run_file(scene, reference).success
         np.testing.assert_array_equal(read(out).positions, read(reference).positions)
     finally:
         subprocess.run(["umount", "-l", str(disk)], check=False)

@@ -34,7 +34,7 @@ def trajectory(tmp_path_factory):
     scene = folder / "h5md.toml"
     scene.write_text(SCENE)
     out = folder / "h5md.h5"
-    assert runner.run(scene, out).success
+    assert runner.run_file(scene, out).success
     return out
 
 

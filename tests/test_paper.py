@@ -14,7 +14,7 @@ from tiloop.run import runner
 @pytest.fixture(scope="module")
 def vertical_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper") / "vertical.h5"
-    result = runner.run(default_scene_path(), out)
+    result = runner.run_file(default_scene_path(), out)
     assert result.success, result.message
     return out, result
 

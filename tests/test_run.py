@@ -30,7 +30,7 @@ def scene_file(tmp_path: Path, name="s", model="rpy", t_end=200.0, method="auto"
 
 def test_run_writes_h5md_layout_and_metadata(tmp_path):
     out = tmp_path / "run.h5"
-    result = runner.run(scene_file(tmp_path), out)
+    result = runner.run_file(scene_file(tmp_path), out)
     assert result.success and result.frames == 101
     with h5py.File(out) as f:
         assert tuple(f["h5md"].attrs["version"]) == (1, 1)
@@ -53,8 +53,8 @@ def test_run_writes_h5md_layout_and_metadata(tmp_path):
 
 def test_bdf_budget_and_explicit_cost(tmp_path):
     """STYLE rule 8: the stiff-aware default needs few mobility evaluations per time unit."""
-    bdf = runner.run(scene_file(tmp_path, "a", t_end=200.0), tmp_path / "a.h5")
-    rk = runner.run(scene_file(tmp_path, "b", t_end=20.0, method="rk45"), tmp_path / "b.h5")
+    bdf = runner.run_file(scene_file(tmp_path, "a", t_end=200.0), tmp_path / "a.h5")
+    rk = runner.run_file(scene_file(tmp_path, "b", t_end=20.0, method="rk45"), tmp_path / "b.h5")
     bdf_rate = bdf.statistics["mobility_evaluations"] / 200.0
     rk_rate = rk.statistics["mobility_evaluations"] / 20.0
     assert bdf_rate < 3.0  # measured 2.4 over this start-up transient (0.34 at B = 5000, N = 36)
@@ -67,7 +67,7 @@ def test_bdf_budget_and_explicit_cost(tmp_path):
 def test_loose_explicit_steps_outside_fene_range_are_rejected(tmp_path):
     """RK45 at rtol 0.1 tries steps that stretch bonds beyond FENE's range; they are rejected."""
     out = tmp_path / "loose.h5"
-    result = runner.run(scene_file(tmp_path, t_end=10.0, method="rk45", rtol=0.1), out)
+    result = runner.run_file(scene_file(tmp_path, t_end=10.0, method="rk45", rtol=0.1), out)
     assert result.success
     r = read(out).positions
     bond = np.linalg.norm(np.roll(r, -1, axis=1) - r, axis=2)
@@ -85,7 +85,7 @@ def test_start_outside_fene_range_fails_with_message(tmp_path):
     path.write_text(
         scene_file(tmp_path).read_text().replace("tilt_deg = 30", 'shape = "file"\nfile = "bad.h5"')
     )
-    result = runner.run(path, tmp_path / "out.h5")
+    result = runner.run_file(path, tmp_path / "out.h5")
     assert result.status < 0
     assert "t = 0" in result.message and "FENE bond 4" in result.message
     assert read(tmp_path / "out.h5").positions.shape == (1, 12, 3)
@@ -99,14 +99,14 @@ def read_ring(n: int) -> np.ndarray:
 
 def test_initial_shape_from_file_continues_last_frame(tmp_path):
     first = tmp_path / "first.h5"
-    runner.run(scene_file(tmp_path, t_end=20.0), first)
+    runner.run_file(scene_file(tmp_path, t_end=20.0), first)
     path = tmp_path / "next.toml"
     path.write_text(
         scene_file(tmp_path)
         .read_text()
         .replace("tilt_deg = 30", 'shape = "file"\nfile = "first.h5"')
     )
-    runner.run(path, tmp_path / "next.h5")
+    runner.run_file(path, tmp_path / "next.h5")
     last = read(first).positions[-1]
     start = read(tmp_path / "next.h5").positions[0]
     np.testing.assert_allclose(start, last - last.mean(axis=0), atol=1e-14)
@@ -114,14 +114,14 @@ def test_initial_shape_from_file_continues_last_frame(tmp_path):
 
 def test_resume_without_checkpoint_is_an_error(tmp_path):
     with pytest.raises(TrajectoryError, match="no checkpoint"):
-        runner.run(scene_file(tmp_path), tmp_path / "none.h5", resume=True)
+        runner.run_file(scene_file(tmp_path), tmp_path / "none.h5", resume=True)
 
 
 def test_resume_of_a_finished_run_changes_nothing(tmp_path):
     out = tmp_path / "done.h5"
-    runner.run(scene_file(tmp_path, t_end=20.0), out)
+    runner.run_file(scene_file(tmp_path, t_end=20.0), out)
     before = read(out).positions
-    again = runner.run(scene_file(tmp_path, t_end=20.0), out, resume=True)
+    again = runner.run_file(scene_file(tmp_path, t_end=20.0), out, resume=True)
     assert again.message == "already finished"
     np.testing.assert_array_equal(read(out).positions, before)
     assert runner.is_finished(out)
@@ -143,7 +143,7 @@ def test_kill_9_then_resume_gives_the_uninterrupted_end_state(tmp_path):
     scene = tmp_path / "kill.toml"
     scene.write_text(KILL_SCENE)
     reference = tmp_path / "reference.h5"
-    assert runner.run(scene, reference).success
+    assert runner.run_file(scene, reference).success
 
     killed = tmp_path / "killed.h5"
     env = {**os.environ, "TILOOP_THREADS": "1"}

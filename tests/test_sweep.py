@@ -1,8 +1,8 @@
 """tiloop sweep and tiloop phase-diagram with a synthetic runner.
 
-``fake_run`` stands in for :func:`tiloop.run.runner.run`: it writes, in blocks with a checkpoint
-after each, the trajectory of a rigid circle approaching theta_F(B) (vertical below B = 6366,
-tilted above), so that the sweep's pool, skip and resume logic and the phase diagram can be
+``fake_run`` stands in for :func:`tiloop.run.runner.run_file`: it writes, in blocks with a
+checkpoint after each, the trajectory of a rigid circle approaching theta_F(B) (vertical below B =
+6366, tilted above), so that the sweep's pool, skip and resume logic and the phase diagram can be
 checked in seconds.
 """
 
@@ -75,7 +75,7 @@ def _frames(b: float, times: np.ndarray) -> np.ndarray:
 
 
 def fake_run(scene_path, output_path, resume=False, arch=None, progress=False, stop_after=None):
-    """Synthetic stand-in for tiloop.run.runner.run (same signature); ``stop_after`` blocks
+    """Synthetic stand-in for tiloop.run.runner.run_file (same signature); ``stop_after`` blocks
     simulates a kill: it returns leaving the trajectory and checkpoint of a running run."""
     data = tomllib.loads(Path(scene_path).read_text())
     b = float(data["fibre"]["B"])

@@ -101,7 +101,7 @@ def run_one(row: Row, model: str) -> dict[str, object]:
     scene, out = RUNS / f"{stem}.toml", RUNS / f"{stem}.h5"
     scene.write_text(_scene(row, model, start))
     clock = time.process_time()
-    result = runner.run(scene, out, resume=out.is_file())
+    result = runner.run_file(scene, out, resume=out.is_file())
     cpu = time.process_time() - clock
     result = report.analyze(out)
     found = result.mode.parameters.defined()

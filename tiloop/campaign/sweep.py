@@ -54,7 +54,7 @@ from tiloop.model.schema import (
 from tiloop.run.integrate import Status
 from tiloop.run.runner import Terminated
 
-DEFAULT_RUNNER = "tiloop.run.runner:run"
+DEFAULT_RUNNER = "tiloop.run.runner:run_file"
 """The function that runs one scene: ``run(scene_path, output_path, resume=...) -> RunResult``."""
 
 THREAD_VARIABLES = ("TILOOP_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

@@ -1,4 +1,4 @@
-"""``tiloop run``: simulate a scene and write its trajectory (:func:`tiloop.run.runner.run`)."""
+"""``tiloop run``: simulate a scene and write its trajectory (``tiloop.run.runner.run_file``)."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def execute(args: argparse.Namespace) -> int:
         if not quiet:
             print(f"tiloop run: {scene} -> {trajectory}", file=sys.stderr)
 
-    result = runner.run(
+    result = runner.run_file(
         path,
         output,
         resume=args.resume,

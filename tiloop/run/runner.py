@@ -104,7 +104,7 @@ def _versions() -> dict[str, str]:
     }
 
 
-def run(
+def run_file(
     scene_path: str | os.PathLike | None = None,
     output_path: str | os.PathLike | None = None,
     resume: bool = False,

@@ -1,7 +1,7 @@
 """Simulation: a system, an integrator and the state of the run, in memory; writers see each block.
 
 A simulation needs no file: its writers (:mod:`tiloop.run.writers`) decide what is kept. ``tiloop
-run`` (:func:`tiloop.run.runner.run`) adds the H5MD trajectory, the checkpoint, the rerun
+run`` (:func:`tiloop.run.runner.run_file`) adds the H5MD trajectory, the checkpoint, the rerun
 recording and the progress line.
 
 Examples
