@@ -16,6 +16,10 @@ from tiloop.dynamics.equilibrium import NewtonError
 from tiloop.dynamics.orbit import OrbitError
 from tiloop.model.system import build
 
+NEUTRAL = 1e-9
+"""``|Re lambda|`` [1 / tau_b] below which the printed verdict is neutral (free-draining loops
+have neutral orientations; the differenced Jacobian is good to about 1e-9)."""
+
 
 def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("state", help="a trajectory (.h5) or a sweep state file (.json)")
@@ -136,7 +140,13 @@ def _steady(args: argparse.Namespace, src, kind: str, start: float) -> dict:
     }
     if not args.json:
         lead = spec.leading()
-        verdict = "unstable" if lead.real > 0 else "stable"
+        verdict = (
+            "unstable"
+            if lead.real > NEUTRAL
+            else "stable"
+            if lead.real < -NEUTRAL
+            else f"neutral to {NEUTRAL:g} / tau_b"
+        )
         v = state.velocity
         text = (
             f"{state.kind} state at B = {src.scene.fibre.B:g}: residual {state.residual:.2g}, "
