@@ -1,5 +1,6 @@
 """The certified stop (``[run] stop = "attractor"``, tiloop.run.certify): scene keys, the
-decision on stable, unstable and marginal states, the trajectory left unchanged, resumption."""
+decision on stable, unstable and marginal states, the linear-decay criterion, the trajectory
+left unchanged, resumption."""
 
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tiloop.analysis import report
+from tiloop.dynamics import equilibrium, spectrum
 from tiloop.model import scene as scenes
 from tiloop.model.system import build
-from tiloop.run.certify import KEY, Certifier, shape_distance
+from tiloop.run.certify import KEY, LINEAR_BOUND, RATE_TOL, Certifier, efold, shape_distance
 from tiloop.run.integrate import State, Status
 from tiloop.run.simulation import Simulation, integrator_of, times_of
 from tiloop.run.writers import Memory
@@ -82,6 +85,74 @@ def test_shape_distance_ignores_rigid_motions():
 # decisions
 
 
+def _decaying(rate: float, lead: complex, d0: float = 0.02):
+    """A certifier one e-fold after a stable equilibrium ``e`` was found at t = 0, 0.02 d
+    away, and frames that leave ``e`` as ``d0 exp(-rate t) cos(Im(lead) t)`` along one
+    bead's z."""
+    scene = _scene('stop = "attractor"\n')
+    certifier = Certifier.of_scene(scene, build(scene))
+    e = np.random.default_rng(1).standard_normal((6, 3))
+    mode = np.zeros_like(e)
+    mode[0, 2] = 1.0
+    leading = {"re": lead.real, "im": lead.imag, "parity": None}
+    certifier.known = {"positions": e.tolist(), "stable": True}
+    certifier.last = {"mode": "tilted", "leading": leading, "distance": d0, "certified": False}
+    span = efold(leading)
+    distance = shape_distance(e + d0 * mode, e)
+    certifier.approach = {"t": 0.0, "distance": distance, "span": span}
+    times = np.arange(np.floor(span) - 20.0, np.floor(span) + 21.0)
+    amplitude = d0 * np.exp(-rate * times) * np.cos(lead.imag * times)
+    frames = e[None] + amplitude[:, None, None] * mode[None]
+    return certifier, times, frames
+
+
+@pytest.mark.parametrize("lead", [-2e-3 + 0j, -2e-3 + 0.03j])
+def test_linear_decay_at_the_predicted_rate_certifies(lead):
+    certifier, times, frames = _decaying(2e-3, lead)
+    outcome = certifier._linear_decay(float(times[-1]), times, frames)
+    assert outcome is not None and outcome["certified"]
+    assert outcome["criterion"] == "linear_decay" and outcome["mode"] == "tilted"
+    assert outcome["decay"]["rate"] == pytest.approx(2e-3, rel=1e-3)
+    assert certifier.approach is None
+
+
+@pytest.mark.parametrize(
+    ("rate", "d0"), [(1.5e-3, 0.02), (3e-3, 0.02), (2e-3, 2 * LINEAR_BOUND / np.exp(-1.0))]
+)
+def test_linear_decay_off_the_rate_or_too_far_does_not_certify(rate, d0):
+    certifier, times, frames = _decaying(rate, -2e-3 + 0j, d0)
+    assert certifier._linear_decay(float(times[-1]), times, frames) is None
+
+
+def test_the_report_says_which_criterion_certified():
+    base = {
+        "t": 10.0,
+        "kind": "translating",
+        "mode": "vertical",
+        "residual": 1e-12,
+        "distance": 5e-3,
+        "velocity": [0.0, 0.0, -1.6],
+        "v_z": 1.6,
+        "v_h": 0.0,
+        "theta": 90.0,
+        "period": None,
+        "leading": {"re": -4e-4, "im": 0.0, "parity": "antisymmetric"},
+        "certified": True,
+    }
+    decay = {
+        "t_first": 1.0,
+        "distance_first": 0.02,
+        "t_second": 10.0,
+        "distance_second": 5e-3,
+        "rate": 4.01e-4,
+        "predicted_rate": 4e-4,
+    }
+    lines = report.certificate_lines({**base, "criterion": "linear_decay", "decay": decay})
+    assert "by its linear decay: 0.02 d at t = 1, 0.005 d at t = 10" in "\n".join(lines)
+    lines = report.certificate_lines({**base, "criterion": "tolerance"})
+    assert "within the tolerance of the run" in "\n".join(lines)
+
+
 def test_a_neutral_state_never_ends_the_run():
     """A free-draining ring settles as a rigid body in any orientation: its tilt is neutral
     (eigenvalue 0), so the run goes to t_end however settled it is."""
@@ -138,6 +209,7 @@ def test_stable_tilted_state_is_certified_with_its_long_run_parameters():
     assert cert["certified"] and cert["mode"] == long["mode"] == "tilted"
     assert cert["kind"] == "translating" and cert["period"] is None
     assert cert["distance"] <= 1e-3 and cert["residual"] < 1e-9
+    assert cert["criterion"] == "tolerance"
     assert cert["leading"]["re"] < -1e-5
     for ours, theirs in (("v_z", "v_z"), ("v_h", "v_h"), ("theta", "theta_F")):
         assert cert[ours] == pytest.approx(float(long[theirs]), rel=1e-4), ours
@@ -194,19 +266,53 @@ def test_unstable_tilted_state_never_ends_the_run():
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    reason="open: from the B = 22497 state + 1e-4 d the run is not certified by t = 3000 "
-    "(four Newton solves, none certifying); the rotating case needs investigating",
-    strict=False,
-)
 def test_frozen_rotating_state_is_certified_with_its_period():
+    """Started 1e-4 d off the frozen rotating state of the study's B = 22497 run (1e-3 d
+    breaks a FENE bond there): certified at the first check, with the long run's mode, T_fr,
+    omega_fr and v_z to 1e-4, and a complex leading pair below the margin."""
     keys = 't_end = 3000.0\nstop = "attractor"\ncertify_every = 200.0\nblock = 128'
-    scene, r = _paper_state("flat_B022497", keys, perturbation=1e-4)  # bonds near d: small
+    scene, r = _paper_state("flat_B022497", keys, perturbation=1e-4)
     result = _simulation(scene, r).run()
-    assert result.status == Status.ATTRACTOR
+    assert result.status == Status.ATTRACTOR and result.t < 3000.0
     cert = result.certificate
     long = _long_run(22497)
     assert cert["mode"] == long["mode"] == "frozen_rotating" and cert["kind"] == "rotating"
+    assert cert["certified"] and cert["criterion"] == "tolerance" and cert["distance"] <= 1e-3
     assert abs(cert["omega"]) == pytest.approx(abs(float(long["omega_fr"])), rel=1e-4)
     assert cert["period"] == pytest.approx(float(long["T_fr"]), rel=1e-4)
     assert cert["v_z"] == pytest.approx(float(long["v_z"]), rel=1e-4)
+    assert cert["leading"]["re"] < -1e-5 and abs(cert["leading"]["im"]) > 0.0
+
+
+@pytest.mark.slow
+def test_linear_decay_certifies_earlier_with_the_same_state():
+    """Started 0.03 d along the slowest eigenvector of the vertical state at B = 5000
+    (eigenvalue -4.06e-4): the linear-decay criterion ends the run one e-fold after the
+    first converged Newton solve, the tolerance criterion alone later, both with the same
+    converged state; the measured rate is the predicted one to RATE_TOL."""
+    keys = 't_end = 20000.0\nstop = "attractor"\ncertify_every = 500.0\nblock = 256'
+    scene, r = _paper_state("flat_B005000", keys)
+    system = build(scene)
+    state = equilibrium.solve(system, r)
+    spec = spectrum.of_equilibrium(state)
+    mode = spec.vectors[:, spec.leading_index()].real.reshape(-1, 3)
+    start = state.positions + 0.03 * mode / np.linalg.norm(mode, axis=1).max()
+    results = {}
+    for linear in (True, False):
+        system = build(scene)
+        certifier = Certifier(system, 500.0, 1e-5, 1e-3, linear=linear)
+        initial = State(0.0, start.ravel(), None, 0, {})
+        sim = Simulation(system, integrator_of(scene), times_of(scene), initial, (), certifier)
+        results[linear] = sim.run()
+    fast, slow = results[True], results[False]
+    assert fast.status == slow.status == Status.ATTRACTOR
+    assert fast.t < 0.6 * slow.t
+    a, b = fast.certificate, slow.certificate
+    assert (a["criterion"], b["criterion"]) == ("linear_decay", "tolerance")
+    assert a["mode"] == b["mode"] == "vertical"
+    assert a["v_z"] == pytest.approx(b["v_z"], rel=1e-9)
+    assert a["v_z"] == pytest.approx(-state.velocity[2], rel=1e-9)
+    assert 1e-3 < a["distance"] <= LINEAR_BOUND and b["distance"] <= 1e-3
+    decay = a["decay"]
+    assert decay["t_second"] - decay["t_first"] >= efold(a["leading"])
+    assert decay["rate"] == pytest.approx(decay["predicted_rate"], rel=RATE_TOL)

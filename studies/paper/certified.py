@@ -95,8 +95,13 @@ def table() -> None:
     reference = _reference()
     ledger = _ledger()
     out_rows = []
+    grid: dict[str, float] = {}  # the t = 88000 grid's mobility evaluations, the same rows
     for start in SWEEPS:
         out, state = _folders(start)
+        for task in sweep.tasks(sweep.load(SWEEPS[start]), out, state=state):
+            ref = reference.get((start, task.b), {})
+            per_time = _number(ref.get("evaluations_per_time")) or 0.0
+            grid[start] = grid.get(start, 0.0) + per_time * float(ref.get("t_end") or 0.0)
         if not out.is_dir():
             continue
         for task in sweep.tasks(sweep.load(SWEEPS[start]), out, state=state):
@@ -117,11 +122,20 @@ def table() -> None:
                 agree = "yes" if verdict == ref_mode else "NO"
             else:
                 agree = f"t = 88000: {ref_mode or '-'}"
+            evaluations = sum(
+                int((seg.get("run_statistics") or {}).get("mobility_evaluations") or 0)
+                for seg in params["segments"]
+            )
+            ref_evaluations = _number(ref.get("evaluations_per_time"))
+            if ref_evaluations is not None:
+                ref_evaluations *= float(ref.get("t_end") or 88000.0)
+            ref_wall = _number(ref.get("wall_hours"))
             row = {
                 "start": start,
                 "B": task.b,
                 "status": status,
                 "t": float(traj.times[-1]),
+                "criterion": (cert.get("criterion") or "tolerance") if cert else "",
                 "certified_mode": verdict,
                 "t_88000_mode": ref_mode,
                 "agree": agree,
@@ -137,6 +151,9 @@ def table() -> None:
                 "leading_im": cert["leading"]["im"] if cert else None,
                 "check_cpu_s": cert["cpu_seconds"] if cert else None,
                 "cpu_s": ledger.get(task.name),
+                "evaluations": evaluations,
+                "evaluations_88000": ref_evaluations,
+                "wall_s_88000": None if ref_wall is None else 3600.0 * ref_wall,
                 "reason": "" if cert else _reason(params),
             }
             out_rows.append(row)
@@ -148,7 +165,7 @@ def table() -> None:
         writer.writeheader()
         for row in out_rows:
             writer.writerow({k: _fmt(v) for k, v in row.items()})
-    _markdown(out_rows)
+    _markdown(out_rows, grid)
 
 
 def _reason(params: dict) -> str:
@@ -160,9 +177,13 @@ def _fmt(v: object) -> object:
     return f"{v:.7g}" if isinstance(v, float) else ("" if v is None else v)
 
 
-def _markdown(rows: list[dict]) -> None:
+def _markdown(rows: list[dict], grid: dict[str, float]) -> None:
     cpu = [r["cpu_s"] for r in rows if r["cpu_s"] is not None]
     done = [r for r in rows if r["status"] in ("attractor", "finished", "failed")]
+    ended = [r for r in done if r["cpu_s"] is not None and r["evaluations_88000"]]
+    ours = sum(r["evaluations"] for r in ended)
+    theirs = sum(r["evaluations_88000"] for r in ended)
+    ratio = f"{ours / theirs:.3f}" if theirs else "-"
     lines = [
         "# The paper's grid with the certified stop",
         "",
@@ -170,18 +191,34 @@ def _markdown(rows: list[dict]) -> None:
         "`tiloop/scenes/sweep_paper_flat_certified.toml` and",
         "`sweep_paper_nonplanar_certified.toml`",
         '(the t = 88000 sweeps with `[run] stop = "attractor"`; certify_every 500, margin 1e-5,',
-        "tolerance 1e-3 d), one row at a time on one core shared with other work. `agree` compares",
-        "the certified mode with the t = 88000 verdict of `results.csv` where that one is a steady",
-        "attractor; the certified velocities, angle and period are those of the converged",
-        "equilibrium (Newton), the t = 88000 ones fitted over the second half of that run.",
+        "tolerance 1e-3 d, the linear-decay criterion on: tiloop/run/certify.py), one row at a",
+        "time in one process on one of the machine's two cores, the other busy with other work.",
+        "`agree` compares the certified mode with the t = 88000 verdict of `results.csv` where",
+        "that one is a steady attractor; the certified velocities, angle and period are those of",
+        "the converged equilibrium (Newton), the t = 88000 ones fitted over the second half of",
+        "that run. `how`: `tolerance` (the converged state within 1e-3 d of the run) or",
+        "`linear decay` (within 0.1 d, the distance observed shrinking at the leading",
+        "eigenvalue's rate over one e-fold).",
+        "",
+        "Cost. `CPU s`: process CPU time of the row in this process (integration and checks).",
+        "`evaluations`: mobility evaluations of the certified run, the checks' Newton solves and",
+        "Jacobians included, against those of the t = 88000 run of the same row",
+        "(`evaluations_per_time` x 88000 in results.csv). results.csv records only the wall time",
+        "of the t = 88000 runs (`wall s (88000)`, on a machine shared by parallel workers), not",
+        "their CPU time, so CPU is compared through evaluations, which cost the same in both.",
         "",
         f"Rows with a trajectory: {len(rows)}; ended: {len(done)} "
         f"({sum(r['status'] == 'attractor' for r in rows)} certified); CPU time of the rows "
-        f"here: {sum(cpu) / 60:.1f} min.",
+        f"here: {sum(cpu) / 60:.1f} min. Ended rows: {ours} mobility evaluations against "
+        f"{theirs:.0f} for the same rows run to t = 88000 (ratio {ratio}); the t = 88000 runs",
+        "of these sweeps' rows took "
+        + " + ".join(f"{v:.0f} ({k})" for k, v in grid.items())
+        + " evaluations in all.",
         "",
-        "| start | B | status | t | certified | t = 88000 | agree | v_z (88000) | theta (88000) "
-        "| T_fr (88000) | leading eigenvalue | CPU s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| start | B | status | t | how | certified | t = 88000 | agree | v_z (88000) "
+        "| theta (88000) | T_fr (88000) | leading eigenvalue | CPU s | evaluations (88000) "
+        "| wall s (88000) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def cpu_text(v: float | None) -> str:
@@ -194,12 +231,14 @@ def _markdown(rows: list[dict]) -> None:
 
     for r in rows:
         lead = "-" if r["leading_re"] is None else f"{r['leading_re']:.3g} {r['leading_im']:+.3g}i"
+        evaluations = pair(float(r["evaluations"]), r["evaluations_88000"], 6)
         lines.append(
             f"| {r['start']} | {r['B']:g} | {r['status']} | {r['t']:g} | "
+            f"{r['criterion'].replace('_', ' ') or '-'} | "
             f"{r['certified_mode'] or '-'} | {r['t_88000_mode'] or '-'} | {r['agree']} | "
             f"{pair(r['v_z'], r['v_z_88000'], 7)} | {pair(r['theta'], r['theta_88000'])} | "
             f"{pair(r['T_fr'], r['T_fr_88000'])} | {lead} | "
-            f"{cpu_text(r['cpu_s'])} |"
+            f"{cpu_text(r['cpu_s'])} | {evaluations} | {cpu_text(r['wall_s_88000'])} |"
         )
     lines += [
         "",

@@ -339,6 +339,16 @@ def certificate_lines(cert: dict[str, Any] | None) -> list[str]:
     ]
     if not cert.get("certified"):
         lines[0] += f"; {cert.get('reason', '')}"
+    decay = cert.get("decay")
+    if cert.get("certified") and decay:
+        lines.append(
+            f"    by its linear decay: {decay['distance_first']:.3g} d at t = "
+            f"{decay['t_first']:g}, {decay['distance_second']:.3g} d at t = "
+            f"{decay['t_second']:g}, rate {decay['rate']:.4g} 1/τ_b against "
+            f"{decay['predicted_rate']:.4g} predicted"
+        )
+    elif cert.get("certified"):
+        lines.append("    by its distance: within the tolerance of the run")
     v = cert["velocity"]
     lines.append(
         f"    velocity ({v[0]:.7g}, {v[1]:.7g}, {v[2]:.7g}) d/τ_b: v_z = {cert['v_z']:.7g}, "

@@ -23,9 +23,23 @@ turning about z) and every eigenvalue has a real part below ``-certify_margin``
 broken only by the beads' discreteness, eigenvalue ~1e-8 at N = 36) moves no shape: it is
 reported and only required not to grow faster than the margin.
 An equilibrium with an eigenvalue above ``-certify_margin`` never ends a run however settled
-the run looks; a stable one that the run has not reached yet is checked again after the time
-the slowest eigenvalue needs to bring it within the tolerance. Shapes that keep changing
-(periodic, quasi-periodic, irregular modes) run to ``t_end``.
+the run looks. Shapes that keep changing (periodic, quasi-periodic, irregular modes) run to
+``t_end``.
+
+A stable equilibrium that the run has not reached yet (distance above the tolerance) can
+still be certified by its **linear decay**, at no extra evaluation: if the run is within
+:data:`LINEAR_BOUND` of it, the next check is one e-fold of the leading eigenvalue later,
+``1 / |Re lambda|`` (rounded up to whole periods ``2 pi / |Im lambda|`` of a complex pair,
+whose frames are compared at equal phase). There the run's distance to the same equilibrium
+must have shrunk at the predicted rate, ``|ln(d_1 / d_2) / (|Re lambda| Delta t) - 1| <=``
+:data:`RATE_TOL`, and still be within the bound: the run is then observed in the linear
+regime of a stable equilibrium, which it does not leave. The certificate says which criterion
+ended the run (``criterion``: ``tolerance`` or ``linear_decay``, the latter with the two
+distances, times and rates) and reports the same converged state either way, so a verdict
+and its parameters do not depend on the criterion, only the time the run stops. Where the
+rate does not match (faster modes not decayed yet, a nonlinear approach) the check goes on as
+before: Newton at the next check, and the wait the slowest eigenvalue needs to bring the run
+within the tolerance.
 
 The check reads frames and evaluates the model at configurations of its own; the integrator's
 state is not touched, so the frames are those of a run without it up to the stop. Its
@@ -59,6 +73,20 @@ VERTICAL_DEG = 1.0
 
 NEWTON_TOL = 1e-10
 """Newton's convergence: largest co-moving velocity residual [d / tau_b]."""
+
+LINEAR_BOUND = 0.1
+"""Largest distance [d] of the run from a stable equilibrium at which its linear decay may
+certify it. Measured on the flat-start vertical run at B = 5000 (L = 2 + lubrication,
+leading eigenvalue -4.06e-4): its distance to the converged state decays at the leading rate
+to within 1 % over one e-fold from 1 d down (2.5 % from 2 d), so 0.1 d is well inside the
+linear regime there; nearer a bifurcation the regime is smaller, which the rate test sees.
+Newton's method (:func:`tiloop.dynamics.equilibrium.solve`) converged from the same run at
+0.029 d and stalled at 0.055 d."""
+
+RATE_TOL = 0.05
+"""Largest relative difference between the measured decay rate of the run's distance over one
+e-fold and ``|Re lambda|`` of the leading eigenvalue, for the linear-decay criterion. The
+B = 5000 run above matches to 0.3 % below 0.03 d."""
 
 
 def shape_distance(shape: np.ndarray, reference: np.ndarray) -> float:
@@ -116,6 +144,9 @@ class Certifier:
         run's frame, and the screen's bound on the shape's change over half a block.
     saved : dict, optional
         The check's state from a checkpoint's counters (:data:`KEY`), to continue a run.
+    linear : bool
+        Whether the linear decay may certify a run not yet within ``tolerance`` (module
+        docstring); False keeps the tolerance criterion only.
 
     Examples
     --------
@@ -134,8 +165,10 @@ class Certifier:
         margin: float,
         tolerance: float,
         saved: dict[str, Any] | None = None,
+        linear: bool = True,
     ) -> None:
         self.system = system
+        self.linear = bool(linear)
         self.every, self.margin, self.tolerance = float(every), float(margin), float(tolerance)
         saved = dict(saved or {})
         self.next = float(saved.get("next", self.every))
@@ -147,6 +180,7 @@ class Certifier:
         self.known = saved.get("known")
         self.last: dict[str, Any] | None = saved.get("last")
         self.certified = bool(saved.get("certified", False))
+        self.approach: dict[str, float] | None = saved.get("approach")
         self._derivative: np.ndarray | None = None
 
     @classmethod
@@ -173,6 +207,7 @@ class Certifier:
             "known": self.known,
             "last": self.last,
             "certified": self.certified,
+            "approach": self.approach,
         }
 
     def record(self) -> dict[str, Any] | None:
@@ -186,6 +221,9 @@ class Certifier:
                 "certify_every": self.every,
                 "certify_margin": self.margin,
                 "certify_tolerance": self.tolerance,
+                "linear_decay": self.linear,
+                "linear_bound": LINEAR_BOUND,
+                "rate_tol": RATE_TOL,
             },
             "checks": self.checks,
             "newton_solves": self.solves,
@@ -222,7 +260,7 @@ class Certifier:
             return (
                 f"attractor certified at t = {t:.6g}: {c['mode']} ({c['kind']}), leading "
                 f"eigenvalue {lead['re']:.3g}{lead['im']:+.3g}i, {c['distance']:.2g} d from "
-                f"the run"
+                f"the run ({c.get('criterion', 'tolerance').replace('_', ' ')})"
             )
         return None
 
@@ -232,6 +270,10 @@ class Certifier:
         """One check at time ``t``: the outcome to record, None to keep the last one."""
         last = positions[-1]
         self.next = t + self.every
+        if self.approach is not None:
+            decayed = self._linear_decay(t, times, positions)
+            if decayed is not None:
+                return decayed
         middle = positions[len(positions) // 2]
         drift = max(shape_distance(middle, last), shape_distance(positions[0], middle))
         if drift > self.tolerance or len(positions) < 3:
@@ -279,6 +321,11 @@ class Certifier:
         if outcome["distance"] > self.tolerance:
             wait = math.log(outcome["distance"] / self.tolerance) / -lead
             self.next = t + min(max(1.05 * wait, self.every), WAIT_LIMIT * self.every)
+            if self.linear and outcome["distance"] <= LINEAR_BOUND:
+                span = efold(outcome["leading"])
+                if t + span < self.next:  # the rate is measured before the tolerance is met
+                    self.next = t + span
+                    self.approach = {"t": t, "distance": outcome["distance"], "span": span}
             outcome.update(
                 certified=False,
                 reason=(
@@ -287,7 +334,48 @@ class Certifier:
                 ),
             )
             return outcome
-        outcome.update(certified=True, reason="")
+        outcome.update(certified=True, reason="", criterion="tolerance")
+        return outcome
+
+    def _linear_decay(
+        self, t: float, times: np.ndarray, positions: np.ndarray
+    ) -> dict[str, Any] | None:
+        """The linear-decay test one e-fold after a stable equilibrium was found (module
+        docstring): the certified outcome, or None to go on with the usual check."""
+        start, self.approach = self.approach, None
+        if self.known is None or not self.known["stable"] or self.last is None:
+            return None
+        state = np.array(self.known["positions"])
+        target = start["t"] + start["span"]
+        lead = self.last["leading"]
+        k = len(times) - 1
+        if abs(lead["im"]) > 0.0:  # a complex pair: the frame at whole periods, equal phase
+            k = int(np.argmin(np.abs(times - target)))
+        span = float(times[k]) - start["t"]
+        d_then, d_now = start["distance"], shape_distance(positions[k], state)
+        d_last = shape_distance(positions[-1], state)
+        if span <= 0.0 or d_now <= 0.0:
+            return None
+        rate = math.log(d_then / d_now) / span
+        ratio = rate / -lead["re"]
+        if abs(ratio - 1.0) > RATE_TOL or max(d_now, d_last) > LINEAR_BOUND:
+            return None
+        outcome = dict(self.last)
+        outcome.update(
+            t=t,
+            distance=d_last,
+            certified=True,
+            reason="",
+            criterion="linear_decay",
+            decay={
+                "t_first": start["t"],
+                "distance_first": d_then,
+                "t_second": float(times[k]),
+                "distance_second": d_now,
+                "rate": rate,
+                "predicted_rate": -lead["re"],
+            },
+        )
         return outcome
 
     def _derivative_near(self, positions: np.ndarray) -> np.ndarray | None:
@@ -298,6 +386,24 @@ class Certifier:
         if shape_distance(positions, np.array(self.known["positions"])) > 1e3 * self.tolerance:
             return None
         return self._derivative
+
+
+def efold(leading: dict[str, float]) -> float:
+    """One e-fold ``1 / |Re lambda|`` [tau_b] of the leading eigenvalue, rounded up to whole
+    periods ``2 pi / |Im lambda|`` of a complex pair.
+
+    Examples
+    --------
+    >>> efold({"re": -1e-3, "im": 0.0})
+    1000.0
+    >>> round(efold({"re": -1e-3, "im": 0.01}), 6)  # two periods of 628.3
+    1256.637061
+    """
+    span = 1.0 / -leading["re"]
+    if abs(leading["im"]) > 0.0:
+        period = 2.0 * math.pi / abs(leading["im"])
+        span = period * math.ceil(span / period)
+    return span
 
 
 def _moving(t: float, drift: float, span: float) -> dict[str, Any]:
