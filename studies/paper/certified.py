@@ -2,6 +2,8 @@
 
     python studies/paper/certified.py run     # run (or continue) both sweeps, one row at a time
     python studies/paper/certified.py table   # certified.csv and certified.md from what ran
+    python studies/paper/certified.py tolerance flat 8000   # a row with the tolerance criterion
+                                                            # only, for the comparison table
 
 ``run`` executes the rows of ``sweep_paper_flat_certified.toml`` and
 ``sweep_paper_nonplanar_certified.toml`` one after another in this process, as a one-worker
@@ -29,6 +31,9 @@ SWEEPS = {
 }
 RUNS = HERE / "runs"
 LEDGER = RUNS / "certified_cpu.json"
+TOLERANCE_ONLY = RUNS / "tolerance_only" / "rows.json"
+"""Rows run with the tolerance criterion only (``tolerance`` command; the rows B = 1000, 3000,
+5000 were run so by the sweep before the linear-decay criterion existed)."""
 STEADY = ("vertical", "tilted", "frozen_rotating")
 
 
@@ -70,6 +75,54 @@ def run(starts: list[str]) -> None:
         sys.stdout.flush()
         if outcome["status"] == 1:  # interrupted (SIGINT / SIGTERM): stop here, resumable
             break
+
+
+def tolerance_only(start: str, values: list[float]) -> None:
+    """Run rows of the certified sweep with the tolerance criterion only (no trajectory): the
+    certified time, process CPU and mobility evaluations into :data:`TOLERANCE_ONLY`."""
+    from tiloop.campaign import sweep
+    from tiloop.model import scene as scenes
+    from tiloop.run.certify import Certifier
+    from tiloop.run.simulation import Simulation
+
+    out, state = _folders(start)
+    for task in sweep.tasks(sweep.load(SWEEPS[start]), out, state=state):
+        if task.b not in values:
+            continue
+        scene = scenes.load(task.scene)
+        sim = Simulation.from_scene(scene)
+        run = scene.run
+        sim.certifier = Certifier(
+            sim.system,
+            run.certify_every,
+            run.certify_margin,
+            run.certify_tolerance,
+            linear=False,
+        )
+        cpu = time.process_time()
+        result = sim.run()
+        used = time.process_time() - cpu
+        cert = result.certificate or {}
+        rows = _tolerance_rows()  # as it is now: other rows may have been added meanwhile
+        rows[task.name] = {
+            "t": result.t,
+            "status": int(result.status),
+            "mode": cert.get("mode") if cert.get("certified") else None,
+            "v_z": cert.get("v_z"),
+            "cpu_s": used,
+            "evaluations": int(result.statistics.get("mobility_evaluations", 0)),
+            "newton_solves": cert.get("newton_solves"),
+        }
+        TOLERANCE_ONLY.parent.mkdir(parents=True, exist_ok=True)
+        TOLERANCE_ONLY.write_text(json.dumps(rows, indent=1) + "\n")
+        print(f"{task.name}: tolerance only, t = {result.t:g}, {used:.1f} CPU s")
+
+
+def _tolerance_rows() -> dict:
+    try:
+        return json.loads(TOLERANCE_ONLY.read_text())
+    except (OSError, ValueError):
+        return {}
 
 
 def _reference() -> dict[tuple[str, float], dict]:
@@ -168,6 +221,40 @@ def table() -> None:
     _markdown(out_rows, grid)
 
 
+def _criterion_lines(rows: list[dict]) -> list[str]:
+    """The same rows certified with the tolerance criterion only (``tolerance`` command)."""
+    old = _tolerance_rows()
+    pairs = [
+        (r, old.get(f"{r['start']}_B{int(r['B']):06d}", {}))
+        for r in rows
+        if r["status"] == "attractor"
+    ]
+    pairs = [(r, o) for r, o in pairs if o.get("mode")]
+    if not pairs:
+        return []
+    lines = [
+        "",
+        "## The linear-decay criterion against the tolerance criterion alone",
+        "",
+        "The same rows certified with the tolerance criterion only (`certified.py tolerance`;",
+        "B = 1000, 3000, 5000 by the sweep before the linear-decay criterion existed). Both",
+        "report the same converged state, so mode and v_z agree to Newton's precision; CPU is",
+        "process CPU time on the shared core, evaluations are mobility evaluations.",
+        "",
+        "| start | B | mode | t certified: linear decay (tolerance only) | CPU s | "
+        "evaluations | v_z: linear decay (tolerance only) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r, o in pairs:
+        cpu = "-" if r["cpu_s"] is None else f"{r['cpu_s']:.0f}"
+        lines.append(
+            f"| {r['start']} | {r['B']:g} | {r['certified_mode']} | {r['t']:g} ({o['t']:g}) | "
+            f"{cpu} ({o['cpu_s']:.0f}) | {r['evaluations']} ({o['evaluations']}) | "
+            f"{r['v_z']:.10g} ({o['v_z']:.10g}) |"
+        )
+    return lines
+
+
 def _reason(params: dict) -> str:
     cert = params.get("certificate") or {}
     return str(cert.get("reason", ""))[:90]
@@ -240,6 +327,7 @@ def _markdown(rows: list[dict], grid: dict[str, float]) -> None:
             f"{pair(r['T_fr'], r['T_fr_88000'])} | {lead} | "
             f"{cpu_text(r['cpu_s'])} | {evaluations} | {cpu_text(r['wall_s_88000'])} |"
         )
+    lines += _criterion_lines(rows)
     lines += [
         "",
         "Rows not listed have not run yet. Continue (resumes killed rows from their checkpoints,",
@@ -270,5 +358,7 @@ if __name__ == "__main__":
     command = sys.argv[1] if len(sys.argv) > 1 else "table"
     if command == "run":
         run(sys.argv[2:] or list(SWEEPS))
+    elif command == "tolerance":
+        tolerance_only(sys.argv[2], [float(b) for b in sys.argv[3:]])
     else:
         table()
