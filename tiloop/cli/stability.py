@@ -63,11 +63,10 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--count", type=int, default=12, help="eigenvalues to print (default 12, at least 8)"
     )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
-    parser.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
 def _log(args: argparse.Namespace):
-    if args.quiet or args.json:
+    if getattr(args, "verbosity", 0) < 0 or args.json:  # -q: no progress lines
         return None
     return lambda line: print(f"tiloop stability: {line}", file=sys.stderr)
 
