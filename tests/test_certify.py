@@ -96,7 +96,7 @@ def _decaying(rate: float, lead: complex, d0: float = 0.02):
     mode[0, 2] = 1.0
     leading = {"re": lead.real, "im": lead.imag, "parity": None}
     certifier.known = {"positions": e.tolist(), "stable": True}
-    certifier.last = {"mode": "tilted", "leading": leading, "distance": d0, "certified": False}
+    certifier.found = {"mode": "tilted", "leading": leading, "distance": d0, "certified": False}
     span = efold(leading)
     distance = shape_distance(e + d0 * mode, e)
     certifier.approach = {"t": 0.0, "distance": distance, "span": span}
@@ -122,6 +122,20 @@ def test_linear_decay_at_the_predicted_rate_certifies(lead):
 def test_linear_decay_off_the_rate_or_too_far_does_not_certify(rate, d0):
     certifier, times, frames = _decaying(rate, -2e-3 + 0j, d0)
     assert certifier._linear_decay(float(times[-1]), times, frames) is None
+
+
+def test_the_record_keeps_the_last_equilibrium_after_a_moving_check():
+    scene = _scene('stop = "attractor"\n')
+    certifier = Certifier.of_scene(scene, build(scene))
+    found = {"t": 100.0, "kind": "translating", "mode": "tilted", "stable": False}
+    certifier.found = {**found, "reason": "tilted: unstable or marginal", "certified": False}
+    certifier.last = {"certified": False, "t": 600.0, "reason": "shape still changing"}
+    record = certifier.record()
+    assert record["reason"] == "shape still changing" and "kind" not in record
+    assert record["equilibrium"]["mode"] == "tilted" and record["equilibrium"]["stable"] is False
+    assert (
+        Certifier(certifier.system, 500.0, 1e-5, 1e-3, certifier.saved()).found == certifier.found
+    )
 
 
 def test_the_report_says_which_criterion_certified():

@@ -221,6 +221,32 @@ def table() -> None:
     _markdown(out_rows, grid)
 
 
+def _uncertified_lines(done: list[dict]) -> list[str]:
+    """Rows that ended without a certificate: why (the last check's outcome) and their cost."""
+    rows = [r for r in done if r["status"] != "attractor"]
+    if not rows:
+        return []
+    lines = [
+        "",
+        "## Rows that ended without a certificate",
+        "",
+        "They ran to t_end = 88000 as in the t = 88000 study (the check found no stable",
+        "relative equilibrium; periodic orbits are not certified yet), at about the cost of",
+        "that run plus the checks.",
+        "",
+        "| start | B | t = 88000 | last check | CPU s | evaluations (88000) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        cpu = "-" if r["cpu_s"] is None else f"{r['cpu_s']:.0f}"
+        theirs = "-" if r["evaluations_88000"] is None else f"{r['evaluations_88000']:.0f}"
+        lines.append(
+            f"| {r['start']} | {r['B']:g} | {r['t_88000_mode'] or '-'} | {r['reason'] or '-'} | "
+            f"{cpu} | {r['evaluations']} ({theirs}) |"
+        )
+    return lines
+
+
 def _criterion_lines(rows: list[dict]) -> list[str]:
     """The same rows certified with the tolerance criterion only (``tolerance`` command)."""
     old = _tolerance_rows()
@@ -257,7 +283,16 @@ def _criterion_lines(rows: list[dict]) -> list[str]:
 
 def _reason(params: dict) -> str:
     cert = params.get("certificate") or {}
-    return str(cert.get("reason", ""))[:90]
+    text = str(cert.get("reason", ""))
+    found = cert.get("equilibrium")
+    if found:
+        text += f"; at t = {found['t']:g}: {found.get('reason') or found.get('mode')}"
+    else:  # a run written before the record kept it: the check's own state says
+        stats = (params["segments"][-1].get("run_statistics") or {}).get("certify") or {}
+        known = stats.get("known") or {}
+        if known.get("stable") is False:
+            text += "; the equilibrium it solved is unstable or marginal"
+    return text[:160].replace("|", "/")
 
 
 def _fmt(v: object) -> object:
@@ -327,6 +362,7 @@ def _markdown(rows: list[dict], grid: dict[str, float]) -> None:
             f"{pair(r['T_fr'], r['T_fr_88000'])} | {lead} | "
             f"{cpu_text(r['cpu_s'])} | {evaluations} | {cpu_text(r['wall_s_88000'])} |"
         )
+    lines += _uncertified_lines(done)
     lines += _criterion_lines(rows)
     lines += [
         "",

@@ -179,6 +179,7 @@ class Certifier:
         self.evaluations = int(saved.get("mobility_evaluations", 0))
         self.known = saved.get("known")
         self.last: dict[str, Any] | None = saved.get("last")
+        self.found: dict[str, Any] | None = saved.get("found")  # the last solved equilibrium
         self.certified = bool(saved.get("certified", False))
         self.approach: dict[str, float] | None = saved.get("approach")
         self._derivative: np.ndarray | None = None
@@ -206,17 +207,24 @@ class Certifier:
             "mobility_evaluations": self.evaluations,
             "known": self.known,
             "last": self.last,
+            "found": self.found,
             "certified": self.certified,
             "approach": self.approach,
         }
 
     def record(self) -> dict[str, Any] | None:
         """The certificate stored in the trajectory: the last check's outcome with the
-        settings and the check's total cost; None before the first check."""
+        settings and the check's total cost, and (key ``equilibrium``) the last equilibrium
+        solved when the last check solved none; None before the first check."""
         if self.last is None:
             return None
+        extra = {}
+        if "kind" not in self.last and self.found is not None:
+            keys = ("t", "kind", "mode", "distance", "leading", "stable", "reason")
+            extra["equilibrium"] = {k: self.found.get(k) for k in keys}
         return {
             **self.last,
+            **extra,
             "settings": {
                 "certify_every": self.every,
                 "certify_margin": self.margin,
@@ -253,6 +261,8 @@ class Certifier:
         self.checks += 1
         if outcome is not None:
             self.last = outcome
+            if "kind" in outcome:
+                self.found = outcome
         if self.last is not None and self.last.get("certified"):
             self.certified = True
             c = self.last
@@ -343,11 +353,11 @@ class Certifier:
         """The linear-decay test one e-fold after a stable equilibrium was found (module
         docstring): the certified outcome, or None to go on with the usual check."""
         start, self.approach = self.approach, None
-        if self.known is None or not self.known["stable"] or self.last is None:
+        if self.known is None or not self.known["stable"] or self.found is None:
             return None
         state = np.array(self.known["positions"])
         target = start["t"] + start["span"]
-        lead = self.last["leading"]
+        lead = self.found["leading"]
         k = len(times) - 1
         if abs(lead["im"]) > 0.0:  # a complex pair: the frame at whole periods, equal phase
             k = int(np.argmin(np.abs(times - target)))
@@ -360,7 +370,7 @@ class Certifier:
         ratio = rate / -lead["re"]
         if abs(ratio - 1.0) > RATE_TOL or max(d_now, d_last) > LINEAR_BOUND:
             return None
-        outcome = dict(self.last)
+        outcome = dict(self.found)
         outcome.update(
             t=t,
             distance=d_last,
