@@ -84,6 +84,11 @@ class Variant:
 VARIANTS = (
     Variant("L2+lub", group="the study's model (multipole L = 2 + continuous lubrication)"),
     Variant(
+        "L2+lub, Newton to 5e-7 (check)",
+        ("hydrodynamics.lubrication=true",),
+        group="the study's model at the variants' Newton tolerance",
+    ),
+    Variant(
         "l0 = 1.005",
         ("fibre.bond_length=1.005",),
         group="elastic",
@@ -116,6 +121,11 @@ VARIANTS = (
     ),
     Variant("L2, no lubrication", ("hydrodynamics.lubrication=false",), group="hydrodynamics"),
     Variant("L2+lub cut at 1.9 d", ("hydrodynamics.lubrication_range=1.9",), group="hydrodynamics"),
+    Variant(
+        "L3, no lubrication",
+        ("hydrodynamics.order=3", "hydrodynamics.lubrication=false"),
+        group="hydrodynamics",
+    ),
     Variant("L1+lub", ("hydrodynamics.order=1",), group="hydrodynamics"),
     Variant("L3+lub", ("hydrodynamics.order=3",), group="hydrodynamics"),
     Variant(
@@ -199,23 +209,58 @@ HOMOTOPY_STEPS = 8
 """Steps of the continuation in a variant's ``path`` key (only where Newton fails at once)."""
 
 
-PATH_TOL = 1e-7
-"""Newton tolerance [d / tau_b] for a variant continued along its ``path``: with bonds closer to
-the FENE limit (l0 = 1.005) Newton stalls near 2e-8, which moves Re lambda by far less than the
-2e-4 in B the crossing is found to."""
+VARIANT_TOL = 5e-7
+"""Newton tolerance [d / tau_b] of every variant's states (the study's model keeps the tool's
+1e-10): with stiffer or other springs Newton stalls between 2e-8 and 2e-7 (far below what moves
+Re lambda at the 2e-4 in B the crossing is found to; the study's model at this tolerance is a
+row of the table, as a check)."""
+
+T_RELAX = 300.0
+"""Time [tau_b] a variant without a ``path`` is integrated from the study's state (resampled
+for another N) when Newton does not converge from it at once: the fast (stretching) modes
+settle, and Newton starts from there."""
 
 
-def start(state: str, variant: Variant, kind: str, b: float | None = None, tol: float = PATH_TOL):
-    """Scene and positions of the variant's steady state near the study's ``state``: Newton
-    directly, else continued along the variant's ``path`` (each step from the last)."""
+def relax(scene, positions: np.ndarray, t_relax: float = T_RELAX) -> np.ndarray:
+    """The last frame of a run of ``scene`` from ``positions`` for ``t_relax`` time units."""
+    from tiloop.model.methods import Integrator
+    from tiloop.run.integrate import State, frame_times, integrate
+
+    system = build(scene)
+    run = scene.run
+    integrator = Integrator(run.method, run.rtol, run.atol, run.block)
+    last: list[np.ndarray] = [np.asarray(positions, dtype=np.float64)]
+
+    def on_block(t, frames, _state):
+        last[0] = np.asarray(frames)[-1]
+
+    first = State(0.0, last[0].ravel(), None, 1, {})
+    result = integrate(system, integrator, first, frame_times(t_relax, t_relax / 4), on_block)
+    if result.t < t_relax * (1 - 1e-9):
+        raise RuntimeError(f"the relaxing run failed: {result.message}")
+    return last[0].reshape(-1, 3)
+
+
+def start(
+    state: str, variant: Variant, kind: str, b: float | None = None, tol: float = VARIANT_TOL
+):
+    """Scene and positions of the variant's steady state near the study's ``state``: the
+    study's own state for the study's model; else Newton directly, else continued along the
+    variant's ``path`` (each step from the last), else Newton after :func:`relax`."""
     scene, r = source(state, variant, b=b)
-    if variant.path is None:
+    if not variant.changes:
         return scene, r  # Newton runs on the branch's first point
     try:
         return scene, equilibrium.solve(build(scene), r, kind=kind, tol=tol).positions
     except (equilibrium.NewtonError, ValueError) as exc:
-        log(f"  Newton from the study's state failed ({exc}); continuing in {variant.path[0]}")
+        log(f"  Newton from the study's state failed ({exc})")
+    if variant.path is None:
+        log(f"  integrating {T_RELAX:g} time units first")
+        r = relax(scene, r)
+        state = equilibrium.solve(build(scene), r, kind=kind, tol=tol, max_iterations=100)
+        return scene, state.positions
     key, a, z = variant.path
+    log(f"  continuing in {key}")
     base, r = source(state, Variant("study"), b=b)
     for value in np.linspace(a, z, HOMOTOPY_STEPS + 1)[1:]:
         step = Variant(f"{key}={value}", (f"{key}={float(value)!r}",))
@@ -281,7 +326,12 @@ def crossing(
     values: dict[float, complex] = {}
 
     def f(b: float) -> float:
-        point = branch.at(b)
+        try:
+            point = branch.at(b)
+        finally:  # every point the continuation reached on the way counts
+            for p in branch.points:
+                if p.b not in values:
+                    values[p.b] = followed(p, transition)[0]
         w, _ = followed(point, transition)
         values[b] = w
         return w.real
@@ -296,7 +346,16 @@ def crossing(
     b, fb = a, fa
     for _ in range(12):
         b = a * (1.0 + direction * step)
-        fb = f(b)
+        try:
+            fb = f(b)
+        except crit.ContinuationError:
+            # the branch ends before b (a fold, or beads that touch): a crossing on the way?
+            other = [x for x, w in values.items() if (w.real > 0) != (fa > 0)]
+            if not other:
+                raise
+            b = min(other, key=lambda x: abs(x - a))
+            fb = values[b].real
+            break
         if (fb > 0) != (fa > 0):
             break
         a, fa = b, fb
@@ -467,7 +526,7 @@ def state_of(row: Row) -> dict:
     clock = time.process_time()
     scene, r = source(row.state, BY_NAME["L2+lub"], b=row.B, folder=HERE / "state")
     system = build(scene)
-    tols = ROTATING_TOL if row.kind == "rotating" else (1e-10, 1e-8)
+    tols = ROTATING_TOL if row.kind == "rotating" else (1e-10, 1e-8, 1e-6)
     for tol in tols:
         try:
             state = equilibrium.solve(system, r, kind=row.kind, tol=tol)
@@ -609,7 +668,7 @@ def compute(variant: Variant, cache: dict, what: tuple[str, ...]) -> None:
             continue
         log(f"{variant.name}: {job}")
         try:
-            tol = 1e-10 if variant.path is None else PATH_TOL
+            tol = 1e-10 if not variant.changes else VARIANT_TOL
             if job == "pitchfork":
                 scene, r = start("flat_B005000.json", variant, "translating")
                 entry[job] = crossing(scene, r, "pitchfork", guesses(cache, "pitchfork"), tol=tol)
@@ -953,11 +1012,12 @@ PLAN = (
     *(
         v.name
         for v in VARIANTS
-        if v.name not in ("L1+lub", "L3+lub", "L3+lub cut at 1.5 d", "L4+lub")
+        if v.name not in ("L1+lub", "L3+lub", "L3+lub cut at 1.5 d", "L4+lub", "L3, no lubrication")
     ),
     "rows",
     "branches",
     "appendix",
+    "L3, no lubrication",
     "L1+lub",
     "L3+lub",
     "L3+lub cut at 1.5 d",
