@@ -9,7 +9,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from tiloop.cli import main
-from tiloop.dynamics import critical, equilibrium, jacobian, orbit, sources, spectrum, symmetry
+from tiloop.dynamics import critical, equilibrium, jacobian, orbit, spectrum, symmetry
+from tiloop.io.state import STATE_FORMAT
 from tiloop.model import overrides
 from tiloop.model.scene import SceneError, parse
 from tiloop.model.system import build
@@ -225,7 +226,7 @@ def test_overrides_validate_through_the_schema():
 
 def state_file(tmp_path, positions, b=300.0, scene=True):
     data = {
-        "format": sources.STATE_FORMAT,
+        "format": STATE_FORMAT,
         "name": "ring",
         "B": b,
         "t": 0.0,

@@ -33,12 +33,12 @@ from typing import Any
 import numpy as np
 
 from tiloop.io.checkpoint import load_checkpoint
+from tiloop.io.state import STATE_FORMAT, load_state
 from tiloop.io.trajectory import Record, TrajectoryError, TrajectoryWriter, read
 from tiloop.model.scene import SceneError
 from tiloop.model.schema import dumps, tomllib
 from tiloop.run.integrate import Status
 
-STATE_FORMAT = "tiloop sweep state 1"
 """``format`` of a state file."""
 
 TIME_TOLERANCE = 1e-9
@@ -162,23 +162,6 @@ def read_state(directory: str | os.PathLike | None, name: str) -> dict[str, Any]
         return load_state(state_path(directory, name))
     except ValueError:
         return None
-
-
-def load_state(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a state file.
-
-    Raises
-    ------
-    ValueError
-        If it is missing or not a state file.
-    """
-    try:
-        state = json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable state file ({exc})") from None
-    if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-        raise ValueError(f"{path}: not a tiloop sweep state file")
-    return state
 
 
 def write_state(

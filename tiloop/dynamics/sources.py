@@ -7,20 +7,17 @@ The scene's ``[initial]`` section describes how a run started, which does not ma
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tiloop.io.state import load_state
 from tiloop.io.trajectory import TrajectoryError, read
 from tiloop.model import overrides
 from tiloop.model import scene as scenes
-from tiloop.model.schema import SceneError, tomllib
-
-STATE_FORMAT = "tiloop sweep state 1"
-"""``format`` of a sweep state file (written by the campaign layer)."""
+from tiloop.model.schema import SceneError, dumps, tomllib
 
 
 @dataclass(frozen=True)
@@ -89,7 +86,7 @@ def scene_of(
     data = _neutral(overrides.apply(data, changes))
     if "run" not in data or "t_end" not in data.get("run", {}):
         data.setdefault("run", {})["t_end"] = 1.0
-    return scenes.parse(data, text=overrides.dumps(data), source=source)
+    return scenes.parse(data, text=dumps(data), source=source)
 
 
 def load(
@@ -128,12 +125,7 @@ def load(
         raise ValueError(f"{path}: no such file")
     frames = times = None
     if path.suffix == ".json":
-        try:
-            state = json.loads(path.read_text())
-        except (OSError, ValueError) as exc:
-            raise ValueError(f"{path}: not a readable state file ({exc})") from None
-        if not isinstance(state, dict) or state.get("format") != STATE_FORMAT:
-            raise ValueError(f"{path}: not a tiloop sweep state file")
+        state = load_state(path)
         positions = np.asarray(state.get("positions"), dtype=np.float64)
         text = state.get("scene")
         kind, t = "state", float(state.get("t", 0.0))

@@ -11,14 +11,12 @@ with the closest valid key.
 from __future__ import annotations
 
 import copy
-import json
-import math
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 from tiloop.model import scene as scenes
-from tiloop.model.schema import SceneError, tomllib, unknown_key
+from tiloop.model.schema import SceneError, dumps, tomllib, unknown_key
 
 
 def parse_assignment(text: str) -> tuple[str, str, Any]:
@@ -132,37 +130,6 @@ def loads(text: str, assignments: Iterable[str] = (), source: Path | None = None
     changed = apply(data, assignments)
     note = "".join(f"# --set {a}\n" for a in assignments)
     return scenes.parse(changed, text=note + dumps(changed), source=source)
-
-
-def _value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "nan"
-        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
-    if isinstance(value, (str, Path)):
-        return json.dumps(str(value))
-    if isinstance(value, list):
-        return "[" + ", ".join(_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to a scene")
-
-
-def dumps(data: dict[str, Any]) -> str:
-    """TOML text of a scene table: top-level values, then one ``[table]`` per section.
-
-    Parameters
-    ----------
-    data : dict
-        As tomllib reads a scene (values: bool, int, float, str, lists of them).
-    """
-    lines = [f"{k} = {_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for key, table in data.items():
-        if isinstance(table, dict):
-            lines += ["", f"[{key}]"] + [f"{k} = {_value(v)}" for k, v in table.items()]
-    return "\n".join(lines) + "\n"
 
 
 def write_changed(scene_path: str | Path, assignments: Iterable[str], target: str | Path) -> Path:

@@ -199,9 +199,9 @@ def _toml_value(value: Any) -> str:
     if isinstance(value, int):
         return str(value)
     if isinstance(value, float):
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write {value} to a scene")
-        return repr(value)
+        if math.isnan(value):
+            return "nan"
+        return repr(value) if math.isfinite(value) else ("inf" if value > 0 else "-inf")
     if isinstance(value, (str, Path)):
         return json.dumps(str(value))
     if isinstance(value, list):
@@ -215,12 +215,13 @@ def dumps(data: dict[str, Any]) -> str:
     Parameters
     ----------
     data : dict
-        As tomllib reads a scene (values: bool, int, finite float, str or Path, lists of them).
+        As tomllib reads a scene (values: bool, int, float, str or Path, lists of them; an
+        infinite float is written as TOML's ``inf``).
 
     Raises
     ------
-    ValueError, TypeError
-        For a value TOML cannot hold (NaN, infinity) or a type a scene has not.
+    TypeError
+        For a type a scene has not.
     """
     lines = [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
     for key, table in data.items():
