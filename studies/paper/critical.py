@@ -242,12 +242,17 @@ def relax(scene, positions: np.ndarray, t_relax: float = T_RELAX) -> np.ndarray:
 
 
 def start(
-    state: str, variant: Variant, kind: str, b: float | None = None, tol: float = VARIANT_TOL
+    state: str,
+    variant: Variant,
+    kind: str,
+    b: float | None = None,
+    tol: float = VARIANT_TOL,
+    folder: Path = STATES,
 ):
     """Scene and positions of the variant's steady state near the study's ``state``: the
     study's own state for the study's model; else Newton directly, else continued along the
     variant's ``path`` (each step from the last), else Newton after :func:`relax`."""
-    scene, r = source(state, variant, b=b)
+    scene, r = source(state, variant, b=b, folder=folder)
     if not variant.changes:
         return scene, r  # Newton runs on the branch's first point
     try:
@@ -261,17 +266,17 @@ def start(
         return scene, state.positions
     key, a, z = variant.path
     log(f"  continuing in {key}")
-    base, r = source(state, Variant("study"), b=b)
+    base, r = source(state, Variant("study"), b=b, folder=folder)
     for value in np.linspace(a, z, HOMOTOPY_STEPS + 1)[1:]:
         step = Variant(f"{key}={value}", (f"{key}={float(value)!r}",))
-        scene, _ = source(state, step, b=b)
+        scene, _ = source(state, step, b=b, folder=folder)
         recorded = base.fibre.bond_length if key == "fibre.bond_length" else None
         if recorded is not None and scene.fibre.bond_length != recorded:
             r = refit_bonds(r, recorded, scene.fibre.bond_length)
         r = equilibrium.solve(build(scene), r, kind=kind, tol=tol).positions
         base = scene
         log(f"  {key} = {value:.6g}: converged")
-    scene, _ = source(state, variant, b=b)
+    scene, _ = source(state, variant, b=b, folder=folder)
     return scene, r
 
 
@@ -521,10 +526,14 @@ ROWS = (
 ROW_BY_LABEL = {r.label: r for r in ROWS}
 
 
-def state_of(row: Row) -> dict:
-    """Newton from the row's state, its spectrum: the verdict of linear stability."""
+def state_of(row: Row, variant: Variant | None = None) -> dict:
+    """Newton from the row's state, its spectrum: the verdict of linear stability (of the
+    study's model, or of ``variant`` from the study's state, :func:`start`)."""
     clock = time.process_time()
-    scene, r = source(row.state, BY_NAME["L2+lub"], b=row.B, folder=HERE / "state")
+    if variant is None or not variant.changes:
+        scene, r = source(row.state, BY_NAME["L2+lub"], b=row.B, folder=HERE / "state")
+    else:
+        scene, r = start(row.state, variant, row.kind, b=row.B, folder=HERE / "state")
     system = build(scene)
     tols = ROTATING_TOL if row.kind == "rotating" else (1e-10, 1e-8, 1e-6)
     for tol in tols:
@@ -566,8 +575,13 @@ BRANCHES = {
 state, and where the search starts."""
 
 
-def compute_rows(cache: dict, labels: list[str] | None = None) -> None:
-    store = cache.setdefault("rows", {})
+ROWS_VARIANT = "L2, no lubrication"
+"""The variant whose linear verdicts on the disputed rows are tabled beside the study's model's
+(the one of the table that comes closest to the paper's numbers)."""
+
+
+def compute_rows(cache: dict, labels: list[str] | None = None, variant: str | None = None) -> None:
+    store = cache.setdefault("rows" if variant is None else f"rows: {variant}", {})
     for row in ROWS:
         if labels and row.label not in labels:
             continue
@@ -575,7 +589,7 @@ def compute_rows(cache: dict, labels: list[str] | None = None) -> None:
             continue
         log(f"row {row.label}")
         try:
-            store[row.label] = state_of(row)
+            store[row.label] = state_of(row, None if variant is None else BY_NAME[variant])
         except Exception as exc:
             traceback.print_exc()
             store[row.label] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
@@ -798,8 +812,8 @@ def markdown(table: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def rows_markdown(cache: dict) -> str:
-    store = cache.get("rows", {})
+def rows_markdown(cache: dict, key: str = "rows") -> str:
+    store = cache.get(key, {})
     lines = [
         "| row | paper | tiloop's run | steady state (Newton) | leading eigenvalues [1/tau_b] "
         "(parity about the mirror plane) | linear verdict |",
@@ -825,7 +839,7 @@ def rows_markdown(cache: dict) -> str:
             cells = [row.label, row.paper, row.tiloop, state, eig, got["verdict"]]
         lines.append("| " + " | ".join(cells) + " |")
     branch_lines = []
-    for name, got in cache.get("branches", {}).items():
+    for name, got in (cache.get("branches", {}) if key == "rows" else {}).items():
         if "error" in got:
             branch_lines.append(f"- {name}: {got['error']}")
             continue
@@ -945,6 +959,8 @@ def render(cache: dict) -> None:
         + "\n## The disputed rows: linear stability of the state each run ends in "
         "(L = 2 + lubrication)\n\n"
         + disputed
+        + f"\n## The same rows with {ROWS_VARIANT} (Newton from the study's states)\n\n"
+        + rows_markdown(cache, f"rows: {ROWS_VARIANT}")
         + "\n## Appendix checks\n\n"
         + appendix_markdown(cache)
     )
@@ -983,7 +999,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.only is not None:
         for name in args.only:
-            if name not in BY_NAME and name not in ("rows", "branches", "appendix"):
+            if name not in BY_NAME and name not in ("rows", "rows-variant", "branches", "appendix"):
                 print(f"unknown variant {name!r}; known: {', '.join(BY_NAME)}", file=sys.stderr)
                 return 2
     plan = args.only or PLAN
@@ -1000,6 +1016,8 @@ def main(argv: list[str] | None = None) -> int:
                 save_cache(cache)
         elif name == "rows":
             compute_rows(cache)
+        elif name == "rows-variant":
+            compute_rows(cache, variant=ROWS_VARIANT)
         elif name == "branches":
             compute_branches(cache)
         else:
@@ -1017,6 +1035,7 @@ PLAN = (
     "rows",
     "branches",
     "appendix",
+    "rows-variant",
     "L3, no lubrication",
     "L1+lub",
     "L3+lub",
