@@ -149,12 +149,15 @@ def table() -> None:
     ledger = _ledger()
     out_rows = []
     grid: dict[str, float] = {}  # the t = 88000 grid's mobility evaluations, the same rows
+    waiting: dict[tuple[str, float], tuple[float, bool]] = {}  # rows with no trajectory yet
     for start in SWEEPS:
         out, state = _folders(start)
         for task in sweep.tasks(sweep.load(SWEEPS[start]), out, state=state):
             ref = reference.get((start, task.b), {})
             per_time = _number(ref.get("evaluations_per_time")) or 0.0
-            grid[start] = grid.get(start, 0.0) + per_time * float(ref.get("t_end") or 0.0)
+            evaluations = per_time * float(ref.get("t_end") or 0.0)
+            grid[start] = grid.get(start, 0.0) + evaluations
+            waiting[(start, task.b)] = (evaluations, ref.get("mode", "") in STEADY)
         if not out.is_dir():
             continue
         for task in sweep.tasks(sweep.load(SWEEPS[start]), out, state=state):
@@ -210,6 +213,7 @@ def table() -> None:
                 "reason": "" if cert else _reason(params),
             }
             out_rows.append(row)
+            waiting.pop((start, task.b), None)
     if not out_rows:
         print("nothing ran yet")
         return
@@ -218,7 +222,7 @@ def table() -> None:
         writer.writeheader()
         for row in out_rows:
             writer.writerow({k: _fmt(v) for k, v in row.items()})
-    _markdown(out_rows, grid)
+    _markdown(out_rows, grid, waiting)
 
 
 def _uncertified_lines(done: list[dict]) -> list[str]:
@@ -299,7 +303,9 @@ def _fmt(v: object) -> object:
     return f"{v:.7g}" if isinstance(v, float) else ("" if v is None else v)
 
 
-def _markdown(rows: list[dict], grid: dict[str, float]) -> None:
+def _markdown(
+    rows: list[dict], grid: dict[str, float], waiting: dict[tuple[str, float], tuple[float, bool]]
+) -> None:
     cpu = [r["cpu_s"] for r in rows if r["cpu_s"] is not None]
     done = [r for r in rows if r["status"] in ("attractor", "finished", "failed")]
     ended = [r for r in done if r["cpu_s"] is not None and r["evaluations_88000"]]
@@ -336,6 +342,11 @@ def _markdown(rows: list[dict], grid: dict[str, float]) -> None:
         "of these sweeps' rows took "
         + " + ".join(f"{v:.0f} ({k})" for k, v in grid.items())
         + " evaluations in all.",
+        f"Rows not run yet: {len(waiting)}; their t = 88000 runs took "
+        f"{sum(e for e, _ in waiting.values()):.0f} evaluations, "
+        f"{sum(e for e, steady in waiting.values() if not steady):.0f} of them in the "
+        f"{sum(not steady for _, steady in waiting.values())} rows whose t = 88000 verdict is "
+        "not a steady mode (these run to t_end here as there).",
         "",
         "| start | B | status | t | how | certified | t = 88000 | agree | v_z (88000) "
         "| theta (88000) | T_fr (88000) | leading eigenvalue | CPU s | evaluations (88000) "
