@@ -176,3 +176,11 @@ def test_cli_prints_one_line_and_exits_2(tmp_path):
     errors = [line for line in proc.stderr.splitlines() if line.startswith("tiloop run:")]
     assert errors[-1].startswith("tiloop run: fibre.beads = -3")
     assert "Traceback" not in proc.stderr
+
+
+def test_a_key_with_a_newline_is_named_on_one_line():
+    """A quoted TOML key may hold any character; the error names it quoted, on one line."""
+    with pytest.raises(S.SceneError) as caught:
+        S.loads('"a\\nb" = 1\n[fibre]\nbeads = 8\nB = 100\n[run]\nt_end = 1.0\n')
+    assert caught.value.errors[0].splitlines() == [caught.value.errors[0]]
+    assert '"a\\nb": unknown key in the top level' in str(caught.value)

@@ -120,6 +120,10 @@ def convert(dotted: str, value: Any, spec: Key) -> Any:
 
 
 def _dotted(section: str, key: str) -> str:
+    """``section.key``, a key that TOML would not take bare written as a quoted key (so an
+    error about it stays on one line)."""
+    if not key or not all(c.isascii() and (c.isalnum() or c in "_-") for c in key):
+        key = json.dumps(key)
     return f"{section}.{key}" if section else key
 
 
