@@ -322,7 +322,13 @@ def followed(point: crit.BranchPoint, transition: str) -> tuple[complex, str | N
 
 
 def crossing(
-    scene, positions, transition: str, guess: float, kind: str = "translating", tol: float = 1e-10
+    scene,
+    positions,
+    transition: str,
+    guess: float,
+    kind: str = "translating",
+    tol: float = 1e-10,
+    unstable_above: bool = True,
 ) -> dict:
     """The B where the followed eigenvalue's real part crosses zero, found from ``guess``
     (``transition``: ``pitchfork``, ``hopf`` or ``leading``, see :func:`followed`)."""
@@ -346,8 +352,11 @@ def crossing(
     w_first, _ = followed(first, transition)
     a, fa = guess, f(guess)
     step = 0.04
-    # walk towards the crossing: where unstable to lower B, where stable to higher B
+    # walk towards the crossing: where unstable to lower B, where stable to higher B (the
+    # other way round for a branch that is unstable below its crossing)
     direction = -1.0 if fa > 0 else 1.0
+    if not unstable_above:
+        direction = -direction
     b, fb = a, fa
     for _ in range(12):
         b = a * (1.0 + direction * step)
@@ -564,11 +573,11 @@ def state_of(row: Row, variant: Variant | None = None) -> dict:
 BRANCHES = {
     "frozen rotating, flat start's branch (lower end)": (
         "flat/flat_B018622.json",
-        17800.0,
+        17000.0,
     ),
     "frozen rotating, non-planar start's branch (lower end)": (
         "nonplanar/nonplanar_B014000.json",
-        13300.0,
+        13500.0,
     ),
 }
 """Where the frozen rotating branch of the study's model loses stability as B decreases: its
@@ -606,7 +615,9 @@ def compute_branches(cache: dict) -> None:
         log(f"branch {name}")
         try:
             scene, r = source(state, BY_NAME["L2+lub"], folder=HERE / "state")
-            store[name] = crossing(scene, r, "leading", guess, kind="rotating", tol=5e-7)
+            store[name] = crossing(
+                scene, r, "leading", guess, kind="rotating", tol=5e-7, unstable_above=False
+            )
         except Exception as exc:
             traceback.print_exc()
             store[name] = {"error": f"{type(exc).__name__}: {exc}"[:300]}
