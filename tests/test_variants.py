@@ -138,3 +138,22 @@ def test_held_beads_close_pair_velocity_jacobian_has_no_rotation():
         minus = held._friction_correction(r - dr.reshape(2, 3))[:6, :6]
         expected[:, k] = -mu @ ((plus - minus) / (2 * h)) @ u
     np.testing.assert_allclose(jac, expected, atol=1e-5 * np.abs(expected).max())
+
+
+def test_checkpoint_without_rotation_key_still_resumes():
+    """A checkpoint written before ``hydrodynamics.rotation`` existed records no such key; the
+    default (beads free to rotate) is what it ran with."""
+    import json
+
+    from tiloop.model import scene as scenes
+    from tiloop.run import runner
+
+    text = (
+        '[fibre]\nbeads = 8\nB = 1000\n[run]\nt_end = 1.0\n[hydrodynamics]\nmodel = "multipole"\n'
+    )
+    scene = scenes.loads(text)
+    old = scene.resolved()
+    del old["hydrodynamics"]["rotation"]
+    assert runner._same_scene({"scene": np.array(json.dumps(old))}, scene)
+    held = scenes.loads(text + "rotation = false\n")
+    assert not runner._same_scene({"scene": np.array(json.dumps(old))}, held)
