@@ -607,14 +607,18 @@ def compute_rows(cache: dict, labels: list[str] | None = None, variant: str | No
         render(cache)
 
 
-def compute_branches(cache: dict) -> None:
-    store = cache.setdefault("branches", {})
+def compute_branches(cache: dict, variant: str | None = None) -> None:
+    store = cache.setdefault("branches" if variant is None else f"branches: {variant}", {})
+    model = BY_NAME["L2+lub" if variant is None else variant]
     for name, (state, guess) in BRANCHES.items():
         if name in store and "error" not in store[name]:
             continue
         log(f"branch {name}")
         try:
-            scene, r = source(state, BY_NAME["L2+lub"], folder=HERE / "state")
+            if model.changes:
+                scene, r = start(state, model, "rotating", folder=HERE / "state")
+            else:
+                scene, r = source(state, model, folder=HERE / "state")
             store[name] = crossing(
                 scene, r, "leading", guess, kind="rotating", tol=5e-7, unstable_above=False
             )
@@ -850,7 +854,8 @@ def rows_markdown(cache: dict, key: str = "rows") -> str:
             cells = [row.label, row.paper, row.tiloop, state, eig, got["verdict"]]
         lines.append("| " + " | ".join(cells) + " |")
     branch_lines = []
-    for name, got in (cache.get("branches", {}) if key == "rows" else {}).items():
+    branches = "branches" if key == "rows" else key.replace("rows", "branches", 1)
+    for name, got in cache.get(branches, {}).items():
         if "error" in got:
             branch_lines.append(f"- {name}: {got['error']}")
             continue
@@ -1010,7 +1015,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.only is not None:
         for name in args.only:
-            if name not in BY_NAME and name not in ("rows", "rows-variant", "branches", "appendix"):
+            if name not in BY_NAME and name not in (
+                "rows",
+                "rows-variant",
+                "branches",
+                "branches-variant",
+                "appendix",
+            ):
                 print(f"unknown variant {name!r}; known: {', '.join(BY_NAME)}", file=sys.stderr)
                 return 2
     plan = args.only or PLAN
@@ -1029,6 +1040,8 @@ def main(argv: list[str] | None = None) -> int:
             compute_rows(cache)
         elif name == "rows-variant":
             compute_rows(cache, variant=ROWS_VARIANT)
+        elif name == "branches-variant":
+            compute_branches(cache, variant=ROWS_VARIANT)
         elif name == "branches":
             compute_branches(cache)
         else:
@@ -1047,6 +1060,7 @@ PLAN = (
     "branches",
     "appendix",
     "rows-variant",
+    "branches-variant",
     "L3, no lubrication",
     "L1+lub",
     "L3+lub",
