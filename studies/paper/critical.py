@@ -419,6 +419,10 @@ def crossing(
     }
 
 
+ROTATION_MIN = 1e-6
+"""``|omega|`` [1 / tau_b] below which a state Newton finds from the frozen rotating shape does
+not count as frozen rotating (T_fr above 6e6)."""
+
 ROTATING_TOL = (5e-7, 5e-6)
 """Newton tolerances [d / tau_b] tried in turn for the frozen rotating state: its Newton stalls
 near 1e-7 (the tool's default 1e-10 is not reached at B = 22497), far below what T_fr needs."""
@@ -750,6 +754,12 @@ def rows(cache: dict) -> list[dict]:
             for k in ("pitchfork", "hopf", "rotating")
             if "error" in entry.get(k, {})
         ]
+        turning = r.get("omega") is not None and abs(r["omega"]) > ROTATION_MIN
+        if r.get("omega") is not None and not turning:
+            notes.append(
+                f"rotating: Newton from the 22497 shape found a state that does not turn "
+                f"(omega {r['omega']:.1g}), |v_z| {abs(r['v_z']):.4f}"
+            )
         row = {
             "change": v.name,
             "group": v.group,
@@ -759,8 +769,8 @@ def rows(cache: dict) -> list[dict]:
             "ratio_hopf": h["B"] / b_h if h.get("B") and b_h else None,
             "frequency": h.get("frequency"),
             "period_hopf": 2 * math.pi / h["frequency"] if h.get("frequency") else None,
-            "T_fr_22497": r.get("T_fr"),
-            "v_z_22497": r.get("v_z"),
+            "T_fr_22497": r.get("T_fr") if turning else None,
+            "v_z_22497": r.get("v_z") if turning else None,
             "v_z_5000": p["first_velocity"][2] if p.get("first_velocity") else None,
             "cpu_s": sum(x.get("cpu_s", 0.0) for x in (p, h, r)) or None,
             "note": "; ".join(notes),
