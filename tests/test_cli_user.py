@@ -16,6 +16,7 @@ from pathlib import Path
 
 import h5py
 import pytest
+from conftest import small_loop
 
 from tiloop.campaign import sweep
 from tiloop.cli import _parser, main
@@ -26,20 +27,6 @@ from tiloop.run import runner
 
 load_checkpoint = runner.load_checkpoint  # wherever the trajectory package keeps it
 
-SCENE = """
-title = "user"
-[fibre]
-beads = 12
-B = 300
-[initial]
-tilt_deg = 30
-[hydrodynamics]
-model = "rpy"
-[run]
-t_end = {t_end}
-output_every = {output_every}
-block = {block}
-"""
 
 ENV = {
     **{
@@ -59,7 +46,8 @@ def scene_file(
     folder: Path, t_end: float = 20.0, output_every: float = 2.0, block: int = 4, name="s"
 ) -> Path:
     path = folder / f"{name}.toml"
-    path.write_text(SCENE.format(t_end=t_end, output_every=output_every, block=block))
+    run = {"t_end": t_end, "output_every": output_every, "block": block}
+    path.write_text(small_loop(title="user", run=run))
     return path
 
 

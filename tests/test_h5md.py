@@ -6,25 +6,15 @@ from __future__ import annotations
 import h5py
 import numpy as np
 import pytest
+from conftest import small_loop
 
 from tiloop.io.checkpoint import load_checkpoint
 from tiloop.io.trajectory import UNIT_SYMBOLS, UNIT_SYSTEM, TrajectoryWriter, read
 from tiloop.run import runner
 
-SCENE = """
-title = "h5md"
-[fibre]
-beads = 10
-B = 300
-[initial]
-tilt_deg = 30
-[hydrodynamics]
-model = "rpy"
-[run]
-t_end = 6
-output_every = 1.5
-block = 2
-"""
+SCENE = small_loop(
+    title="h5md", fibre={"beads": 10}, run={"t_end": 6.0, "output_every": 1.5, "block": 2}
+)
 
 
 @pytest.fixture(scope="module")
