@@ -210,3 +210,19 @@ def test_scipy_is_a_tested_release_with_the_bdf_internals_stepwise_uses():
     solver.step()
     for name in ("D", "order", "n_equal_steps", "h_abs", "LU", "J", "newton_tol"):
         assert hasattr(solver, name), f"scipy's BDF has no {name} any more"
+
+
+def test_an_undefined_state_gives_nan_velocities_a_zero_jacobian_and_its_cause(loop):
+    """Outside the FENE range the right-hand side is NaN (the step is rejected), its Jacobian
+    zero of the full shape, and ``last_failure`` names the time and the bond."""
+    system, y0 = loop
+    y = y0.copy().reshape(-1, 3)
+    y[1] += 5.0  # bonds 0 and 1 far beyond the FENE bound
+    y = y.ravel()
+    n3 = 3 * system.n_beads
+    v = system.rhs(7.0, y)
+    assert v.shape == (n3,) and np.all(np.isnan(v))
+    assert system.last_failure.time == 7.0 and "bond" in system.last_failure.cause
+    for jac in (system.jacobian(8.0, y), system.frozen_jacobian(8.0, y, system.freeze(0.0, y0))):
+        assert jac.shape == (n3, n3) and not jac.any()
+    assert system.freeze(9.0, y) is None and system.last_failure.time == 9.0

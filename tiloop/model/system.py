@@ -115,8 +115,8 @@ class System:
         """Total potential energy [(G/N) d]."""
         return float(sum(f.energy(r) for f in self.forces))
 
-    def _guarded(self, t: float, y: np.ndarray, evaluate: Callable, failed: Any) -> Any:
-        """``evaluate(r)`` for the beads of state ``y``, or ``failed`` where the model is
+    def _guarded(self, t: float, y: np.ndarray, evaluate: Callable, failed: Callable) -> Any:
+        """``evaluate(r)`` for the beads of state ``y``, or ``failed()`` where the model is
         undefined there (a non-finite position, the FENE range, overlapping spheres in the
         multipole method, a singular matrix), :attr:`last_failure` then saying why."""
         r = y.reshape(self.n_beads, 3)
@@ -126,7 +126,15 @@ class System:
             return evaluate(r)
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
             self.last_failure = Failure(float(t), str(exc))
-            return failed
+            return failed()
+
+    def _undefined_velocities(self) -> np.ndarray:
+        """NaN velocities (3N,): the solver rejects the step."""
+        return np.full(3 * self.n_beads, np.nan)
+
+    def _undefined_jacobian(self) -> np.ndarray:
+        """A zero Jacobian (3N, 3N) for a state where the model is undefined."""
+        return np.zeros((3 * self.n_beads, 3 * self.n_beads))
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         """Bead velocities as a flat array, shape (3N,) [d / tau_b]; NaN where undefined."""
@@ -138,12 +146,13 @@ class System:
                 raise FloatingPointError("non-finite velocity from the mobility")
             return v
 
-        return self._guarded(t, y, velocities, np.full(3 * self.n_beads, np.nan))
+        return self._guarded(t, y, velocities, self._undefined_velocities)
 
     def jacobian(self, t: float, y: np.ndarray) -> np.ndarray:
         """``mu(r) . dF/dr``, shape (3N, 3N) [1 / tau_b]; zero where undefined."""
         self.jacobian_evaluations += 1
-        return self._guarded(t, y, lambda r: self.mobility.matrix(r) @ self.total_jacobian(r), 0.0)
+        jacobian = lambda r: self.mobility.matrix(r) @ self.total_jacobian(r)  # noqa: E731
+        return self._guarded(t, y, jacobian, self._undefined_jacobian)
 
     def freeze(self, t: float, y: np.ndarray) -> FrozenMobility | None:
         """The mobility at ``y`` and its configuration derivative, for one integration step.
@@ -166,7 +175,7 @@ class System:
             mu = self.mobility.matrix(r)  # evaluated on the way when derivative is not None
             return FrozenMobility(y.copy(), mu, derivative, forces.ravel())
 
-        return self._guarded(t, y, frozen, None)
+        return self._guarded(t, y, frozen, lambda: None)
 
     def frozen_rhs(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
         """Velocities (3N,) [d / tau_b] with the mobility linearized about ``frozen``; NaN where
@@ -178,13 +187,13 @@ class System:
                 return frozen.velocities(y, frozen.forces)
             return frozen.velocities(y, self.total_forces(r).ravel())
 
-        return self._guarded(t, y, velocities, np.full(3 * self.n_beads, np.nan))
+        return self._guarded(t, y, velocities, self._undefined_velocities)
 
     def frozen_jacobian(self, t: float, y: np.ndarray, frozen: FrozenMobility) -> np.ndarray:
         """Jacobian (3N, 3N) [1 / tau_b] of :meth:`frozen_rhs`: ``mu_p dF/dr + C_p``."""
         self.jacobian_evaluations += 1
         jacobian = lambda r: frozen.jacobian(self.total_jacobian(r))  # noqa: E731
-        return self._guarded(t, y, jacobian, np.zeros((3 * self.n_beads, 3 * self.n_beads)))
+        return self._guarded(t, y, jacobian, self._undefined_jacobian)
 
     def settings(self) -> dict[str, Any]:
         return {
