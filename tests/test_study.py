@@ -266,3 +266,18 @@ def test_fits_below_r2_09_are_flagged_not_reported():
         {}, "fit:T_g divergence:B_crit", {f"m: {k}": v for k, v in fits.items()}, "m"
     ) == ("unreliable fit (5 points, R² -0.00)")
     assert cell == "no fit"
+
+
+def test_model_label_names_every_model_choice():
+    """Runs of different models never share a label in the study tables."""
+    from tiloop.campaign.phase import model_label
+
+    def label(**hydro):
+        return model_label({"hydrodynamics": {"model": "multipole", "order": 2, **hydro}})
+
+    assert label(lubrication=True) == "L2+lub"
+    assert label(lubrication=True, lubrication_range=float("inf")) == "L2+lub"
+    assert label(lubrication=True, lubrication_range=1.9) == "L2+lub<1.9"
+    assert label(lubrication=False) == "L2"
+    assert label(lubrication=True, rotation=False) == "L2+lub-rot"
+    assert model_label({"hydrodynamics": {"model": "rpy"}}) == "rpy"

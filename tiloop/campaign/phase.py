@@ -171,11 +171,18 @@ def recorded_scene(traj: Any) -> dict[str, Any]:
 
 def model_label(scene: dict[str, Any]) -> str:
     """Short name of a resolved scene's hydrodynamic model (:func:`recorded_scene`):
-    ``free-draining``, ``rpy``, ``L2+lub``, ..."""
+    ``free-draining``, ``rpy``, ``L2+lub``, ``L2+lub<1.9`` (the correction cut off beyond
+    1.9 d), ``L2-rot`` (beads held from rotating), ..."""
     hydro = scene["hydrodynamics"]
     if hydro["model"] != "multipole":
         return str(hydro["model"])
-    return f"L{hydro['order']}" + ("+lub" if hydro["lubrication"] else "")
+    label = f"L{hydro['order']}" + ("+lub" if hydro["lubrication"] else "")
+    reach = hydro.get("lubrication_range")
+    if hydro["lubrication"] and reach is not None and math.isfinite(reach):
+        label += f"<{reach:g}"
+    if hydro.get("rotation") is False:
+        label += "-rot"
+    return label
 
 
 def _statistics(segments: list[dict[str, Any]]) -> tuple[float | None, float | None]:
