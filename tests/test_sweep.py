@@ -19,10 +19,11 @@ import pytest
 import tomllib
 
 from tiloop import cli
-from tiloop.campaign import sweep
+from tiloop.campaign import chain, sweep
 from tiloop.io.checkpoint import load_checkpoint, save_checkpoint
 from tiloop.io.trajectory import TrajectoryWriter, read
 from tiloop.model.scene import SceneError
+from tiloop.run.integrate import Status
 
 RUNNER = "test_sweep:fake_run"
 N = 36
@@ -329,3 +330,21 @@ def test_phase_diagram_of_two_sweep_folders(tmp_path):
         ("9000", "t80: t80", "tilted"),
     ]
     assert (tmp_path / "both.png").is_file()
+
+
+def certified_run(scene_path, output_path, resume=False, **kwargs):
+    """:func:`fake_run`, ending as a run whose attractor was certified."""
+    fake_run(scene_path, output_path, resume=resume, **kwargs)
+    return SimpleNamespace(status=int(Status.ATTRACTOR), message="certified at t = 3000")
+
+
+def test_status_keeps_a_certified_run_certified_in_its_state_file(tmp_path):
+    """``tiloop sweep --status --state`` writes each run's state file again: a certified run's
+    must still say so (it was written as interrupted)."""
+    path = _write_sweep(tmp_path, "B = [1000]\n")
+    out, state = tmp_path / "out", tmp_path / "state"
+    sweep.run_sweep(path, out, workers=1, runner="test_sweep:certified_run", state=state)
+    assert chain.read_state(state, "B001000")["status"] == chain.CERTIFIED
+    rows = sweep.status(path, out, state)
+    assert [row["state"] for row in rows] == ["certified"]
+    assert chain.read_state(state, "B001000")["status"] == chain.CERTIFIED

@@ -657,6 +657,7 @@ def status(
         if state is not None and row["state"] not in ("missing", "elsewhere"):
             labels = {"finished": "finished", "to continue": "finished", "failed": "failed"}
             labels["running"] = "running"
+            labels["certified"] = chain.CERTIFIED
             chain.save_state(task, labels.get(row["state"], "interrupted"))
         rows.append(row)
     return rows
