@@ -30,6 +30,7 @@ import tomllib
 from tiloop.analysis import report
 from tiloop.campaign import chain
 from tiloop.campaign.sweep import dumps
+from tiloop.io.state import load_state
 from tiloop.run import runner
 
 HERE = Path(__file__).resolve().parent
@@ -81,7 +82,7 @@ def _slug(name: str) -> str:
 
 def _scene(row: Row, model: str, start: Path) -> str:
     """The row's flat-run scene, restarted from ``start`` with ``model`` for ``T_RUN``."""
-    state = chain.load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
+    state = load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
     data = tomllib.loads(state["scene"])
     data["title"] = f"B = {row.B} restarted at t = {state['t']:g} with {model}"
     data["initial"] = {"shape": "file", "file": start.name}
@@ -95,7 +96,7 @@ def run_one(row: Row, model: str) -> dict[str, object]:
     RUNS.mkdir(parents=True, exist_ok=True)
     start = RUNS / f"start_B{row.B:06d}.h5"
     if not start.is_file():
-        state = chain.load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
+        state = load_state(HERE / "state" / "flat" / f"flat_B{row.B:06d}.json")
         chain.write_start(state, start)
     stem = f"B{row.B:06d}_{_slug(model)}"
     scene, out = RUNS / f"{stem}.toml", RUNS / f"{stem}.h5"

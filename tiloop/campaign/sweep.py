@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from tiloop.campaign import chain
+from tiloop.io.state import load_state
 from tiloop.model import scene as scenes
 from tiloop.model.schema import (
     Key,
@@ -368,7 +369,7 @@ def _start_of(initial: dict[str, Any] | None, name: str, out: Path) -> dict[str,
         return initial
 
     try:
-        state = chain.load_state(initial["file"])
+        state = load_state(initial["file"])
     except ValueError as exc:
         raise SceneError(f"initial {name!r}: file: {exc}") from None
     start = out / f"start_{name or 'initial'}.h5"
