@@ -8,9 +8,10 @@ to the local vectors ``grad[e, v, a]`` and (when ``want_hess``) the Hessian
 d(local vectors)/d(bead positions) and scatters in a fixed order, so the result is
 deterministic (no atomic adds) and the kernels stay small (they compile fast). ``status[e]``
 is 1 where the element is outside its domain (a FENE bond outside (d, 2 l0 - d)), else 0.
-The bead forces alone, which every right-hand side asks for, come from ``pair_forces`` and
-``angle_forces``: the same laws (one ``ti.func`` each), summed onto the beads inside the kernel,
-element after element in a serialized loop (deterministic too), in one launch.
+The bead forces alone, which every right-hand side asks for, come from ``element_forces``: the
+same laws (one ``ti.func`` each), summed onto the beads inside the kernel, element after element
+in a serialized loop (deterministic too), for all the element forces of a system in one launch
+(a launch costs far more than the few hundred elements it sums).
 
 No ``from __future__ import annotations`` here: Taichi reads the kernel annotations at run time.
 """
@@ -139,31 +140,6 @@ def pair_terms(
             _store_local_hess(e, 0, 0, hess, _radial_hessian(u, length, d1, law_terms[2]))
 
 
-@ti.kernel
-def pair_forces(
-    r: arr2, pairs: iarr2, law: ti.i32, p1: ti.f64, p2: ti.f64, p3: ti.f64, out: arr2
-) -> ti.i32:
-    """Add the forces of the radial pair law (as in :func:`pair_terms`) to ``out`` (N, 3).
-
-    The pairs are visited in order, one at a time (a deterministic sum, no atomics). Returns
-    the first pair out of the law's domain, -1 if none.
-    """
-    first_bad = -1
-    ti.loop_config(serialize=True)
-    for e in range(pairs.shape[0]):
-        i, j = pairs[e, 0], pairs[e, 1]
-        x = _pos(r, j) - _pos(r, i)
-        length = x.norm()
-        law_terms = _radial_law(law, length, p1, p2, p3)
-        if law_terms[3] != 0.0 and first_bad < 0:
-            first_bad = e
-        g = law_terms[1] * (x / length)  # dU/dx: bead i gets +g, bead j gets -g
-        for a in ti.static(range(3)):
-            out[i, a] += g[a]
-            out[j, a] += -g[a]
-    return first_bad
-
-
 @ti.func
 def _bending_law(law: ti.i32, c: ti.f64, kappa: ti.f64) -> vec3:
     """(U, dU/dc, d2U/dc2) of a bending law at c = cos beta."""
@@ -232,23 +208,59 @@ def angle_terms(
 
 
 @ti.kernel
-def angle_forces(r: arr2, angles: iarr2, law: ti.i32, kappa: ti.f64, out: arr2):
-    """Add the bending forces (as in :func:`angle_terms`) to ``out`` (N, 3), the angles visited
-    in order, one at a time (a deterministic sum, no atomics)."""
+def element_forces(r: arr2, ints: iarr1, params: arr1, out: arr3) -> ti.i32:
+    """Add the bead forces of several element forces to ``out`` (S, N, 3), one section each.
+
+    Section ``s`` is one force: its elements have ``P = ints[1 + 4 s]`` beads (2: a radial pair
+    law as in :func:`pair_terms`, 3: a bending law as in :func:`angle_terms`), law
+    ``ints[2 + 4 s]``, and their beads are ``ints[first : first + P * count]`` with ``first, count
+    = ints[3 + 4 s], ints[4 + 4 s]`` (``ints[0] = S``); its parameters are ``params[3 s : 3 s +
+    3]`` (a pair law's p1, p2, p3; a bending law's kappa = A / l0 first). The sections, and the
+    elements of each, are visited in order, one at a time (a deterministic sum, no atomics), and
+    section ``s`` adds to ``out[s]``. Returns the first element out of its law's domain, counted
+    over the sections in order, -1 if none.
+    """
+    first_bad = -1
+    offset = 0
     ti.loop_config(serialize=True)
-    for e in range(angles.shape[0]):
-        i0, i1, i2 = angles[e, 0], angles[e, 1], angles[e, 2]
-        a = _pos(r, i1) - _pos(r, i0)
-        b = _pos(r, i2) - _pos(r, i1)
-        la = a.norm()
-        lb = b.norm()
-        ua = a / la
-        ub = b / lb
-        c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
-        u_c = _bending_law(law, c, kappa)[1]
-        g_a = u_c * ((ub - c * ua) / la)  # dU/da
-        g_b = u_c * ((ua - c * ub) / lb)  # dU/db; a = r_i1 - r_i0, b = r_i2 - r_i1
-        for k in ti.static(range(3)):
-            out[i0, k] += g_a[k]
-            out[i1, k] += -(g_a[k] - g_b[k])
-            out[i2, k] += -g_b[k]
+    for s in range(ints[0]):
+        beads = ints[1 + 4 * s]
+        law = ints[2 + 4 * s]
+        first = ints[3 + 4 * s]
+        count = ints[4 + 4 * s]
+        p1 = params[3 * s]
+        if beads == 2:
+            p2 = params[3 * s + 1]
+            p3 = params[3 * s + 2]
+            for e in range(count):
+                i, j = ints[first + 2 * e], ints[first + 2 * e + 1]
+                x = _pos(r, j) - _pos(r, i)
+                length = x.norm()
+                law_terms = _radial_law(law, length, p1, p2, p3)
+                if law_terms[3] != 0.0 and first_bad < 0:
+                    first_bad = offset + e
+                g = law_terms[1] * (x / length)  # dU/dx: bead i gets +g, bead j gets -g
+                for a in ti.static(range(3)):
+                    out[s, i, a] += g[a]
+                    out[s, j, a] += -g[a]
+        else:
+            for e in range(count):
+                i0 = ints[first + 3 * e]
+                i1 = ints[first + 3 * e + 1]
+                i2 = ints[first + 3 * e + 2]
+                a = _pos(r, i1) - _pos(r, i0)
+                b = _pos(r, i2) - _pos(r, i1)
+                la = a.norm()
+                lb = b.norm()
+                ua = a / la
+                ub = b / lb
+                c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
+                u_c = _bending_law(law, c, p1)[1]
+                g_a = u_c * ((ub - c * ua) / la)  # dU/da
+                g_b = u_c * ((ua - c * ub) / lb)  # dU/db; a = r_i1 - r_i0, b = r_i2 - r_i1
+                for k in ti.static(range(3)):
+                    out[s, i0, k] += g_a[k]
+                    out[s, i1, k] += -(g_a[k] - g_b[k])
+                    out[s, i2, k] += -g_b[k]
+        offset += count
+    return first_bad

@@ -7,7 +7,8 @@ Units: positions [d], forces [G/N], energies [(G/N) d]. The Jacobian is dF/dr wi
 from __future__ import annotations
 
 import abc
-from collections.abc import Mapping
+import functools
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -40,11 +41,12 @@ class Force(abc.ABC):
     2. ``_terms(r, want_hess)``: energy per element (E,), gradient per element (E, V, 3) and,
        when ``want_hess``, Hessian per element (E, 3V, 3V), with respect to the V local vectors
        of elements of P beads listed in ``self.elements`` (E, P), int32; ``local`` (V, P) is
-       the constant derivative of the local vectors by the bead positions; and ``_forces(r)``,
-       the bead forces (N, 3) from one kernel that adds the elements' terms in order (the
-       right-hand side asks for forces most often: one launch, nothing scattered in Python).
-       Subclasses without elements (gravity) override ``_energy``, ``_forces`` and
-       ``_jacobian`` instead.
+       the constant derivative of the local vectors by the bead positions; and the bead forces
+       (N, 3), either as ``_section()``, the law and parameters with which the element-forces
+       kernel adds the elements' terms in order (the right-hand side asks for forces most
+       often: all such forces of a system in one launch, :func:`total`, nothing scattered in
+       Python), or as ``_forces(r)``. Subclasses without elements (gravity) override
+       ``_energy``, ``_forces`` and ``_jacobian`` instead.
     3. ``settings()``: the parameters that define the force.
     4. For the registry (:data:`REGISTRY`, from which the scene's ``[effects]`` keys come):
        ``effect``, the ``[effects]`` key that selects it; ``choice``, the value of that key
@@ -138,25 +140,159 @@ class Force(abc.ABC):
     def _energy(self, r: np.ndarray) -> float:
         return float(np.sum(self._terms(r, False)[0]))
 
-    @abc.abstractmethod
+    def _section(self) -> tuple[int, float, float, float] | None:
+        """The law and its three parameters with which the element-forces kernel
+        (:func:`tiloop.kernels.forces.element_forces`) sums this force's elements onto the
+        beads, or None (the default) when ``_forces`` gives the bead forces."""
+        return None
+
     def _forces(self, r: np.ndarray) -> np.ndarray:
-        """Forces (N, 3) [G/N] on the beads at positions ``r`` (N, 3) [d]."""
+        """Forces (N, 3) [G/N] on the beads at positions ``r`` (N, 3) [d]; by default this
+        force's section of the element-forces kernel (:meth:`_section`)."""
+        out, bad = _launch((self,), r)
+        if bad is not None:
+            raise self._outside(r, bad[1])
+        return out[0]
 
     def _jacobian(self, r: np.ndarray) -> np.ndarray:
         _, _, hess = self._terms(r, True)
-        e, v = len(self.elements), len(self.local)
+        e, v, p = len(self.elements), len(self.local), self.elements.shape[1]
         h = hess.reshape(e, v, 3, v, 3)
-        per_bead = np.einsum("vp,wq,evawb->epaqb", self.local, self.local, h)
-        p = self.elements.shape[1]
-        idx = (3 * self.elements[:, :, None] + np.arange(3)).reshape(e, -1)
-        out = np.zeros((3 * self.n_beads, 3 * self.n_beads))
-        np.add.at(out, (idx[:, :, None], idx[:, None, :]), -per_bead.reshape(e, 3 * p, 3 * p))
-        return out
+        # per bead pair (p, q): -sum_(v, w) local[v, p] local[w, q] h[:, v, :, w, :], the
+        # terms in the order of v, then w, and added onto the beads element after element
+        # (bincount adds its weights in order): the sums of einsum and np.add.at, bit for bit
+        per_bead = np.empty((e, p, 3, p, 3))
+        for (bp, bq), terms in _bead_pair_terms(self.local.tobytes(), v, p):
+            acc = terms[0][2] * h[:, terms[0][0], :, terms[0][1], :]
+            for tv, tw, coef in terms[1:]:
+                acc += coef * h[:, tv, :, tw, :]
+            np.negative(acc, out=per_bead[:, bp, :, bq, :])
+        n3 = 3 * self.n_beads
+        out = np.bincount(self._scatter, weights=per_bead.ravel(), minlength=n3 * n3)
+        return out.reshape(n3, n3)
+
+    @functools.cached_property
+    def _scatter(self) -> np.ndarray:
+        """Flat index ``3 N (3 i + a) + 3 j + b`` of every entry of the per-element Hessians on
+        the beads, in the order of ``per_bead`` (E, P, 3, P, 3) of :meth:`_jacobian`, int64."""
+        e = len(self.elements)
+        idx = (3 * self.elements[:, :, None].astype(np.int64) + np.arange(3)).reshape(e, -1)
+        return (3 * self.n_beads * idx[:, :, None] + idx[:, None, :]).ravel()
 
     def _buffers(self, want_hess: bool):
         e, v = len(self.elements), len(self.local)
         hess_shape = (e, 3 * v, 3 * v) if want_hess else (1, 1, 1)
         return np.empty(e), np.empty((e, v, 3)), np.empty(hess_shape)
+
+
+@functools.cache
+def _bead_pair_terms(
+    local: bytes, v: int, p: int
+) -> tuple[tuple[tuple[int, int], tuple[tuple[int, int, float], ...]], ...]:
+    """The nonzero terms ``(v, w, local[v, p] local[w, q])`` of each bead pair ``(p, q)`` of an
+    element, in the order of v, then w, for ``local`` (V, P) given as its float64 bytes."""
+    matrix = np.frombuffer(local, dtype=np.float64).reshape(v, p)
+    pairs = []
+    for bp in range(p):
+        for bq in range(p):
+            terms = tuple(
+                (tv, tw, float(matrix[tv, bp] * matrix[tw, bq]))
+                for tv in range(v)
+                for tw in range(v)
+                if matrix[tv, bp] * matrix[tw, bq] != 0.0
+            )
+            if terms:
+                pairs.append(((bp, bq), terms))
+    return tuple(pairs)
+
+
+def total(forces: Sequence[Force], positions: Any) -> np.ndarray:
+    """The sum of the bead forces of ``forces``, added in list order.
+
+    Every force counts one evaluation, as with :meth:`Force.forces`; the forces that have a
+    kernel section (:meth:`Force._section`) are evaluated together, in one launch of the
+    element-forces kernel, the others one by one.
+
+    Parameters
+    ----------
+    forces : sequence of Force
+    positions : array_like, shape (N, 3), float64 [d]
+
+    Returns
+    -------
+    ndarray, shape (N, 3), float64 [G/N]
+
+    Raises
+    ------
+    ValueError
+        For positions of a shape the forces do not take, or the error of the first force (in
+        list order) met outside its domain (:class:`FENERangeError`,
+        :class:`ContactOverlapError`).
+
+    Examples
+    --------
+    >>> r = [[0.0, 0.0, 0.0], [1.01, 0.0, 0.0], [0.505, 0.874685, 0.0]]
+    >>> out = total([FENE(3, True, k=100.0, l0=1.01), Gravity(3)], r)
+    >>> out.shape, bool(abs(out[:, 2] + 1.0).max() < 1e-4)
+    ((3, 3), True)
+    """
+    r = as_positions(positions)
+    for force in forces:
+        if force.n_beads != len(r):
+            raise ValueError(f"positions must have {force.n_beads} beads, got {len(r)}")
+    kernel = tuple(force for force in forces if force._section() is not None)
+    sections, bad = _launch(kernel, r)
+    out = np.zeros((len(r), 3))
+    k = 0
+    for force in forces:
+        force.evaluations["forces"] += 1
+        if force._section() is None:
+            out += force._forces(r)
+            continue
+        if bad is not None and bad[0] == k:
+            raise force._outside(r, bad[1])
+        out += sections[k]
+        k += 1
+    return out
+
+
+def _launch(forces: tuple[Force, ...], r: np.ndarray) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """The bead forces of ``forces`` (each with a kernel section) at ``r`` (N, 3) [d], from one
+    launch of the element-forces kernel: shape (S, N, 3), float64 [G/N], and the first
+    (section, element) out of its law's domain, or None."""
+    out = np.zeros((len(forces), len(r), 3))
+    ints, params, counts = _packed(tuple((force, force._section()) for force in forces))
+    if not counts[-1]:
+        return out, None
+    from tiloop.kernels import forces as kern  # Taichi: compiled on first use
+
+    first_bad = kern.element_forces(r, ints, params, out)
+    if first_bad < 0:
+        return out, None
+    section = int(np.searchsorted(counts, first_bad, side="right")) - 1
+    return out, (section, first_bad - int(counts[section]))
+
+
+@functools.lru_cache(maxsize=16)
+def _packed(
+    sections: tuple[tuple[Force, tuple[int, float, float, float]], ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The kernel arguments of ``(force, section)`` pairs: the int32 table and elements, the
+    float64 parameters (three per section), and the elements before each section (S + 1,)."""
+    sizes = [len(force.elements) for force, _ in sections]
+    counts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    header = 1 + 4 * len(sections)
+    table, first = [len(sections)], header
+    for (force, (law, *_)), size in zip(sections, sizes, strict=True):
+        beads = force.elements.shape[1]
+        table += [beads, law, first, size]
+        first += beads * size
+    elements = [np.ravel(force.elements) for force, _ in sections]
+    ints = np.concatenate([np.array(table), *elements]).astype(np.int32)
+    params = np.array([section[1:] for _, section in sections], dtype=np.float64).ravel()
+    for array in (ints, params, counts):
+        array.flags.writeable = False
+    return ints, params, counts
 
 
 def bonds(n_beads: int, closed: bool) -> np.ndarray:
@@ -219,15 +355,8 @@ class _PairForce(Force):
             raise self._outside(r, int(np.flatnonzero(status)[0]))
         return energy, grad, hess
 
-    def _forces(self, r: np.ndarray) -> np.ndarray:
-        from tiloop.kernels import forces as kern  # Taichi: compiled on first use
-
-        out = np.zeros((self.n_beads, 3))
-        if len(self.elements):
-            bad = kern.pair_forces(r, self.elements, *self._law(), out)
-            if bad >= 0:
-                raise self._outside(r, bad)
-        return out
+    def _section(self) -> tuple[int, float, float, float]:
+        return self._law()
 
 
 class _Stretching(_PairForce):
@@ -325,13 +454,8 @@ class _Bending(Force):
             )
         return energy, grad, hess
 
-    def _forces(self, r: np.ndarray) -> np.ndarray:
-        from tiloop.kernels import forces as kern  # Taichi: compiled on first use
-
-        out = np.zeros((self.n_beads, 3))
-        if len(self.elements):
-            kern.angle_forces(r, self.elements, self.law, self.A / self.l0, out)
-        return out
+    def _section(self) -> tuple[int, float, float, float] | None:
+        return self.law, self.A / self.l0, 0.0, 0.0
 
 
 class HarmonicBending(_Bending):
@@ -416,6 +540,9 @@ class HarmonicLocalBending(_Bending):
                 - (g / m**2)[:, None, None] * d2m
             )
         return energy, grad, hess
+
+    def _section(self) -> None:
+        return None  # the prefactor depends on the bond lengths: summed here, not in the kernel
 
     def _forces(self, r: np.ndarray) -> np.ndarray:
         _, grad, _ = self._terms(r, False)

@@ -103,8 +103,8 @@ class System:
         self.non_bonded = F.non_bonded(self.n_beads, self.closed)
 
     def total_forces(self, r: np.ndarray) -> np.ndarray:
-        """Sum of all forces, shape (N, 3), float64 [G/N]."""
-        return sum((f.forces(r) for f in self.forces), np.zeros((self.n_beads, 3)))
+        """Sum of all forces, shape (N, 3), float64 [G/N] (:func:`tiloop.model.forces.total`)."""
+        return F.total(self.forces, r)
 
     def total_jacobian(self, r: np.ndarray) -> np.ndarray:
         """Sum of all force Jacobians dF/dr, shape (3N, 3N), float64 [G/(N d)]."""
