@@ -683,15 +683,19 @@ class Multipole(Mobility):
 
         l_pp = self._schur_factor(r)  # Fortran-ordered lower triangle
         dzeta = self._friction_correction(r)
-        x = np.triu(l_pp.T[:, :rows])  # the needed columns of L_PP^T
+        p = len(l_pp)
+        x = np.zeros((p, p if rows is None else rows), order="F")  # as LAPACK takes it
+        upper = _upper_triangle(*x.shape)
+        np.copyto(x, l_pp.T[:, : x.shape[1]], where=upper)  # the needed columns of L_PP^T
         if dzeta is not None:
             # dzeta is symmetric: its C-ordered buffer read as Fortran-ordered is dzeta too
             b = blas.dtrmm(1.0, l_pp, dzeta.T, side=1, lower=1, overwrite_b=1)
             b = blas.dtrmm(1.0, l_pp, b, lower=1, trans_a=1, overwrite_b=1)
-            b[np.diag_indices_from(b)] += 1.0
+            diagonal = np.einsum("ii->i", b)  # a view
+            diagonal += 1.0
             c, info = lapack.dpotrf(b, lower=1, overwrite_a=1, clean=0)
             _check_factor(info, "I + L^T dzeta L")
-            x = blas.dtrsm(1.0, c, np.asfortranarray(x), lower=1, overwrite_b=1)
+            x = blas.dtrsm(1.0, c, x, lower=1, overwrite_b=1)
         return x.T @ x
 
     def _schur_factor(self, r: np.ndarray) -> np.ndarray:
@@ -724,6 +728,14 @@ class Multipole(Mobility):
         _check_factor(info, "the Galerkin matrix")
         p = 6 * n
         return np.asfortranarray(factor[-p:, -p:])
+
+
+@functools.cache
+def _upper_triangle(rows: int, columns: int) -> np.ndarray:
+    """True on and above the diagonal, shape (rows, columns), bool (read-only)."""
+    mask = ~np.tri(rows, columns, -1, dtype=bool)
+    mask.flags.writeable = False
+    return mask
 
 
 def _check_factor(info: int, what: str) -> None:
