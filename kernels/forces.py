@@ -38,6 +38,11 @@ def _pos(r: ti.template(), i: ti.i32) -> vec3:
 
 
 @ti.func
+def _flat_pos(data: ti.template(), start: ti.i32, i: ti.i32) -> vec3:
+    return vec3(data[start + 3 * i], data[start + 3 * i + 1], data[start + 3 * i + 2])
+
+
+@ti.func
 def _outer(u: vec3, v: vec3) -> mat3:
     return u.outer_product(v)
 
@@ -208,48 +213,54 @@ def angle_terms(
 
 
 @ti.kernel
-def element_forces(r: arr2, ints: iarr1, params: arr1, out: arr3) -> ti.i32:
-    """Add the bead forces of several element forces to ``out`` (S, N, 3), one section each.
+def element_forces(ints: iarr1, data: arr1):
+    """Add the bead forces of several element forces onto the beads, one section each.
 
-    Section ``s`` is one force: its elements have ``P = ints[1 + 4 s]`` beads (2: a radial pair
-    law as in :func:`pair_terms`, 3: a bending law as in :func:`angle_terms`), law
-    ``ints[2 + 4 s]``, and their beads are ``ints[first : first + P * count]`` with ``first, count
-    = ints[3 + 4 s], ints[4 + 4 s]`` (``ints[0] = S``); its parameters are ``params[3 s : 3 s +
-    3]`` (a pair law's p1, p2, p3; a bending law's kappa = A / l0 first). The sections, and the
-    elements of each, are visited in order, one at a time (a deterministic sum, no atomics), and
-    section ``s`` adds to ``out[s]``. Returns the first element out of its law's domain, counted
-    over the sections in order, -1 if none.
+    ``ints = [S, N, then per section (P, law, first, count), then the elements' beads]``:
+    section ``s`` is one force, whose elements have ``P`` beads (2: a radial pair law as in
+    :func:`pair_terms`, 3: a bending law as in :func:`angle_terms`), listed in ``ints[first :
+    first + P * count]``. ``data = [params (S, 3), r (N, 3), out (S, N, 3), bad]``, flat: the
+    law's three parameters of each section (a bending law's kappa = A / l0 first), the
+    positions, the forces that section ``s`` adds to ``out[s]``, and one slot where the kernel
+    writes the first element out of its law's domain, counted over the sections in order (-1
+    if none). The sections, and the elements of each, are visited in order, one at a time (a
+    deterministic sum, no atomics). Every argument costs launch time: hence two packed ones.
     """
+    nsec = ints[0]
+    n = ints[1]
+    r0 = 3 * nsec
+    out0 = r0 + 3 * n
     first_bad = -1
     offset = 0
     ti.loop_config(serialize=True)
-    for s in range(ints[0]):
-        beads = ints[1 + 4 * s]
-        law = ints[2 + 4 * s]
-        first = ints[3 + 4 * s]
-        count = ints[4 + 4 * s]
-        p1 = params[3 * s]
+    for s in range(nsec):
+        beads = ints[2 + 4 * s]
+        law = ints[3 + 4 * s]
+        first = ints[4 + 4 * s]
+        count = ints[5 + 4 * s]
+        p1 = data[3 * s]
+        base = out0 + 3 * n * s
         if beads == 2:
-            p2 = params[3 * s + 1]
-            p3 = params[3 * s + 2]
+            p2 = data[3 * s + 1]
+            p3 = data[3 * s + 2]
             for e in range(count):
                 i, j = ints[first + 2 * e], ints[first + 2 * e + 1]
-                x = _pos(r, j) - _pos(r, i)
+                x = _flat_pos(data, r0, j) - _flat_pos(data, r0, i)
                 length = x.norm()
                 law_terms = _radial_law(law, length, p1, p2, p3)
                 if law_terms[3] != 0.0 and first_bad < 0:
                     first_bad = offset + e
                 g = law_terms[1] * (x / length)  # dU/dx: bead i gets +g, bead j gets -g
                 for a in ti.static(range(3)):
-                    out[s, i, a] += g[a]
-                    out[s, j, a] += -g[a]
+                    data[base + 3 * i + a] += g[a]
+                    data[base + 3 * j + a] += -g[a]
         else:
             for e in range(count):
                 i0 = ints[first + 3 * e]
                 i1 = ints[first + 3 * e + 1]
                 i2 = ints[first + 3 * e + 2]
-                a = _pos(r, i1) - _pos(r, i0)
-                b = _pos(r, i2) - _pos(r, i1)
+                a = _flat_pos(data, r0, i1) - _flat_pos(data, r0, i0)
+                b = _flat_pos(data, r0, i2) - _flat_pos(data, r0, i1)
                 la = a.norm()
                 lb = b.norm()
                 ua = a / la
@@ -259,8 +270,8 @@ def element_forces(r: arr2, ints: iarr1, params: arr1, out: arr3) -> ti.i32:
                 g_a = u_c * ((ub - c * ua) / la)  # dU/da
                 g_b = u_c * ((ua - c * ub) / lb)  # dU/db; a = r_i1 - r_i0, b = r_i2 - r_i1
                 for k in ti.static(range(3)):
-                    out[s, i0, k] += g_a[k]
-                    out[s, i1, k] += -(g_a[k] - g_b[k])
-                    out[s, i2, k] += -g_b[k]
+                    data[base + 3 * i0 + k] += g_a[k]
+                    data[base + 3 * i1 + k] += -(g_a[k] - g_b[k])
+                    data[base + 3 * i2 + k] += -g_b[k]
         offset += count
-    return first_bad
+    data[out0 + 3 * n * nsec] = ti.cast(first_bad, ti.f64)

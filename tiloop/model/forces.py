@@ -149,7 +149,7 @@ class Force(abc.ABC):
     def _forces(self, r: np.ndarray) -> np.ndarray:
         """Forces (N, 3) [G/N] on the beads at positions ``r`` (N, 3) [d]; by default this
         force's section of the element-forces kernel (:meth:`_section`)."""
-        out, bad = _launch((self,), r)
+        out, bad = _launch(((self, self._section()),), r)
         if bad is not None:
             raise self._outside(r, bad[1])
         return out[0]
@@ -240,13 +240,13 @@ def total(forces: Sequence[Force], positions: Any) -> np.ndarray:
     for force in forces:
         if force.n_beads != len(r):
             raise ValueError(f"positions must have {force.n_beads} beads, got {len(r)}")
-    kernel = tuple(force for force in forces if force._section() is not None)
-    sections, bad = _launch(kernel, r)
+    plan = tuple((force, force._section()) for force in forces)
+    sections, bad = _launch(tuple(item for item in plan if item[1] is not None), r)
     out = np.zeros((len(r), 3))
     k = 0
-    for force in forces:
+    for force, section in plan:
         force.evaluations["forces"] += 1
-        if force._section() is None:
+        if section is None:
             out += force._forces(r)
             continue
         if bad is not None and bad[0] == k:
@@ -256,17 +256,23 @@ def total(forces: Sequence[Force], positions: Any) -> np.ndarray:
     return out
 
 
-def _launch(forces: tuple[Force, ...], r: np.ndarray) -> tuple[np.ndarray, tuple[int, int] | None]:
-    """The bead forces of ``forces`` (each with a kernel section) at ``r`` (N, 3) [d], from one
-    launch of the element-forces kernel: shape (S, N, 3), float64 [G/N], and the first
+def _launch(
+    sections: tuple[tuple[Force, tuple[int, float, float, float]], ...], r: np.ndarray
+) -> tuple[np.ndarray, tuple[int, int] | None]:
+    """The bead forces of the ``(force, its kernel section)`` pairs at ``r`` (N, 3) [d], from
+    one launch of the element-forces kernel: shape (S, N, 3), float64 [G/N], and the first
     (section, element) out of its law's domain, or None."""
-    out = np.zeros((len(forces), len(r), 3))
-    ints, params, counts = _packed(tuple((force, force._section()) for force in forces))
+    ints, params, counts = _packed(len(r), sections)
+    data = np.zeros(len(params) + 3 * len(r) * (len(sections) + 1) + 1)
+    data[: len(params)] = params
+    data[len(params) : len(params) + r.size] = r.ravel()
+    out = data[len(params) + r.size : -1].reshape(len(sections), len(r), 3)
     if not counts[-1]:
         return out, None
     from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
-    first_bad = kern.element_forces(r, ints, params, out)
+    kern.element_forces(ints, data)
+    first_bad = int(data[-1])
     if first_bad < 0:
         return out, None
     section = int(np.searchsorted(counts, first_bad, side="right")) - 1
@@ -275,14 +281,13 @@ def _launch(forces: tuple[Force, ...], r: np.ndarray) -> tuple[np.ndarray, tuple
 
 @functools.lru_cache(maxsize=16)
 def _packed(
-    sections: tuple[tuple[Force, tuple[int, float, float, float]], ...],
+    n_beads: int, sections: tuple[tuple[Force, tuple[int, float, float, float]], ...]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The kernel arguments of ``(force, section)`` pairs: the int32 table and elements, the
+    """The kernel's view of ``(force, section)`` pairs: the int32 table and elements, the
     float64 parameters (three per section), and the elements before each section (S + 1,)."""
     sizes = [len(force.elements) for force, _ in sections]
     counts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    header = 1 + 4 * len(sections)
-    table, first = [len(sections)], header
+    table, first = [len(sections), n_beads], 2 + 4 * len(sections)
     for (force, (law, *_)), size in zip(sections, sizes, strict=True):
         beads = force.elements.shape[1]
         table += [beads, law, first, size]
