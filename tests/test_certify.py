@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from tiloop.analysis import report
-from tiloop.dynamics import equilibrium, spectrum
+from tiloop.dynamics import equilibrium, orbit, spectrum
 from tiloop.model import scene as scenes
 from tiloop.model.system import build
 from tiloop.run.certify import KEY, LINEAR_BOUND, RATE_TOL, Certifier, efold, shape_distance
@@ -330,3 +330,102 @@ def test_linear_decay_certifies_earlier_with_the_same_state():
     decay = a["decay"]
     assert decay["t_second"] - decay["t_first"] >= efold(a["leading"])
     assert decay["rate"] == pytest.approx(decay["predicted_rate"], rel=RATE_TOL)
+
+
+# ---------------------------------------------------------------------------------------------
+# cost on a moving run, and periodic orbits
+
+
+def _blocks(shapes, every: float = 500.0, block: int = 128, start: float = 0.0):
+    """Blocks of ``block`` frames 1 apart, a check due at the end of each (``every``)."""
+    t = start
+    for shape_of in shapes:
+        times = t + np.arange(1.0, block + 1.0) * every / block
+        yield times, np.array([shape_of(s) for s in times])
+        t = float(times[-1])
+
+
+def _ring(n: int = 6) -> np.ndarray:
+    a = 2 * np.pi * np.arange(n) / n
+    return 1.6 * np.stack([np.cos(a), np.sin(a), 0.0 * a], axis=1)
+
+
+def test_a_moving_run_spends_no_evaluation_on_its_checks(monkeypatch):
+    """A shape oscillating with a growing amplitude (no steady state, no recurrence within the
+    tolerance) is screened without a single mobility evaluation, Newton solve or shooting."""
+    scene = _scene('stop = "attractor"\n')
+    certifier = Certifier.of_scene(scene, build(scene))
+    ring, mode, other = _ring(), np.zeros((6, 3)), np.zeros((6, 3))
+    mode[0, 2], mode[3, 2], other[1, 2], other[4, 2] = 1.0, -1.0, 1.0, -1.0
+
+    def growing(t):
+        phase = 2 * np.pi * t / 97.0
+        return ring + 0.05 * np.exp(t / 800.0) * (np.sin(phase) * mode + np.cos(phase) * other)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a moving run must not reach Newton or shooting")
+
+    monkeypatch.setattr(equilibrium, "solve", refuse)
+    monkeypatch.setattr(orbit, "shoot", refuse)
+    for times, frames in _blocks([growing] * 6, every=500.0, block=256):
+        assert certifier.after_block(times, frames) is None
+    assert certifier.checks == 6 and certifier.evaluations == 0
+    assert certifier.solves == 0 and certifier.shootings == 0
+    rec = certifier.last["recurrence"]
+    assert rec["residual"] > 1e-3 and rec["period"] == pytest.approx(97.0, rel=1e-2)
+
+
+def test_a_failed_attempt_waits_for_the_residual_to_drop_and_resumes_so(monkeypatch):
+    """After Newton fails on a shape changing by 6e-4 d per half block, the next checks at the
+    same change solve nothing; once the change is below a quarter of it, Newton runs again. A
+    certifier rebuilt from ``saved()`` after the failure decides the same."""
+    scene = _scene('stop = "attractor"\n')
+    calls = []
+
+    def fail(system, positions, **kwargs):
+        calls.append(1)
+        raise equilibrium.NewtonError("no convergence")
+
+    monkeypatch.setattr(equilibrium, "solve", fail)
+    ring, mode = _ring(), np.zeros((6, 3))
+    mode[1, 2] = 1.0
+
+    def creeping(size):
+        return lambda t: ring + size * (t % 500.0) / 250.0 * mode
+
+    shapes = [creeping(6e-4)] * 4 + [creeping(1e-4)]
+    first = Certifier.of_scene(scene, build(scene))
+    blocks = list(_blocks(shapes, every=500.0))
+    first.after_block(*blocks[0])
+    assert len(calls) == 1 and 1e-4 < first.gate["steady"] < 6e-4 / 4
+    again = Certifier(first.system, 500.0, 1e-5, 1e-3, json.loads(json.dumps(first.saved())))
+    for c in (first, again):
+        for times, frames in blocks[1:4]:
+            c.after_block(times, frames)
+    assert len(calls) == 1
+    assert {**first.saved(), "cpu_seconds": 0} == {**again.saved(), "cpu_seconds": 0}
+    assert "not yet below" in first.last["reason"] and first.evaluations == 0
+    first.after_block(*blocks[4])
+    assert len(calls) == 2
+
+
+def test_recurrence_reads_the_period_from_the_frames():
+    """Returns to the section through the last frame of a shape that oscillates, drifts down
+    and turns about z: the period to 1e-6 from frames 2 apart, the recurrence residual tiny;
+    a second incommensurate frequency makes the shape return no better than its amplitude."""
+    ring, mode, other = _ring(8), np.zeros((8, 3)), np.zeros((8, 3))
+    mode[::2, 2], mode[1::2, 0], other[:4, 2] = 1.0, 0.5, 1.0
+    t = np.arange(0.0, 700.0, 2.0)
+
+    def frames(second: float):
+        out = []
+        for s in t:
+            shape = ring + 0.3 * np.sin(2 * np.pi * s / 161.3) * mode
+            shape = shape + second * np.sin(s / 37.1) * other
+            out.append(shape @ orbit.turn_matrix(1e-3 * s).T + [0.0, 0.0, -1.5 * s])
+        return np.array(out)
+
+    rec = orbit.recurrence(t, frames(0.0))
+    assert rec.period == pytest.approx(161.3, rel=1e-6) and rec.residual < 1e-5
+    assert len(rec.times) >= 4
+    assert orbit.recurrence(t, frames(0.05)).residual > 1e-3

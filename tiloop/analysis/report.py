@@ -1,9 +1,10 @@
 """``tiloop analyze``: observables of a trajectory, a summary and its dynamical mode.
 
-The summary and the mode use one window, ``t >= after`` (default the second half of the run,
-:func:`tiloop.analysis.modes.default_after`), and the report says which. It also flags non-bonded
-beads
-that overlap (centres closer than one bead diameter): a loop passing through itself.
+The summary and the mode use one window, ``t >= after`` (default the second half of the run, or
+from where the run settled after its last change if that is later: the mirror plane lost, theta
+leaving for good; :func:`tiloop.analysis.modes.classify`), and the report says which and why.
+It also flags non-bonded beads that overlap (centres closer than one bead diameter): a loop
+passing through itself.
 """
 
 from __future__ import annotations
@@ -231,7 +232,9 @@ def analyze(
     ----------
     path : path-like, a trajectory written by ``tiloop run``
     after : float, optional [tau_b]
-        Start of the window of both the summary and the mode; default the middle of the run.
+        Start of the window of both the summary and the mode; default the middle of the run,
+        or later where the run settled later after its last change
+        (:func:`tiloop.analysis.modes.classify`; ``ModeResult.start`` says which).
     series : bool
         Include the per-frame series in the report.
     save : path-like or True, optional
@@ -245,14 +248,15 @@ def analyze(
     if save:
         saved = observables_path(path) if save is True else Path(save)
         write_observables(saved, traj.steps, traj.times, obs, observables.UNITS, source=path)
-    start = modes.default_after(traj.times) if after is None else float(after)
+    mode = modes.classify(traj, after=after)
+    start = mode.window[0] if after is None else float(after)
     report = Report(
         file=str(path),
         title=traj.title or "",
         status=str(traj.parameters.get("status", "unknown")),
         after=start,
         summary=summarize(traj, obs, start),
-        mode=modes.classify(traj, after=start),
+        mode=mode,
         saved=None if saved is None else str(saved),
         certificate=traj.parameters.get("certificate"),
     )
@@ -329,13 +333,16 @@ def certificate_lines(cert: dict[str, Any] | None) -> list[str]:
     if not isinstance(cert, dict):
         return []
     checks = f"{cert.get('checks', 0)} checks, {cert.get('newton_solves', 0)} Newton solves"
+    if cert.get("shootings"):
+        checks += f", {cert['shootings']} shootings ({cert.get('flow_maps', 0)} flow maps)"
     cost = f"{checks}, {cert.get('cpu_seconds', 0.0):.1f} CPU s"
     if "kind" not in cert:
         return [f"  attractor: not certified ({cert.get('reason', '')}; {cost})"]
     head = "certified" if cert.get("certified") else "not certified"
     lines = [
         f"  attractor: {head} at t = {cert['t']:g}: {cert['mode']} ({cert['kind']}), "
-        f"residual {cert['residual']:.2g} d/τ_b, {cert['distance']:.2g} d from the run ({cost})"
+        f"residual {cert['residual']:.2g} {'d' if cert['kind'] == 'periodic' else 'd/τ_b'}, "
+        f"{cert['distance']:.2g} d from the run ({cost})"
     ]
     if not cert.get("certified"):
         lines[0] += f"; {cert.get('reason', '')}"
@@ -357,6 +364,23 @@ def certificate_lines(cert: dict[str, Any] | None) -> list[str]:
     if cert.get("period"):
         lines.append(f"    omega = {cert['omega']:.7g} rad/τ_b, period {cert['period']:.7g} τ_b")
     lead = cert["leading"]
+    if cert["kind"] == "periodic":
+        d = cert["drift_per_period"]
+        lines.append(
+            f"    drift per period ({d[0]:.7g}, {d[1]:.7g}, {d[2]:.7g}) d, turn "
+            f"{cert['turn']:.4g} rad; theta {cert['theta_range'][0]:.3f} .. "
+            f"{cert['theta_range'][1]:.3f} deg; closure {cert['residual']:.2g} d"
+        )
+        values = ", ".join(f"{m['abs']:.4g} exp({m['arg']:+.3g}i)" for m in cert["multipliers"][:4])
+        lines.append(
+            f"    leading multiplier {lead['abs']:.5g} exp({lead['arg']:+.4g}i) "
+            f"(+- {lead['error']:.2g}; bound {cert['bound']:.6g}); first: {values}"
+        )
+        for m in cert.get("drift", []):
+            lines.append(
+                f"    beads' drift along the loop (moves no shape): multiplier {m['abs']:.6g}"
+            )
+        return lines
     values = ", ".join(f"{e['re']:.3g}{e['im']:+.3g}i" for e in cert.get("eigenvalues", [])[:4])
     lines.append(
         f"    leading eigenvalue {lead['re']:.4g}{lead['im']:+.4g}i 1/τ_b "
@@ -371,7 +395,9 @@ def text(report: Report, default_window: bool = True) -> str:
     """The report as a few lines of text (units as in :data:`tiloop.analysis.modes.PARAMETERS`;
     v_z positive downwards)."""
     s, m = report.summary, report.mode
-    how = "the second half of the run; --after T to change" if default_window else "--after"
+    how = m.start or ("the default window" if default_window else "--after")
+    if default_window:
+        how += "; --after T to change"
     lines = [
         f"{report.file}: {report.title} [{report.status}]",
         f"  frames {s.frames}, t = {s.t_start:g} .. {s.t_end:g} τ_b; "

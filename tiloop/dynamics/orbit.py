@@ -33,11 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 from scipy.integrate import solve_ivp
+from scipy.interpolate import CubicSpline
 from scipy.sparse.linalg import LinearOperator, gmres
 
 from tiloop.dynamics import symmetry
 from tiloop.dynamics.equilibrium import rotation_generator
-from tiloop.dynamics.spectrum import rigid_basis
+from tiloop.dynamics.spectrum import DRIFT_OVERLAP, loop_normal, rigid_basis
 from tiloop.model.system import System
 
 Flow = Callable[[np.ndarray, float], np.ndarray]
@@ -93,17 +94,48 @@ class Floquet:
         None without one.
     flows : int
         Flow-map integrations spent.
+    drift : ndarray, shape (K,), float64, optional
+        Overlap (0 .. 1) of each multiplier's Ritz vector with the beads' drift along the loop
+        (the turn of the bead chain about the loop's normal, outside the rigid and phase
+        modes); None where the orbit's point has no defined normal.
+    errors : ndarray, shape (K,), float64, optional
+        Arnoldi residual ``|M y - mu y|`` of each Ritz pair (unit ``y``), dimensionless: how
+        well the multiplier is converged.
     """
 
     multipliers: np.ndarray
     parities: list[str | None]
     flows: int
+    drift: np.ndarray | None = None
+    errors: np.ndarray | None = None
+
+    def quasi_neutral(self) -> np.ndarray:
+        """Which multipliers belong to the beads' drift along the loop, shape (K,), bool
+        (overlap above :data:`tiloop.dynamics.spectrum.DRIFT_OVERLAP`, as for eigenvalues)."""
+        if self.drift is None:
+            return np.zeros(len(self.multipliers), dtype=bool)
+        return self.drift > DRIFT_OVERLAP
+
+    def leading_index(self) -> int:
+        """Index of the multiplier of largest modulus that is not the beads' drift."""
+        candidates = np.flatnonzero(~self.quasi_neutral())
+        return int(candidates[0]) if len(candidates) else 0
 
     def table(self, count: int = 8) -> list[dict]:
         """The first ``count`` multipliers as ``{"abs", "arg", "parity"}`` (arg in rad)."""
         return [
             {"abs": float(abs(m)), "arg": float(np.angle(m)), "parity": p}
             for m, p in zip(self.multipliers[:count], self.parities[:count], strict=True)
+        ]
+
+    def rows(self, count: int = 8) -> list[dict]:
+        """:meth:`table` with ``drift`` (true for the beads' quasi-neutral drift) and
+        ``error`` (the Arnoldi residual, NaN where unknown)."""
+        flags = self.quasi_neutral()
+        errors = self.errors if self.errors is not None else np.full(len(flags), np.nan)
+        return [
+            {**row, "drift": bool(q), "error": float(e)}
+            for row, q, e in zip(self.table(count), flags[:count], errors[:count], strict=True)
         ]
 
 
@@ -214,6 +246,15 @@ def _shape_velocity(system: System, x: np.ndarray) -> np.ndarray:
     return v - rb @ (rb.T @ v)
 
 
+MAX_STEP = 0.1
+"""Largest bead displacement [d] of one shooting step (longer steps are shortened along their
+direction): a full Newton step from a rough start can stretch a bond beyond the FENE
+maximum, where the flow map has no value."""
+
+HALVINGS = 4
+"""Most halvings of a shooting step whose closure did not decrease (backtracking)."""
+
+
 def shoot(
     system: System,
     start: np.ndarray,
@@ -224,8 +265,16 @@ def shoot(
     krylov: int = 30,
     log: Callable[[str], None] | None = None,
     accept: float = 1e-4,
+    max_step: float = MAX_STEP,
+    budget: int | None = None,
+    gmres_tol: float = 1e-4,
 ) -> PeriodicOrbit:
     """Newton-Krylov shooting for a periodic orbit through (near) ``start``.
+
+    Each step is limited to ``max_step`` (largest bead displacement, and a tenth of the period)
+    and backtracked: halved (at most :data:`HALVINGS` times) until the largest residual of the
+    equations decreases; a trial whose flow map fails (a bond beyond its maximum extension,
+    a non-finite state) counts as no decrease.
 
     Parameters
     ----------
@@ -240,16 +289,23 @@ def shoot(
         Convergence: largest closure error.
     max_iterations : int
     krylov : int
-        GMRES vectors per Newton iteration.
+        GMRES vectors per Newton iteration (one flow map each).
     log : callable, optional
     accept : float [d]
         After ``max_iterations`` without reaching ``tol``, the orbit is still returned (its
         ``residual`` says how well it closes) when the closure is below this.
+    max_step : float [d]
+        Longest bead displacement of one step.
+    budget : int, optional
+        Most flow maps to spend; reaching it raises :class:`OrbitError`.
+    gmres_tol : float
+        Relative residual at which GMRES stops early.
 
     Raises
     ------
     OrbitError
-        When Newton does not bring the closure below ``accept``.
+        When Newton does not bring the closure below ``accept``, no step decreases the
+        residual, or the budget is spent.
     """
     t0 = time.process_time()
     flow = flow or scipy_flow(system)
@@ -265,20 +321,40 @@ def shoot(
     def unpack(z):
         return z[:n3].reshape(-1, 3), z[n3], z[n3 + 1 : n3 + 4], z[n3 + 4]
 
+    def mapped(x: np.ndarray, t: float) -> np.ndarray:
+        if budget is not None and count[0] >= budget:
+            raise OrbitError(f"shooting spent its budget of {budget} flow maps")
+        count[0] += 1
+        return flow(x, t)
+
     def equations(z):
         x, t, d, theta = unpack(z)
-        x1 = flow(x, t)
-        count[0] += 1
+        x1 = mapped(x, t)
         c = x.mean(axis=0)
         closure = x1 - ((x - c) @ turn_matrix(theta).T + c + d)
         dx = (x - ref).ravel()
         return np.concatenate([closure.ravel(), c, [g_ref @ dx, f_ref @ dx]])
 
-    x1 = flow(ref, period)
-    count[0] += 1
+    def trial(z):
+        """The equations at ``z``, None where the flow map fails there."""
+        if not (z[n3] > 0.0 and np.all(np.isfinite(z))):
+            return None
+        try:
+            g = equations(z)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return None
+        except OrbitError as exc:
+            if "budget" in str(exc):
+                raise
+            return None
+        return g if np.all(np.isfinite(g)) else None
+
+    x1 = mapped(ref, period)
     d0, theta0, _ = rigid_fit(ref, x1)
     z = np.concatenate([ref.ravel(), [period], d0, [theta0]])
-    g = equations(z)
+    g = trial(z)
+    if g is None:
+        raise OrbitError("the flow map fails at the start")
     norm = float(np.abs(g[:n3]).max())
     its = 0
     for its in range(1, max_iterations + 1):
@@ -294,9 +370,21 @@ def shoot(
             return (equations(z + h * v) - g) / h
 
         op = LinearOperator((len(z), len(z)), matvec=product, dtype=np.float64)
-        step, _ = gmres(op, -g, rtol=1e-4, restart=krylov, maxiter=1)
-        z = z + step
-        g = equations(z)
+        step, _ = gmres(op, -g, rtol=gmres_tol, restart=krylov, maxiter=1)
+        longest = float(np.linalg.norm(step[:n3].reshape(-1, 3), axis=1).max())
+        shrink = min(1.0, max_step / max(longest, 1e-300), 0.1 * z[n3] / max(abs(step[n3]), 1e-300))
+        step = shrink * step
+        merit = float(np.abs(g).max())
+        for _ in range(HALVINGS + 1):
+            g_new = trial(z + step)
+            if g_new is not None and float(np.abs(g_new).max()) < merit:
+                break
+            step = 0.5 * step
+        else:
+            raise OrbitError(
+                f"no shooting step decreases the residual {merit:.3g} d (iteration {its})"
+            )
+        z, g = z + step, g_new
         norm = float(np.abs(g[:n3]).max())
     else:
         if not norm < accept:
@@ -344,8 +432,9 @@ def from_frames(
 
 
 def _arnoldi(apply: Callable[[np.ndarray], np.ndarray], basis: np.ndarray, m: int, seed: int):
-    """Ritz values of ``basis^T A basis`` from ``m`` Arnoldi steps (``A`` maps the span of
-    ``basis`` into itself up to rounding)."""
+    """Ritz pairs of ``basis^T A basis`` from ``m`` Arnoldi steps (``A`` maps the span of
+    ``basis`` into itself up to rounding): values (m,), unit vectors in full coordinates
+    (3N, m) and the residual norms ``|A y - mu y|`` (m,)."""
     k = basis.shape[1]
     m = min(m, k)
     rng = np.random.default_rng(seed)
@@ -368,7 +457,10 @@ def _arnoldi(apply: Callable[[np.ndarray], np.ndarray], basis: np.ndarray, m: in
             steps = j + 1
             break
         q[:, j + 1] = w / h[j + 1, j]
-    return np.linalg.eigvals(h[:steps, :steps])
+    values, y = np.linalg.eig(h[:steps, :steps])
+    y = y / np.linalg.norm(y, axis=0)
+    errors = np.abs(h[steps, steps - 1] * y[-1, :]) if steps < h.shape[0] else np.zeros(steps)
+    return values, basis @ (q[:, :steps] @ y), errors
 
 
 def floquet(
@@ -379,8 +471,15 @@ def floquet(
     krylov: int | None = None,
     step: float = 1e-6,
     seed: int = 0,
+    base: np.ndarray | None = None,
 ) -> Floquet:
     """The leading Floquet multipliers of ``orbit``, rigid and phase multipliers removed.
+
+    The multiplier of the beads' drift along the loop (near 1: exactly neutral for a
+    continuous ring) is identified by the overlap of its Ritz vector with the drift direction
+    (:attr:`Floquet.drift`, :meth:`Floquet.quasi_neutral`), as
+    :meth:`tiloop.dynamics.spectrum.Spectrum.quasi_neutral` does for eigenvalues; it stays in
+    the list, flagged.
 
     Parameters
     ----------
@@ -390,16 +489,22 @@ def floquet(
         Multipliers wanted.
     flow : callable, optional
     krylov : int, optional
-        Arnoldi steps per parity block (default ``count + 8``).
+        Arnoldi steps per parity block (default ``count + 8``), one flow map each.
     step : float [d]
         Size of the differenced perturbation.
     seed : int
         Of the Arnoldi start vector.
+    base : ndarray, shape (N, 3), float64 [d], optional
+        ``flow(orbit.positions, orbit.period)`` where the caller has it (saves a flow map).
     """
     flow = flow or scipy_flow(system)
     x0 = orbit.positions
-    x1 = flow(x0, orbit.period)
-    flows = [1]
+    flows = [0]
+    if base is None:
+        x1 = flow(x0, orbit.period)
+        flows[0] += 1
+    else:
+        x1 = np.asarray(base, dtype=np.float64).reshape(-1, 3)
     back = turn_matrix(-orbit.turn)
 
     def apply(v: np.ndarray) -> np.ndarray:
@@ -414,12 +519,125 @@ def floquet(
     q = sla.null_space(np.concatenate(cols, axis=1).T)
     mirrors = symmetry.commuting(symmetry.mirror_planes(x0))[:1] if orbit.turn == 0.0 else []
     m = krylov or count + 8
-    values, parities = [], []
+    values, vectors, errors, parities = [], [], [], []
     for basis, signs in symmetry.symmetry_blocks(q, mirrors):
-        ritz = _arnoldi(apply, basis, m, seed)
+        ritz, vec, err = _arnoldi(apply, basis, m, seed)
         values.append(ritz)
+        vectors.append(vec)
+        errors.append(err)
         word = None if not signs else ("symmetric" if signs[0] > 0 else "antisymmetric")
         parities += [word] * len(ritz)
     w = np.concatenate(values)
-    order = np.argsort(-np.abs(w), kind="stable")
-    return Floquet(w[order][:count], [parities[k] for k in order][:count], flows[0])
+    v = np.concatenate(vectors, axis=1)
+    order = np.argsort(-np.abs(w), kind="stable")[:count]
+    slide = np.cross(loop_normal(x0), x0 - x0.mean(axis=0)).ravel()
+    slide = q @ (q.T @ slide)  # its part outside the rigid and phase modes
+    length = float(np.linalg.norm(slide))
+    drift = None
+    if length > 1e-9 * float(np.abs(x0).max()):
+        drift = np.abs(slide @ v[:, order].conj()) / (length * np.linalg.norm(v[:, order], axis=0))
+    return Floquet(
+        w[order],
+        [parities[k] for k in order],
+        flows[0],
+        drift=drift,
+        errors=np.concatenate(errors)[order],
+    )
+
+
+@dataclass(frozen=True)
+class Recurrence:
+    """Returns of a run's frames to a Poincare section through their last frame.
+
+    Attributes
+    ----------
+    times : ndarray, shape (C,), float64 [tau_b]
+        Crossing times of the section (same direction as the last frame), last one the last
+        frame's time.
+    points : ndarray, shape (C, N, 3), float64 [d]
+        The shapes there, centred and turned about z onto the last frame.
+    period : float [tau_b]
+        Mean interval of the last ``min(C - 1, 3)`` crossings.
+    spread : float [tau_b]
+        Largest difference of those intervals from ``period``.
+    residual : float [d]
+        Largest bead distance between the last two section points: how well the shape
+        recurs after one period.
+    """
+
+    times: np.ndarray
+    points: np.ndarray
+    period: float
+    spread: float
+    residual: float
+
+
+def recurrence(times: np.ndarray, frames: np.ndarray, near: float = 0.25) -> Recurrence:
+    """The returns of ``frames`` to the section through their last frame.
+
+    The frames are centred and turned about z onto the last one; the section is the
+    hyperplane through it normal to its velocity (a centred difference of the cubic spline
+    through the frames). Crossings in the same direction whose shape is within
+    ``near`` of the largest excursion from the last frame count as returns; their times and
+    shapes come from the cubic spline (no evaluation of the model).
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    frames : ndarray, shape (F, N, 3), float64 [d]
+    near : float
+        Fraction of the largest excursion.
+
+    Raises
+    ------
+    OrbitError
+        When the frames cross the section fewer than three times (two periods).
+
+    Examples
+    --------
+    >>> t = np.arange(0.0, 120.0, 1.0)
+    >>> ring = np.array([[np.cos(a), np.sin(a), 0.0] for a in np.linspace(0, 6, 8)])
+    >>> frames = ring[None] + 0.1 * np.sin(2 * np.pi * t / 37.5)[:, None, None] * ring[None]
+    >>> round(recurrence(t, frames).period, 4)
+    37.5
+    """
+    t = np.asarray(times, dtype=np.float64)
+    x = np.asarray(frames, dtype=np.float64)
+    if len(t) < 8:
+        raise OrbitError("too few frames to find a period")
+    ref = x[-1] - x[-1].mean(axis=0)
+    aligned = np.empty_like(x)
+    for k, f in enumerate(x):
+        _, theta, _ = rigid_fit(f, ref)
+        aligned[k] = (f - f.mean(axis=0)) @ turn_matrix(theta).T
+    flat = aligned.reshape(len(t), -1)
+    spline = CubicSpline(t, flat)
+    normal = spline(t[-1], 1)
+    speed = float(np.linalg.norm(normal))
+    excursion = np.abs(flat - flat[-1]).max(axis=1).reshape(-1)
+    if speed == 0.0 or excursion.max() == 0.0:
+        raise OrbitError("the frames do not change shape: a steady state, not an orbit")
+    normal = normal / speed
+    s = (flat - flat[-1]) @ normal
+    found = []
+    for k in np.flatnonzero((s[:-2] < 0.0) & (s[1:-1] >= 0.0)):
+        lo, hi = t[k], t[k + 1]
+        for _ in range(60):  # bisection on the spline
+            mid = 0.5 * (lo + hi)
+            if (spline(mid) - flat[-1]) @ normal < 0.0:
+                lo = mid
+            else:
+                hi = mid
+        tc = 0.5 * (lo + hi)
+        point = spline(tc)
+        if np.abs(point - flat[-1]).max() <= near * excursion.max():
+            found.append((tc, point))
+    found.append((float(t[-1]), flat[-1]))
+    if len(found) < 3:
+        raise OrbitError(f"the frames return to their last shape {len(found) - 1} times")
+    crossing = np.array([c for c, _ in found])
+    points = np.array([p for _, p in found]).reshape(len(found), -1, 3)
+    intervals = np.diff(crossing)[-3:]
+    period = float(intervals.mean())
+    residual = float(np.linalg.norm(points[-1] - points[-2], axis=1).max())
+    return Recurrence(crossing, points, period, float(np.abs(intervals - period).max()), residual)

@@ -23,8 +23,44 @@ turning about z) and every eigenvalue has a real part below ``-certify_margin``
 broken only by the beads' discreteness, eigenvalue ~1e-8 at N = 36) moves no shape: it is
 reported and only required not to grow faster than the margin.
 An equilibrium with an eigenvalue above ``-certify_margin`` never ends a run however settled
-the run looks. Shapes that keep changing (periodic, quasi-periodic, irregular modes) run to
-``t_end``.
+the run looks.
+
+**Periodic orbits** (rocking, swinging, flapping: a shape that recurs after a period ``T`` up
+to a drift and a turn about the vertical). A run whose shape still changes is screened, at no
+evaluation, on the frames the check keeps (one per :data:`HISTORY_STRIDE` of the last
+:data:`HISTORY_CHECKS` intervals, in its saved state): their returns to the section through
+the last kept frame normal to its velocity (:func:`tiloop.dynamics.orbit.recurrence`, cubic
+splines through the frames). Only if the shape returns at least twice, the last return within
+``certify_tolerance`` of the last frame and the intervals equal to 1 %, is the orbit solved:
+
+4. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`, Newton-Krylov with :data:`ORBIT_KRYLOV`
+   vectors, steps limited and backtracked) from the last kept frame with the frames' period,
+   on flow maps of the package's own integrator at :data:`ORBIT_RTOL` / :data:`ORBIT_ATOL`,
+   at most :data:`ORBIT_BUDGET` of them; converged when the closure is below
+   :data:`ORBIT_CLOSURE` [d].
+5. **Floquet multipliers** (:func:`tiloop.dynamics.orbit.floquet`, :data:`ORBIT_KRYLOV`
+   Arnoldi steps per parity block), the rigid and the phase multipliers (1) removed; the
+   beads' drift along the loop is identified by its Ritz vector's overlap with the drift
+   direction (:meth:`tiloop.dynamics.orbit.Floquet.quasi_neutral`), reported and only
+   required not to grow (``|mu| < exp(+margin T)``).
+
+The margin applies to a multiplier as to the eigenvalue it stands for, ``mu = exp(lambda T)``:
+the run ends when every other multiplier, its Arnoldi residual added, has
+``|mu| + error < exp(-certify_margin T)`` (the default margin 1e-5 / tau_b gives 0.99839 for
+the flapping period 160.93) and the converged orbit's point on the section through the run's
+frame is within ``certify_tolerance`` of that frame. A stable orbit not reached yet is checked
+again after the wait its leading multiplier needs. An orbit with a multiplier at or above the
+bound never ends a run, and is not solved again while the run stays within the tolerance of
+it. Quasi-periodic motions (GRTT's two periods) and irregular ones do not return to their
+shape within the tolerance and so run to ``t_end`` without a shooting. The certificate gives
+the converged orbit's period, drift per period, turn, the velocities and rotation rate they
+imply (drift / T, turn / T), the polar angle's mean and range over the orbit, the closure
+residual, the leading multipliers with their Arnoldi residuals, and the flow maps spent.
+
+**Cost while the run moves.** A Newton solve or a shooting that fails (or an orbit found
+unstable) closes a gate: the next attempt of that kind waits until the screen's residual has
+dropped by :data:`GATE_FACTOR`, each refused check doubling the backoff, so a run that
+visibly moves pays only the screen (no evaluation of the model).
 
 A stable equilibrium that the run has not reached yet (distance above the tolerance) can
 still be certified by its **linear decay**, at no extra evaluation: if the run is within
@@ -43,9 +79,9 @@ within the tolerance.
 
 The check reads frames and evaluates the model at configurations of its own; the integrator's
 state is not touched, so the frames are those of a run without it up to the stop. Its
-schedule and what it learnt (the next check, the last equilibrium found, counts and cost) are
-kept in the checkpoint's counters (key ``certify``), so a resumed run checks at the same times
-and decides the same.
+schedule and what it learnt (the next check, the last equilibrium and orbit found, the gates,
+the kept frames, counts and cost) are kept in the checkpoint's counters (key ``certify``), so
+a resumed run checks at the same times and decides the same.
 """
 
 from __future__ import annotations
@@ -56,8 +92,11 @@ from typing import Any
 
 import numpy as np
 
-from tiloop.dynamics import equilibrium, spectrum
+from tiloop.analysis.modes import classify
+from tiloop.dynamics import equilibrium, orbit, spectrum
+from tiloop.model.methods import Integrator
 from tiloop.model.system import System
+from tiloop.run.integrate import State, integrate
 
 KEY = "certify"
 """Key of the check's own state in a run's counters (and so in its checkpoint)."""
@@ -87,6 +126,43 @@ RATE_TOL = 0.05
 """Largest relative difference between the measured decay rate of the run's distance over one
 e-fold and ``|Re lambda|`` of the leading eigenvalue, for the linear-decay criterion. The
 B = 5000 run above matches to 0.3 % below 0.03 d."""
+
+
+GATE_FACTOR = 4.0
+"""After a Newton solve or a shooting that failed (or an orbit found unstable) at a screen
+residual ``rho``, the next attempt of the same kind waits until the residual is below
+``rho / GATE_FACTOR`` (or the backoff has reached :data:`BACKOFF_LIMIT`): a run that is
+visibly still moving spends no evaluation on it."""
+
+HISTORY_CHECKS = 3
+"""Span of the frames the check keeps for the orbit screen, in ``certify_every``."""
+
+HISTORY_STRIDE = 1.0 / 128.0
+"""Spacing of the kept frames, in ``certify_every`` (at least the output spacing)."""
+
+ORBIT_RTOL, ORBIT_ATOL = 1e-9, 1e-11
+"""Tolerances [-, d] of the flow maps of shooting and Floquet multipliers (the package's own
+integrator): their finite differences need maps far smoother than the run's tolerances."""
+
+ORBIT_KRYLOV = 8
+"""GMRES vectors per shooting iteration and Arnoldi steps per parity block, one flow map each:
+the fast modes contract strongly over a period, so a few vectors carry the slow ones."""
+
+ORBIT_ITERATIONS = 3
+"""Most shooting iterations of one check."""
+
+ORBIT_BUDGET = 3 * (ORBIT_KRYLOV + 2) + 2
+"""Most flow maps one shooting may spend."""
+
+ORBIT_CLOSURE = 1e-7
+"""Shooting's convergence: largest closure error [d]; an orbit closing only to ten times this
+after :data:`ORBIT_ITERATIONS` is not certified."""
+
+ORBIT_STEP = 1e-5
+"""Perturbation [d] of the differenced flow maps of the Floquet multipliers."""
+
+ORBIT_SAMPLES = 64
+"""Frames of the converged orbit over one period, for its mean angle and amplitudes."""
 
 
 def shape_distance(shape: np.ndarray, reference: np.ndarray) -> float:
@@ -182,6 +258,13 @@ class Certifier:
         self.found: dict[str, Any] | None = saved.get("found")  # the last solved equilibrium
         self.certified = bool(saved.get("certified", False))
         self.approach: dict[str, float] | None = saved.get("approach")
+        self.gate: dict[str, float] = dict(saved.get("gate") or {})
+        self.orbit_known: dict[str, Any] | None = saved.get("orbit_known")
+        self.shootings = int(saved.get("shootings", 0))
+        self.flows = int(saved.get("flows", 0))
+        history = saved.get("history") or {"times": [], "positions": []}
+        self.history_times: list[float] = [float(x) for x in history["times"]]
+        self.history_positions: list[list] = list(history["positions"])
         self._derivative: np.ndarray | None = None
 
     @classmethod
@@ -210,6 +293,14 @@ class Certifier:
             "found": self.found,
             "certified": self.certified,
             "approach": self.approach,
+            "gate": dict(self.gate),
+            "orbit_known": self.orbit_known,
+            "shootings": self.shootings,
+            "flows": self.flows,
+            "history": {
+                "times": list(self.history_times),
+                "positions": list(self.history_positions),
+            },
         }
 
     def record(self) -> dict[str, Any] | None:
@@ -235,6 +326,8 @@ class Certifier:
             },
             "checks": self.checks,
             "newton_solves": self.solves,
+            "shootings": self.shootings,
+            "flow_maps": self.flows,
             "cpu_seconds": self.cpu_seconds,
             "mobility_evaluations": self.evaluations,
         }
@@ -247,7 +340,10 @@ class Certifier:
         times : ndarray, shape (B,), float64 [tau_b]
         positions : ndarray, shape (B, N, 3), float64 [d], lab frame
         """
-        if self.certified or not len(times) or float(times[-1]) < self.next * (1 - 1e-12):
+        if self.certified or not len(times):
+            return None
+        self._remember(np.asarray(times), np.asarray(positions))
+        if float(times[-1]) < self.next * (1 - 1e-12):
             return None
         t = float(times[-1])
         failure = self.system.last_failure  # the check's own trials must not name a cause
@@ -267,6 +363,12 @@ class Certifier:
             self.certified = True
             c = self.last
             lead = c["leading"]
+            if c["kind"] == "periodic":
+                return (
+                    f"attractor certified at t = {t:.6g}: {c['mode']} (periodic orbit, period "
+                    f"{c['period']:.10g}), leading multiplier {lead['abs']:.4g} "
+                    f"exp({lead['arg']:+.3g} i), {c['distance']:.2g} d from the run"
+                )
             return (
                 f"attractor certified at t = {t:.6g}: {c['mode']} ({c['kind']}), leading "
                 f"eigenvalue {lead['re']:.3g}{lead['im']:+.3g}i, {c['distance']:.2g} d from "
@@ -287,11 +389,22 @@ class Certifier:
         middle = positions[len(positions) // 2]
         drift = max(shape_distance(middle, last), shape_distance(positions[0], middle))
         if drift > self.tolerance or len(positions) < 3:
-            return _moving(t, drift, float(times[-1] - times[len(times) // 2]))
+            moving = _moving(t, drift, float(times[-1] - times[len(times) // 2]))
+            return self._orbit_check(t, moving)
         if self.known is not None:
             near = shape_distance(last, np.array(self.known["positions"]))
             if near <= self.tolerance and not self.known["stable"]:
                 return None  # still at the equilibrium that failed: the same answer
+        if not self._open("steady", drift):
+            self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
+            return {
+                "certified": False,
+                "t": t,
+                "reason": (
+                    f"shape change {drift:.3g} d not yet below {self.gate['steady']:.3g} d "
+                    "since Newton last failed"
+                ),
+            }
         self.solves += 1
         try:
             state = equilibrium.solve(
@@ -302,14 +415,14 @@ class Certifier:
                 derivative=self._derivative_near(last),
             )
         except (equilibrium.NewtonError, ValueError, FloatingPointError, np.linalg.LinAlgError):
-            self.next = t + self.backoff
-            self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
+            self._close("steady", drift, t)
             return {
                 "certified": False,
                 "t": t,
                 "reason": "no relative equilibrium near the run (Newton did not converge)",
             }
         self.backoff = self.every
+        self.gate.pop("steady", None)
         self._derivative = state.jacobian.derivative
         spec = spectrum.of_equilibrium(state)
         outcome = _outcome(t, state, spec, shape_distance(state.positions, last))
@@ -340,6 +453,141 @@ class Certifier:
                 certified=False,
                 reason=(
                     f"{outcome['mode']}: stable, {outcome['distance']:.3g} d from the run "
+                    f"(tolerance {self.tolerance:g}); checked again at t = {self.next:.6g}"
+                ),
+            )
+            return outcome
+        outcome.update(certified=True, reason="", criterion="tolerance")
+        return outcome
+
+    def _open(self, kind: str, residual: float) -> bool:
+        """Whether an attempt of ``kind`` (``steady``, ``orbit``) may run at this screen
+        residual [d]: below the gate a failure left, or the backoff at its limit (each check
+        the gate refuses doubles the backoff, so a residual that stalls above the gate is
+        tried again after a few checks, then every :data:`BACKOFF_LIMIT` intervals)."""
+        bound = self.gate.get(kind)
+        return bound is None or residual <= bound or self.backoff >= BACKOFF_LIMIT * self.every
+
+    def _close(self, kind: str, residual: float, t: float) -> None:
+        """After a failed attempt of ``kind`` at screen residual ``residual`` [d]: the gate
+        (:data:`GATE_FACTOR`) and the next check, the backoff doubled."""
+        self.gate[kind] = residual / GATE_FACTOR
+        self.next = t + self.backoff
+        self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
+
+    def _remember(self, times: np.ndarray, positions: np.ndarray) -> None:
+        """Keep the block's frames for the orbit screen, one per :data:`HISTORY_STRIDE`, over
+        the last :data:`HISTORY_CHECKS` intervals."""
+        stride = HISTORY_STRIDE * self.every
+        for t, x in zip(times, positions, strict=True):
+            t = float(t)
+            if self.history_times and t < self.history_times[-1] + stride * (1 - 1e-9):
+                continue
+            self.history_times.append(t)
+            self.history_positions.append(np.asarray(x, dtype=np.float64).tolist())
+        start = float(times[-1]) - HISTORY_CHECKS * self.every
+        while self.history_times and self.history_times[0] < start:
+            self.history_times.pop(0)
+            self.history_positions.pop(0)
+
+    def _orbit_check(self, t: float, moving: dict[str, Any]) -> dict[str, Any]:
+        """The periodic-orbit check of a run whose shape still changes: the screen on the
+        kept frames (their returns to a section through the last frame, no evaluation), then
+        shooting and the Floquet multipliers (module docstring)."""
+        times = np.array(self.history_times)
+        frames = np.array(self.history_positions)
+        try:
+            rec = orbit.recurrence(times, frames)
+        except orbit.OrbitError as exc:
+            moving["reason"] += f"; no recurrence ({exc})"
+            return moving
+        screen = {"period": rec.period, "residual": rec.residual, "returns": len(rec.times) - 1}
+        moving["recurrence"] = screen
+        if rec.residual > self.tolerance or rec.spread > 1e-2 * rec.period:
+            moving["reason"] += (
+                f"; the shape returns after {rec.period:.5g} tau_b to {rec.residual:.3g} d "
+                f"(tolerance {self.tolerance:g})"
+            )
+            return moving
+        last = frames[-1]
+        if self.orbit_known is not None and not self.orbit_known["stable"]:
+            near = shape_distance(last, np.array(self.orbit_known["positions"]))
+            if near <= self.tolerance:
+                return None  # still at the orbit found unstable: the same answer
+        if not self._open("orbit", rec.residual):
+            self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
+            moving["reason"] += (
+                f"; recurrence {rec.residual:.3g} d not yet below {self.gate['orbit']:.3g} d "
+                "since shooting last failed"
+            )
+            return moving
+        self.shootings += 1
+        flow = _Flow(self.system)
+        spent = [0]
+
+        def counted(x: np.ndarray, span: float) -> np.ndarray:
+            spent[0] += 1
+            return flow(x, span)
+
+        try:
+            found = orbit.shoot(
+                self.system,
+                last,
+                rec.period,
+                flow=counted,
+                tol=ORBIT_CLOSURE,
+                max_iterations=ORBIT_ITERATIONS,
+                krylov=ORBIT_KRYLOV,
+                accept=10 * ORBIT_CLOSURE,
+                budget=ORBIT_BUDGET,
+            )
+            samples = np.linspace(0.0, found.period, ORBIT_SAMPLES + 1)
+            path = flow.path(found.positions, samples)
+            spent[0] += 1
+            multipliers = orbit.floquet(
+                self.system,
+                found,
+                count=8,
+                flow=counted,
+                krylov=ORBIT_KRYLOV,
+                step=ORBIT_STEP,
+                base=path[-1],
+            )
+        except (orbit.OrbitError, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
+            self.flows += spent[0]
+            self._close("orbit", rec.residual, t)
+            return {
+                "certified": False,
+                "t": t,
+                "reason": f"no periodic orbit near the run ({exc})",
+                "recurrence": screen,
+            }
+        self.flows += spent[0]
+        self.backoff = self.every
+        self.gate.pop("orbit", None)
+        outcome = _orbit_outcome(t, found, multipliers, samples, path, last, self.margin)
+        outcome["recurrence"] = screen
+        outcome["flow_maps"] = spent[0]
+        stable = outcome["stable"]
+        self.orbit_known = {"positions": found.positions.tolist(), "stable": stable}
+        if not stable:
+            outcome.update(certified=False, reason=f"{outcome['mode']}: {outcome['why']}")
+            return outcome
+        if found.residual > ORBIT_CLOSURE:
+            self.gate["orbit"] = rec.residual / GATE_FACTOR
+            outcome.update(
+                certified=False,
+                reason=f"the orbit closes to {found.residual:.3g} d only (above {ORBIT_CLOSURE:g})",
+            )
+            return outcome
+        if outcome["distance"] > self.tolerance:
+            rate = -outcome["leading"]["re"]
+            wait = math.log(outcome["distance"] / self.tolerance) / rate
+            self.next = t + min(max(1.05 * wait, self.every), WAIT_LIMIT * self.every)
+            outcome.update(
+                certified=False,
+                reason=(
+                    f"{outcome['mode']}: stable orbit, {outcome['distance']:.3g} d from the run "
                     f"(tolerance {self.tolerance:g}); checked again at t = {self.next:.6g}"
                 ),
             )
@@ -462,3 +710,129 @@ def _outcome(
         "drift": drift,
         "newton_iterations": int(state.iterations),
     }
+
+
+class _Flow:
+    """Flow maps by the package's own integrator at :data:`ORBIT_RTOL`, :data:`ORBIT_ATOL`
+    (its moving frame makes them cheaper than :func:`tiloop.dynamics.orbit.scipy_flow`)."""
+
+    def __init__(self, system: System) -> None:
+        self.system = system
+        self.integrator = Integrator("auto", ORBIT_RTOL, ORBIT_ATOL, 1 << 20)
+
+    def path(self, x: np.ndarray, times: np.ndarray) -> np.ndarray:
+        """The state at ``times`` (shape (S,), from 0) started from ``x``, shape (S, N, 3) [d]."""
+        frames: list[np.ndarray] = [np.asarray(x, dtype=np.float64).reshape(-1, 3)]
+
+        def keep(block_times: np.ndarray, positions: np.ndarray, state: State | None) -> None:
+            frames.extend(np.array(positions, dtype=np.float64))
+
+        start = State(0.0, frames[0].ravel().copy(), None, 1, {})
+        result = integrate(self.system, self.integrator, start, np.asarray(times), keep)
+        if not result.success or len(frames) != len(times):
+            raise orbit.OrbitError(f"the flow map failed: {result.message}")
+        return np.array(frames)
+
+    def __call__(self, x: np.ndarray, span: float) -> np.ndarray:
+        return self.path(x, np.array([0.0, float(span)]))[-1]
+
+
+def _orbit_outcome(
+    t: float,
+    found: orbit.PeriodicOrbit,
+    multipliers: orbit.Floquet,
+    samples: np.ndarray,
+    path: np.ndarray,
+    last: np.ndarray,
+    margin: float,
+) -> dict[str, Any]:
+    """The certificate's fields of a converged periodic orbit and its multipliers
+    (JSON-ready), with ``stable`` and, if not, ``why``."""
+    period = found.period
+    bound = math.exp(-margin * period)
+    flags = multipliers.quasi_neutral()
+    table = multipliers.rows(8)
+    keep = [row for row, q in zip(table, flags[: len(table)], strict=True) if not q]
+    drift = [row for row, q in zip(table, flags[: len(table)], strict=True) if q]
+    lead = dict(keep[0]) if keep else {"abs": math.nan, "arg": 0.0, "parity": None, "error": 0.0}
+    lead["re"] = math.log(lead["abs"]) / period if lead["abs"] > 0 else -math.inf
+    lead["im"] = lead["arg"] / period
+    top = max((row["abs"] for row in drift), default=0.0)
+    if not lead["abs"] + lead["error"] < bound:
+        stable = False
+        why = (
+            f"leading multiplier {lead['abs']:.4g} (+- {lead['error']:.2g}) is not below "
+            f"exp(-{margin:g} T) = {bound:.6g}"
+        )
+    elif not top < 1.0 / bound:
+        stable, why = False, f"the beads' drift along the loop grows: multiplier {top:.6g}"
+    else:
+        stable, why = True, ""
+    theta = np.array([polar_angle(x) for x in path])
+    d = found.drift
+    mode = _orbit_mode(found, samples, path)
+    return {
+        "t": t,
+        "kind": "periodic",
+        "mode": mode,
+        "residual": float(found.residual),
+        "distance": shape_distance(found.positions, last),
+        "period": float(period),
+        "drift_per_period": [float(x) for x in d],
+        "turn": float(found.turn),
+        "velocity": [float(x) / period for x in d],
+        "v_z": float(-d[2] / period),
+        "v_h": float(math.hypot(d[0], d[1]) / period),
+        "omega": float(found.turn / period),
+        "theta": float(theta.mean()),
+        "theta_range": [float(theta.min()), float(theta.max())],
+        "amplitude": float(
+            np.linalg.norm(
+                path - path.mean(axis=1, keepdims=True) - _mean_shape(path), axis=2
+            ).max()
+        ),
+        "leading": lead,
+        "multipliers": keep,
+        "drift": drift,
+        "bound": bound,
+        "stable": stable,
+        "why": why,
+        "shooting_iterations": int(found.iterations),
+    }
+
+
+def _mean_shape(path: np.ndarray) -> np.ndarray:
+    centred = path - path.mean(axis=1, keepdims=True)
+    return centred[:-1].mean(axis=0)
+
+
+def _orbit_mode(found: orbit.PeriodicOrbit, samples: np.ndarray, path: np.ndarray) -> str:
+    """The paper's name of the orbit (the analysis's classifier on six periods of the
+    converged orbit, its drift and turn applied period by period), ``periodic`` if it
+    names no oscillating mode."""
+    periods = 6
+    frames, times = [], []
+    turn = orbit.turn_matrix(found.turn)
+    x = path[:-1]
+    for k in range(periods):
+        c = x.mean(axis=1, keepdims=True)
+        frames.append(x)
+        times.append(samples[:-1] + k * found.period)
+        x = (x - c) @ turn.T + c + found.drift
+    record = _Frames(np.concatenate(times), np.concatenate(frames))
+    try:
+        mode = classify(record, after=0.0).mode
+    except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+        return "periodic"
+    return mode if mode in OSCILLATING else "periodic"
+
+
+OSCILLATING = ("rocking", "swinging", "flapping", "tank_treading", "grtt")
+"""Names of the paper's oscillating modes a certified orbit may take."""
+
+
+class _Frames:
+    """The three attributes of a trajectory :func:`tiloop.analysis.modes.classify` reads."""
+
+    def __init__(self, times: np.ndarray, positions: np.ndarray) -> None:
+        self.times, self.positions, self.closed = times, positions, True
