@@ -19,11 +19,19 @@ linearization's rate (``bench/hopf_damping.py``: 1.006 of Re lambda). The same s
 B = 15100: the tilted states of 15000 and 15100 differ by a mirror-symmetric shape change, which
 relaxes within a few hundred time units, while the antisymmetric seed grows.
 
+The same holds for the model variant without lubrication (``critical.md``: Hopf at 13838),
+whose flat-start run at 13882 stayed tilted to t = 88000 at the study's tolerances although its
+tilted state is unstable there: its start is the variant's own tilted state at B = 14098 (Newton
+from the study's state there, lubrication off) with the same seed, for the variant's rows
+13847 .. 15000 (``sweep_paper_nolub_kicked.toml``).
+
 Run from the repository root::
 
-    python studies/paper/kicked.py      # writes start_kicked_B015000.json beside this file
+    python studies/paper/kicked.py      # writes both start files beside this file
     tiloop sweep tiloop/scenes/sweep_paper_kicked.toml --out studies/paper/runs/kicked \\
         --state studies/paper/state/kicked --workers 1
+    tiloop sweep tiloop/scenes/sweep_paper_nolub_kicked.toml \\
+        --out studies/paper/runs/nolub_kicked --state studies/paper/state/nolub_kicked --workers 1
 """
 
 from __future__ import annotations
@@ -38,14 +46,32 @@ from tiloop.io.state import STATE_FORMAT, load_state
 from tiloop.model.system import build
 
 HERE = Path(__file__).resolve().parent
-SOURCE = HERE / "state" / "flat" / "flat_B015000.json"
-OUT = HERE / "start_kicked_B015000.json"
+STARTS = (
+    ("start_kicked_B015000.json", HERE / "state" / "flat" / "flat_B015000.json", ()),
+    (
+        "start_kicked_nolub_B014098.json",
+        HERE / "state" / "flat" / "flat_B014098.json",
+        ("hydrodynamics.lubrication=false",),
+    ),
+)
+"""``(file written, the state the tilted state is refined from, the model's changes)``."""
 EPS = 1e-3
 """Largest bead displacement of the seed [d]."""
 
 
-def kicked_start(eps: float = EPS) -> tuple[np.ndarray, complex, float]:
-    """The tilted state of :data:`SOURCE` plus ``eps`` times its unstable eigenvector.
+def kicked_start(
+    source: Path, changes: tuple[str, ...] = (), eps: float = EPS
+) -> tuple[np.ndarray, complex, float]:
+    """The tilted state refined from ``source`` plus ``eps`` times its unstable eigenvector.
+
+    Parameters
+    ----------
+    source : Path
+        A state file near the tilted state.
+    changes : tuple of str
+        ``SECTION.KEY=VALUE`` changes of the source's scene (the model variant).
+    eps : float [d]
+        Largest bead displacement of the seed.
 
     Returns
     -------
@@ -55,7 +81,7 @@ def kicked_start(eps: float = EPS) -> tuple[np.ndarray, complex, float]:
     residual : float [d / tau_b]
         Newton's residual of the steady state.
     """
-    src = sources.load(SOURCE)
+    src = sources.load(source, assignments=changes)
     state = equilibrium.solve(build(src.scene), src.positions)
     spec = spectrum.of_equilibrium(state)
     k = spec.leading_index()
@@ -63,35 +89,38 @@ def kicked_start(eps: float = EPS) -> tuple[np.ndarray, complex, float]:
         k += 1
     eigenvalue = complex(spec.eigenvalues[k])
     if eigenvalue.real <= 0:
-        raise SystemExit(f"{SOURCE.name}: the leading eigenvalue {eigenvalue:.4g} is stable")
+        raise SystemExit(f"{source.name}: the leading eigenvalue {eigenvalue:.4g} is stable")
     vector = spec.vectors[:, k].real.reshape(-1, 3)
     vector = vector / np.abs(vector).max()
     return state.positions + eps * vector, eigenvalue, float(state.residual)
 
 
 def main() -> int:
-    positions, eigenvalue, residual = kicked_start()
-    data = {
-        "format": STATE_FORMAT,
-        "name": "kicked_B015000",
-        "B": 15000.0,
-        "t": 0.0,
-        "t_end": 0.0,
-        "status": "finished",
-        "positions": [[float(x) for x in bead] for bead in positions],
-        "scene": load_state(SOURCE).get("scene", ""),
-        "seed": {
-            "eps": EPS,
-            "eigenvalue": [eigenvalue.real, eigenvalue.imag],
-            "newton_residual": residual,
-            "from": SOURCE.name,
-        },
-    }
-    OUT.write_text(json.dumps(data, indent=0) + "\n")
-    print(
-        f"{OUT.name}: tilted state of B = 15000 (Newton residual {residual:.2g}) + {EPS:g} d along "
-        f"lambda = {eigenvalue.real:+.4e} {eigenvalue.imag:+.5f} i"
-    )
+    for name, source, changes in STARTS:
+        positions, eigenvalue, residual = kicked_start(source, changes)
+        data = {
+            "format": STATE_FORMAT,
+            "name": Path(name).stem,
+            "B": float(load_state(source)["B"]),
+            "t": 0.0,
+            "t_end": 0.0,
+            "status": "finished",
+            "positions": [[float(x) for x in bead] for bead in positions],
+            "scene": load_state(source).get("scene", ""),
+            "seed": {
+                "eps": EPS,
+                "eigenvalue": [eigenvalue.real, eigenvalue.imag],
+                "newton_residual": residual,
+                "from": source.name,
+                "changes": list(changes),
+            },
+        }
+        (HERE / name).write_text(json.dumps(data, indent=0) + "\n")
+        print(
+            f"{name}: tilted state from {source.name} {' '.join(changes)} (Newton residual "
+            f"{residual:.2g}) + {EPS:g} d along lambda = {eigenvalue.real:+.4e} "
+            f"{eigenvalue.imag:+.5f} i"
+        )
     return 0
 
 
