@@ -557,3 +557,129 @@ def test_package_api_and_readme_table_come_from_one_declaration():
     assert table.count("\n") == len(modes.PARAMETERS) + 2
     readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert table in readme
+
+
+def _late_rocking(t: np.ndarray, onset: float, rate: float = 4e-3) -> np.ndarray:
+    """A tilted loop (its mirror plane kept) whose rocking sets in at ``onset``: the phi
+    oscillation that breaks the mirror and the theta oscillation grow as exp(rate t) while
+    small, then saturate (B = 14098 frequencies)."""
+    w = 2.12e-2
+    growth = 1.0 / (1.0 + np.exp(-rate * (t - onset)))
+    theta = fitting.approach(t, 54.16, 54.16 - 16.0, 453.0) - 1.16 * growth
+    theta += 1.5 * growth * np.sin(2 * w * t)
+    phi = 6.0 * growth * np.sin(w * t)
+    return _circle_with_normal(theta, phi, _drift(t, 0.166, 1.505))
+
+
+def test_late_mirror_break_starts_the_window_after_it():
+    """The rocking sets in at t = 12000 of 20000: the second half holds its growth
+    (transient), the default window starts once the mirror is broken and the oscillation
+    steady, and says so; --after still gives the window asked for."""
+    t = np.arange(0.0, 20001.0, 4.0)
+    traj = _traj(t, _late_rocking(t, 12000.0))
+    half = modes.classify(traj, after=10000.0)
+    assert half.mode == "transient"
+    assert half.start.startswith("--after; the run's last change: the mirror broke at t = ")
+    result = modes.classify(traj)
+    p = _check(result, "rocking")
+    broke = result.diagnostics["last_change"]
+    assert 11000.0 < broke < 12000.0  # phi's swing reaches the symmetry tolerance
+    # the amplitude within [0.8, 1.25] of its final 1.5 from growth = 0.8: onset + ln(4) / rate
+    assert result.window[0] == pytest.approx(12000.0 + math.log(4.0) / 4e-3, abs=60.0)
+    assert result.start.startswith(
+        f"after the run's last change: the mirror broke at t = {broke:g}"
+    )
+    assert result.reached_at >= broke
+    assert p.theta_2 == pytest.approx(1.5, rel=0.02)
+    assert p.phi_1 == pytest.approx(6.0, rel=0.02)
+
+
+def test_mode_is_not_reached_before_the_mirror_broke():
+    """theta oscillates with its final amplitude from the start, the mirror kept (phi fixed),
+    until phi's swing breaks it near t = 6000: the amplitude band held all along, yet the
+    rocking mode holds only from the break. The break is before the middle: the window stays
+    the second half."""
+    t = np.arange(0.0, 20001.0, 4.0)
+    w = 2.12e-2
+    growth = 1.0 / (1.0 + np.exp(-4e-3 * (t - 6000.0)))
+    theta = 53.0 + 1.5 * np.sin(2 * w * t)
+    phi = 6.0 * growth * np.sin(w * t)
+    traj = _traj(t, _circle_with_normal(theta, phi, _drift(t, 0.166, 1.505)))
+    result = modes.classify(traj)
+    _check(result, "rocking")
+    assert result.window == (10000.0, 20000.0)
+    broke = result.diagnostics["last_change"]
+    assert 5000.0 < broke < 6000.0
+    assert result.reached_at >= broke
+    assert "its last change, the mirror broke at t = " in result.start
+    assert "is earlier" in result.start
+
+
+@pytest.mark.parametrize(("drop", "mode"), [(12000.0, "tilted"), (17000.0, "transient")])
+def test_window_starts_after_theta_leaves_a_vertical_stand(drop, mode):
+    """A loop standing at theta = 90 tips over at ``drop`` to the tilted theta = 53
+    (t_char = 400): theta is settled from when it stays within 5 degrees of the range it keeps
+    over the run's last 5% (t = 19000 .. 20000), where the window starts; a drop within the
+    last quarter of the run leaves the shortest window, the last quarter, with the drop in it."""
+    t = np.arange(0.0, 20001.0, 4.0)
+    theta = np.where(t < drop, 90.0, 53.0 + 37.0 * np.exp(-(t - drop) / 400.0))
+    result = modes.classify(_traj(t, _circle_with_normal(theta, 0.0, _drift(t, 0.17, 1.52))))
+    p = _check(result, mode)
+    above = 37.0 * math.exp(-(19000.0 - drop) / 400.0) + 5.0  # the band's top, above 53
+    settled = drop + 400.0 * math.log(37.0 / above)
+    assert result.diagnostics["last_change"] == pytest.approx(settled, abs=4.0)
+    if mode == "tilted":
+        assert result.window[0] == pytest.approx(settled, abs=4.0)
+        assert result.start.startswith("after the run's last change: theta settled at t = ")
+        assert p.theta_F == pytest.approx(53.0, abs=1e-3)
+        assert result.reached_at == pytest.approx(drop + 400.0 * math.log(37.0 / 0.5), abs=4.0)
+    else:
+        assert result.window[0] == 15000.0
+        assert "the last 25% of the run, the shortest window" in result.start
+
+
+def test_mirror_candidates_hold_the_plane_of_a_turned_shape():
+    """The plane of a mirror-symmetric shape turned about z is among the candidates, whichever
+    moment is strongest; an asymmetric one's best candidate misses the symmetry tolerance."""
+    symmetric = _frozen_shape()  # x -> -x (s -> pi - s) maps it onto itself: plane azimuth 0
+    for turn in (0.0, 0.4, 2.0):
+        shape = _rotate_z(symmetric[None], np.array([turn]))[0]
+        shape -= shape.mean(axis=0)
+        candidates = modes.mirror_candidates(shape, 0.03)
+        assert modes.mirror_errors(shape, candidates).min() < 1e-12
+        distance = np.abs(np.mod(candidates - turn + np.pi / 2, np.pi) - np.pi / 2)
+        assert distance.min() < 1e-9
+    lopsided = _frozen_shape()
+    lopsided[:, 1] += 0.4 * np.cos(3 * S)
+    lopsided -= lopsided.mean(axis=0)
+    assert modes.fixed_symmetry_planes(lopsided[None], 0.03, samples=1)[0] == []
+    assert modes.mirror_errors(lopsided, modes.mirror_candidates(lopsided, 0.03)).min() > 0.03
+
+
+def test_analyze_says_where_the_window_starts_and_why(tmp_path, capsys):
+    """``tiloop analyze`` prints the window after the run's last change and why; ``--after``
+    still sets it and still names the change; summary and mode share the window."""
+    from tiloop.cli import main
+    from tiloop.io.trajectory import TrajectoryWriter
+
+    t = np.arange(0.0, 20001.0, 4.0)
+    path = tmp_path / "late.h5"
+    writer = TrajectoryWriter(path, N, True, {"scene": 'title = "late rocking"'})
+    writer.append(np.arange(len(t)), t, _late_rocking(t, 12000.0))
+    writer.close()
+    assert main(["analyze", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    start = out["mode"]["window"][0]
+    assert out["after"] == start == out["summary"]["window"][0] > 12000.0
+    assert out["mode"]["mode"] == "rocking" and out["mode"]["reached_at"] >= 11000.0
+    assert main(["analyze", str(path)]) == 0
+    printed = capsys.readouterr().out
+    assert (
+        f"window t = {start:g} .. 20000 (after the run's last change: the mirror broke at t = "
+        in (printed)
+    )
+    assert "; --after T to change)" in printed and "mode: rocking, reached at t = " in printed
+    assert main(["analyze", str(path), "--after", "10000"]) == 0
+    printed = capsys.readouterr().out
+    assert "window t = 10000 .. 20000 (--after; the run's last change: the mirror broke" in printed
+    assert "mode: transient" in printed

@@ -16,7 +16,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
         "--after",
         type=float,
         default=None,
-        help="analyse t >= AFTER, summary and mode alike (default: the second half of the run)",
+        help="analyse t >= AFTER, summary and mode alike (default: the second half of the run, "
+        "or from where the run settled after its last change if later; the report says which)",
     )
     parser.add_argument(
         "--json", action="store_true", help="print summary, mode and parameters as JSON"

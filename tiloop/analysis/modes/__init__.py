@@ -1,7 +1,8 @@
 """Classification of a trajectory into the paper's dynamical modes, with fitted parameters.
 
 :func:`classify` looks at one window ``t >= after`` of a trajectory (by default its second half,
-:func:`default_after`; the same window as the summary of ``tiloop analyze``) and decides from
+:func:`default_after`, or from where the run settled after its last change if that is later,
+:func:`last_change`; the same window as the summary of ``tiloop analyze``) and decides from
 symmetries and periodicity alone -- never from B -- which attracting mode (sections 3 and 4 of
 the paper) the loop is in:
 
@@ -42,15 +43,19 @@ The subpackage, by job (each imports only those above it):
 - :mod:`~tiloop.analysis.modes.tolerances`: :class:`Tolerances`, :func:`default_after`;
 - :mod:`~tiloop.analysis.modes.geometry`: shape descriptors (planarity, mirror planes, rotation
   about z, the travelling wave);
-- :mod:`~tiloop.analysis.modes.evolution`: theta over the whole run (A_o(t), its growth rate,
-  the time a mode is reached, the quasi-tilted plateau);
-- :mod:`~tiloop.analysis.modes.window`: the analysed window and the small fits every mode uses;
+- :mod:`~tiloop.analysis.modes.evolution`: the whole run (A_o(t), its growth rate, the time a
+  mode is reached, the quasi-tilted plateau, the run's last change);
+- :mod:`~tiloop.analysis.modes.window`: the analysed window, where it starts, and the small fits
+  every mode uses;
 - :mod:`~tiloop.analysis.modes.fits`: each mode's fit;
 - :mod:`~tiloop.analysis.modes.decision`: the decision tree, :func:`classify`.
 """
 
 from tiloop.analysis.modes.decision import classify
 from tiloop.analysis.modes.evolution import (
+    Change,
+    last_change,
+    mirror_change,
     oscillation_amplitude,
     oscillation_growth_rate,
     reached_at,
@@ -60,6 +65,7 @@ from tiloop.analysis.modes.fits import DEFORMING, UNRESOLVED_T_CHAR
 from tiloop.analysis.modes.geometry import (
     align_about_z,
     fixed_symmetry_planes,
+    mirror_candidates,
     mirror_errors,
     orientation_about_z,
     planarity,
@@ -75,9 +81,10 @@ from tiloop.analysis.modes.parameters import (
     markdown_table,
 )
 from tiloop.analysis.modes.tolerances import Tolerances, default_after
-from tiloop.analysis.modes.window import HARMONICS
+from tiloop.analysis.modes.window import HARMONICS, window_start
 
 __all__ = [
+    "Change",
     "DEFORMING",
     "HARMONICS",
     "MODES",
@@ -91,7 +98,10 @@ __all__ = [
     "default_after",
     "fixed_symmetry_planes",
     "jsonable",
+    "last_change",
     "markdown_table",
+    "mirror_candidates",
+    "mirror_change",
     "mirror_errors",
     "orientation_about_z",
     "oscillation_amplitude",
@@ -100,5 +110,6 @@ __all__ = [
     "reached_at",
     "tilted_plateau",
     "travelling_wave",
+    "window_start",
     "z_invariants",
 ]

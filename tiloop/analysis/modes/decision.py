@@ -11,6 +11,7 @@ import numpy as np
 
 from tiloop.analysis import fitting, observables
 from tiloop.analysis.modes import fits
+from tiloop.analysis.modes.evolution import last_change
 from tiloop.analysis.modes.geometry import (
     align_about_z,
     fixed_symmetry_planes,
@@ -20,8 +21,8 @@ from tiloop.analysis.modes.geometry import (
     z_invariants,
 )
 from tiloop.analysis.modes.parameters import ModeResult
-from tiloop.analysis.modes.tolerances import Tolerances, default_after
-from tiloop.analysis.modes.window import Run, Window, as_transient, line_fit
+from tiloop.analysis.modes.tolerances import Tolerances
+from tiloop.analysis.modes.window import Run, Window, as_transient, line_fit, window_start
 
 
 def classify(
@@ -34,9 +35,12 @@ def classify(
     traj : tiloop.io.trajectory.Record
         ``times`` shape (F,) [tau_b], ``positions`` shape (F, N, 3) [d], ``closed``.
     after : float, optional [tau_b]
-        Start of the analysed window; default :func:`default_after` (the middle of the run).
-        The approach to a steady mode (t_char), the quasi-tilted plateau (theta_t), the
-        amplitude growth and the time the mode is reached use the whole run.
+        Start of the analysed window; default :func:`window_start`: the middle of the run, or
+        where the run settled after its last change (:func:`last_change`: a mirror plane lost,
+        theta leaving for good) if that is later, leaving at least
+        ``min_window`` of the run. ``ModeResult.start`` says which. The approach to a steady
+        mode (t_char), the quasi-tilted plateau (theta_t), the amplitude growth and the time
+        the mode is reached use the whole run; that time is never before the last change.
     tolerances : Tolerances, optional
 
     Returns
@@ -48,27 +52,35 @@ def classify(
     positions = np.asarray(traj.positions, dtype=np.float64)
     if len(times) == 0:
         return ModeResult("transient", (math.nan, math.nan), reason="empty trajectory")
-    start = default_after(times) if after is None else float(after)
+    obs_all = observables.compute(times, positions, traj.closed)
+    normal_z = np.clip(obs_all["normal"][:, 2], -1.0, 1.0)
+    theta_all = np.asarray(obs_all["theta"], float)
+    theta_signed = np.degrees(np.arccos(normal_z))
+    relative_all = positions - obs_all["com"][:, None, :]
+    change = last_change(times, relative_all, theta_all, theta_signed, tol)
+    start, how = window_start(times, change, after, tol)
     mask = times >= start
     if mask.sum() < tol.min_frames:
         return ModeResult(
             "transient",
             (start, float(times[-1])),
             reason=f"only {int(mask.sum())} frames after t = {start:g}",
+            start=how,
         )
-    obs_all = observables.compute(times, positions, traj.closed)
     per_frame = {
         k: v
         for k, v in obs_all.items()
         if isinstance(v, np.ndarray) and v.ndim >= 1 and len(v) == len(times)
     }
     obs = {k: v[mask] for k, v in per_frame.items()}
-    normal_z = np.clip(obs_all["normal"][:, 2], -1.0, 1.0)
-    run = Run(times, np.asarray(obs_all["theta"], float), np.degrees(np.arccos(normal_z)))
+    run = Run(times, theta_all, theta_signed, None if change is None else change.time)
     defined = np.isfinite(obs["theta"])
     angles = defined & np.isfinite(obs["phi"])
-    win = Window(times[mask], obs, positions[mask] - obs["com"][:, None, :], defined, angles)
+    win = Window(times[mask], obs, relative_all[mask], defined, angles)
     result = _decide(win, run, tol)
+    result.start = how
+    if change is not None:
+        result.diagnostics.update(last_change=change.time, settled=change.settled)
     fits.complete(result, win, run, tol)
     return result
 

@@ -1,14 +1,19 @@
-"""The evolution of theta over the whole run: the oscillation amplitude A_o(t) and its growth
-rate, the time a band is reached for good, and the quasi-tilted plateau before a mode."""
+"""The evolution over the whole run: the oscillation amplitude A_o(t) of theta and its growth
+rate, the time a band is reached for good, the quasi-tilted plateau before a mode, and the run's
+last change (a mirror plane lost, theta leaving for good the band it ends in) with the time the
+run settles after it."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.signal import find_peaks
 
 from tiloop.analysis import fitting
+from tiloop.analysis.modes.geometry import mirror_candidates, mirror_errors
+from tiloop.analysis.modes.tolerances import Tolerances
 
 
 def oscillation_amplitude(
@@ -152,3 +157,155 @@ def tilted_plateau(
         return None
     chosen = np.isin(index, ordered[best[0] : best[1] + 1])
     return float(np.median(y[chosen])), float(t[chosen][0]), float(t[chosen][-1])
+
+
+CHUNKS = 64
+"""Stretches of equal length the run is cut into to follow its mirror plane."""
+
+SAMPLES = 8
+"""Frames checked per stretch."""
+
+REFINED = 256
+"""Most frames checked to time a change of the mirror within the two stretches around it."""
+
+END_STRETCH = 0.2
+"""The end of the run whose theta range a settled theta keeps, as a fraction of the shortest
+window (so that a change within the shortest window is seen)."""
+
+
+@dataclass(frozen=True)
+class Change:
+    """The run's last change and when it settled.
+
+    Attributes
+    ----------
+    time : float [tau_b]
+        When it happened.
+    what : str
+        Which change: ``"the mirror broke"`` or ``"theta settled"``.
+    settled : float [tau_b]
+        From when the theta oscillation amplitude stays within the range it ends in (the
+        change's time where the run ends without an oscillation).
+    """
+
+    time: float
+    what: str
+    settled: float
+
+
+def _plane_misfit(relative: np.ndarray, frames: np.ndarray, azimuth: float) -> np.ndarray:
+    """:func:`mirror_errors` of the plane of normal azimuth ``azimuth`` [rad] in each frame."""
+    angle = np.array([azimuth])
+    return np.array([mirror_errors(relative[k], angle)[0] for k in frames])
+
+
+def mirror_change(times: np.ndarray, relative: np.ndarray, tol: Tolerances) -> float | None:
+    """The last time the run loses a vertical mirror plane fixed in space.
+
+    The run is cut into :data:`CHUNKS` stretches; in each, the planes that may be mirror planes
+    of its first frame (:func:`mirror_candidates`) and the plane the stretch before kept best
+    are checked on :data:`SAMPLES` frames, and the stretch's misfit is the smallest over those
+    planes of the largest :func:`mirror_errors`. The mirror counts as kept until that misfit
+    exceeds ``tol.symmetry``, and as lost until it falls below ``tol.mirror_noise``: between
+    the two it stays as it was, so that noise about either level, or a plane swinging a little
+    while the shape stays asymmetric, is no change. The last loss is then timed, frame by
+    frame, as the first frame where the plane the stretch before kept is beyond
+    ``tol.symmetry``. A plane regained (a decaying asymmetry) is an approach, not a change.
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    relative : ndarray, shape (F, N, 3), float64 [d], positions relative to the centre of mass
+    tol : Tolerances
+
+    Returns
+    -------
+    float [tau_b], or None where the run never loses a mirror plane it had.
+    """
+    frames = len(times)
+    chunks = min(CHUNKS, frames // SAMPLES)
+    if chunks < 2:
+        return None
+    edges = np.linspace(0, frames, chunks + 1).round().astype(int)
+    misfit, plane = np.empty(chunks), np.zeros(chunks)
+    for k in range(chunks):
+        sampled = np.unique(np.linspace(edges[k], edges[k + 1] - 1, SAMPLES).round().astype(int))
+        misfit[k] = math.inf
+        if k > 0:
+            misfit[k] = float(_plane_misfit(relative, sampled, plane[k - 1]).max())
+            plane[k] = plane[k - 1]
+        if misfit[k] < tol.mirror_noise:
+            continue  # the plane held: no other can do better than noise
+        for azimuth in mirror_candidates(relative[sampled[0]], tol.symmetry):
+            worst = float(_plane_misfit(relative, sampled, float(azimuth)).max())
+            if worst < misfit[k]:
+                misfit[k], plane[k] = worst, azimuth
+    kept, lost = bool(misfit[0] <= tol.symmetry), None
+    for k in range(1, chunks):
+        if kept and misfit[k] > tol.symmetry:
+            kept, lost = False, k
+        elif not kept and misfit[k] < tol.mirror_noise:
+            kept = True
+    if lost is None:
+        return None
+    region = np.arange(edges[lost - 1], edges[lost + 1])
+    region = region[:: max(1, math.ceil(len(region) / REFINED))]
+    beyond = _plane_misfit(relative, region, plane[lost - 1]) > tol.symmetry
+    return float(times[region[np.argmax(beyond)] if beyond.any() else edges[lost]])
+
+
+def last_change(
+    times: np.ndarray,
+    relative: np.ndarray,
+    theta: np.ndarray,
+    theta_signed: np.ndarray,
+    tol: Tolerances,
+) -> Change | None:
+    """The run's last change: a mirror plane lost (:func:`mirror_change`), or theta
+    leaving for the last time the range it keeps over the end of the run (the last
+    :data:`END_STRETCH` of ``tol.min_window``), widened by ``tol.settled_deg`` either side;
+    and from when the run settled after it.
+
+    Settled is from when the amplitude of the theta oscillation (:func:`oscillation_amplitude`
+    of ``theta_signed``) stays within the range it has over the run's last ``tol.min_window``
+    (from 0.8 times its smallest to 1.25 times its largest); where the run ends without an
+    oscillation (amplitude below ``tol.oscillation_deg``), the change's own time.
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    relative : ndarray, shape (F, N, 3), float64 [d], positions relative to the centre of mass
+    theta : ndarray, shape (F,), float64 [degrees], NaN where undefined
+    theta_signed : ndarray, shape (F,), float64 [degrees, 0..180], the polar angle of the
+        sign-continuous normal, NaN where undefined
+    tol : Tolerances
+
+    Returns
+    -------
+    Change or None where neither the mirror nor theta changes.
+    """
+    changes = []
+    mirror = mirror_change(times, relative, tol)
+    if mirror is not None:
+        changes.append((mirror, "the mirror broke"))
+    duration = times[-1] - times[0]
+    tail = times >= times[-1] - tol.min_window * duration
+    end = times >= times[-1] - END_STRETCH * tol.min_window * duration
+    good = np.isfinite(theta)
+    if (end & good).sum() >= 2:
+        low = float(theta[end & good].min()) - tol.settled_deg
+        high = float(theta[end & good].max()) + tol.settled_deg
+        entered = reached_at(times, theta, low, high)
+        if entered is not None and entered > times[good][0]:
+            changes.append((entered, "theta settled"))
+    if not changes:
+        return None
+    time, what = max(changes)
+    settled = time
+    amp_t, amplitude = oscillation_amplitude(times, theta_signed)
+    final = amplitude[amp_t >= times[tail][0]]
+    after = amp_t >= time
+    if len(final) and final.max() >= tol.oscillation_deg and after.any():
+        band = reached_at(amp_t[after], amplitude[after], 0.8 * final.min(), 1.25 * final.max())
+        settled = max(time, band if band is not None else float(times[-1]))
+    return Change(time, what, settled)

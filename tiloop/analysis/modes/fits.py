@@ -468,7 +468,8 @@ DEFORMING = ("rocking", "grtt", "tank_treading", "swinging", "flapping", "irregu
 def complete(result: ModeResult, win: Window, run: Run, tol: Tolerances) -> None:
     """What every mode reports: mean velocities where the mode's fit gave none, velocity ranges
     (deforming modes), the theta oscillation amplitude and its growth, the time the mode is
-    reached and the quasi-tilted plateau before it (rocking, GRTT, transient)."""
+    reached (not before the run's last change, ``run.changed``) and the quasi-tilted plateau
+    before it (rocking, GRTT, transient)."""
     p, e = result.parameters, result.uncertainties
     if p.v_z is None:
         vz, vz_err = win.velocity(2)
@@ -495,6 +496,9 @@ def complete(result: ModeResult, win: Window, run: Run, tol: Tolerances) -> None
         result.diagnostics["growth_points"] = count
     if result.reached_at is None and result.mode != "transient":
         result.reached_at = _mode_reached(result.mode, win, run, amp_t, amplitude, tol)
+    if result.reached_at is not None and run.changed is not None:
+        # a band entered before the run's last change held across it: the mode holds from it
+        result.reached_at = max(result.reached_at, run.changed)
     if result.mode in ("rocking", "grtt", "transient"):
         end = result.reached_at if result.reached_at is not None else win.t[-1]
         plateau = tilted_plateau(run.times, run.theta, end, tol.steady_deg)

@@ -1,6 +1,7 @@
 """Shape descriptors of the decision: planarity, rotation invariants about z, the best
-rotation about z onto a shape, the shape's own azimuth, vertical mirror planes and the wave of
-z - z_CM travelling along the loop."""
+rotation about z onto a shape, the shape's own azimuth, vertical mirror planes (and the planes
+that can be one, for following a mirror over a whole run) and the wave of z - z_CM travelling
+along the loop."""
 
 from __future__ import annotations
 
@@ -170,6 +171,61 @@ def fixed_symmetry_planes(
         if all(min(abs(deg - p), 180 - abs(deg - p)) > 10.0 for p in planes):
             planes.append(deg)
     return planes, float(worst.min())
+
+
+UNORIENTED = 0.02
+"""Normalised azimuthal moment below which a shape has no orientation about z (a horizontal
+circle): :func:`mirror_candidates` scans every degree."""
+
+
+def mirror_candidates(relative: np.ndarray, tolerance: float) -> np.ndarray:
+    """Azimuths of the normals of the vertical planes through the centre of mass that may be
+    mirror planes of one shape.
+
+    The mirror in the vertical plane of normal azimuth a takes ``w = x + i y`` to
+    ``-exp(2 i a) conj(w)`` and keeps z, so a symmetric shape's azimuthal moment
+    ``M = mean(z^p w^m)`` (p = 0 or 1) has the phase ``m a + m pi / 2`` modulo pi: the m
+    azimuths ``a = (arg M - m pi / 2 + k pi) / m`` of the strongest moment (as in
+    :func:`orientation_about_z`; p = 0, m = 2 gives the eigenvectors of the horizontal gyration
+    block) are the candidates. A shape without a clear moment (below :data:`UNORIENTED`) gets
+    the planes a scan of every degree finds (:func:`fixed_symmetry_planes` of the one frame).
+
+    Parameters
+    ----------
+    relative : ndarray, shape (N, 3), float64 [d], positions relative to the centre of mass
+    tolerance : float
+        Largest :func:`mirror_errors` value of a symmetry plane (used by the scan only).
+
+    Returns
+    -------
+    ndarray, shape (C,), float64 [rad], C = m <= 4, or the planes the scan finds (maybe none)
+
+    Examples
+    --------
+    >>> s = 2 * np.pi * np.arange(12) / 12
+    >>> ellipse = np.stack([2 * np.cos(s), np.sin(s), 0.3 * np.cos(2 * s)], axis=1)
+    >>> sorted(np.degrees(mirror_candidates(ellipse, 0.03)).round(6).tolist())
+    [0.0, 90.0]
+    """
+    w = relative[:, 0] + 1j * relative[:, 1]
+    z = relative[:, 2]
+    rho = np.abs(w)
+    best_strength, best_phase, best_m = 0.0, 0.0, 2
+    for weighted in (False, True):
+        for m in (1, 2, 3, 4):
+            if not weighted and m == 1:
+                continue  # zero about the centre of mass
+            weight = z if weighted else np.ones_like(z)
+            moment = (weight * w**m).mean()
+            scale = (np.abs(weight) * rho**m).mean()
+            strength = float(abs(moment) / max(scale, 1e-300))
+            if strength > best_strength + 1e-9:
+                best_strength, best_phase, best_m = strength, float(np.angle(moment)), m
+    if best_strength < UNORIENTED:
+        planes, _ = fixed_symmetry_planes(relative[None], tolerance, samples=1)
+        return np.radians(np.array(planes, dtype=np.float64))
+    k = np.arange(best_m)
+    return np.mod((best_phase - best_m * math.pi / 2 + k * math.pi) / best_m, math.pi)
 
 
 def travelling_wave(times: np.ndarray, z_rel: np.ndarray) -> tuple[int, float, float, float, float]:

@@ -198,7 +198,8 @@ class ModeResult:
     reason : str
         Why the run is ``transient`` (empty otherwise).
     reached_at : float or None [tau_b]
-        Time from which the run stays in the mode (theta within the mode's band).
+        Time from which the run stays in the mode (theta within the mode's band), never
+        before the run's last change (a mirror plane lost, theta settled).
     parameters : Parameters
     uncertainties : Parameters
         One standard deviation where a fit gives one.
@@ -207,6 +208,9 @@ class ModeResult:
     fixed : list of str
         Parameters whose value the mode's definition fixes (theta_F = 90 of the vertical
         mode): no measurement, no uncertainty.
+    start : str
+        How the window's start was chosen (the second half of the run, after the run's last
+        change, ``--after``), with that change where there is one.
     """
 
     mode: str
@@ -217,6 +221,7 @@ class ModeResult:
     uncertainties: Parameters = field(default_factory=Parameters)
     diagnostics: dict[str, Any] = field(default_factory=dict)
     fixed: list[str] = field(default_factory=list)
+    start: str = ""
 
 
 def jsonable(value: Any) -> Any:

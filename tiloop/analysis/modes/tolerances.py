@@ -57,6 +57,14 @@ class Tolerances:
     spread_ratio : float
         Largest ratio of the fluctuations in the two halves of the window of a stationary
         signal (a growing or decaying oscillation exceeds it: transient).
+    mirror_noise : float, dimensionless
+        Misfit (as ``symmetry``) below which a lost mirror plane counts as regained; a kept
+        plane counts as lost above ``symmetry``.
+    settled_deg : float [degrees]
+        Distance beyond the range theta keeps over the last ``min_window`` of the run that
+        counts as a change of the run (a slow approach to a steady theta within it does not).
+    min_window : float, dimensionless
+        Shortest default window, as a fraction of the run, however late the run's last change.
     """
 
     min_frames: int = 32
@@ -73,3 +81,6 @@ class Tolerances:
     min_periods: float = 3.0
     periodic_r2: float = 0.9
     spread_ratio: float = 1.6
+    mirror_noise: float = 1e-3
+    settled_deg: float = 5.0
+    min_window: float = 0.25

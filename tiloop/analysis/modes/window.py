@@ -1,5 +1,6 @@
-"""The analysed frames (:class:`Window`), the whole-run series (:class:`Run`) and the small fits
-every mode's fit uses (straight lines, periods, stationarity, harmonic series)."""
+"""The analysed frames (:class:`Window`) and where they start (:func:`window_start`), the
+whole-run series (:class:`Run`) and the small fits every mode's fit uses (straight lines,
+periods, stationarity, harmonic series)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,9 @@ import numpy as np
 
 from tiloop.analysis import fitting
 from tiloop.analysis.fitting import Signal
+from tiloop.analysis.modes.evolution import Change
 from tiloop.analysis.modes.parameters import ModeResult, Parameters
+from tiloop.analysis.modes.tolerances import Tolerances, default_after
 
 HARMONICS = (1, 2, 3, 4, 5, 6)
 """Harmonics fitted to the strongly non-sinusoidal signals of rocking, GRTT, swinging and
@@ -50,11 +53,52 @@ class Window:
 @dataclass
 class Run:
     """Whole-run series: times (F,) [tau_b], theta (F,) [degrees] and the polar angle of the
-    sign-continuous normal (F,) [degrees, 0..180], both NaN where the normal is undefined."""
+    sign-continuous normal (F,) [degrees, 0..180], both NaN where the normal is undefined;
+    ``changed``, the time of the run's last change [tau_b] (None: none)."""
 
     times: np.ndarray
     theta: np.ndarray
     theta_signed: np.ndarray
+    changed: float | None = None
+
+
+def window_start(
+    times: np.ndarray, change: Change | None, after: float | None, tol: Tolerances
+) -> tuple[float, str]:
+    """Start of the analysed window and how it was chosen, in words for the report.
+
+    ``after`` where given; otherwise the middle of the run (:func:`default_after`), or the
+    time the run settled after its last change (:func:`tiloop.analysis.modes.evolution.
+    last_change`) where that is later, but no later than leaving ``tol.min_window`` of the run.
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    change : Change or None
+    after : float or None [tau_b]
+    tol : Tolerances
+
+    Returns
+    -------
+    (start [tau_b], how)
+    """
+    last = "" if change is None else f"{change.what} at t = {change.time:g}"
+    if change is not None and change.settled > change.time:
+        last += f" (the theta oscillation steady from t = {change.settled:g})"
+    if after is not None:
+        return float(after), "--after" + (f"; the run's last change: {last}" if last else "")
+    middle = default_after(times)
+    latest = float(times[-1] - tol.min_window * (times[-1] - times[0]))
+    if change is None:
+        return middle, "the second half of the run: no change of its mirror or theta"
+    if change.settled <= middle:
+        return middle, f"the second half of the run; its last change, {last}, is earlier"
+    if change.settled <= latest:
+        return change.settled, f"after the run's last change: {last}"
+    return latest, (
+        f"the last {tol.min_window:.0%} of the run, the shortest window: its last change, "
+        f"{last}, is later"
+    )
 
 
 def line_fit(t: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
