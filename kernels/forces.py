@@ -11,7 +11,8 @@ is 1 where the element is outside its domain (a FENE bond outside (d, 2 l0 - d))
 The bead forces alone, which every right-hand side asks for, come from ``element_forces``: the
 same laws (one ``ti.func`` each), summed onto the beads inside the kernel, element after element
 in a serialized loop (deterministic too), for all the element forces of a system in one launch
-(a launch costs far more than the few hundred elements it sums).
+(a launch costs far more than the few hundred elements it sums); ``element_hessians`` writes the
+Hessians of ``pair_terms`` and ``angle_terms`` for all of them in one launch too.
 
 No ``from __future__ import annotations`` here: Taichi reads the kernel annotations at run time.
 """
@@ -275,3 +276,84 @@ def element_forces(ints: iarr1, data: arr1):
                     data[base + 3 * i2 + k] += -g_b[k]
         offset += count
     data[out0 + 3 * n * nsec] = ti.cast(first_bad, ti.f64)
+
+
+@ti.func
+def _store_flat_hess(
+    data: ti.template(), start: ti.i32, width: ti.i32, j: ti.i32, k: ti.i32, h: mat3
+):
+    for a, b in ti.static(ti.ndrange(3, 3)):
+        data[start + (3 * j + a) * width + 3 * k + b] = h[a, b]
+
+
+@ti.kernel
+def element_hessians(ints: iarr1, data: arr1):
+    """The per-element Hessians of several element forces, one section each, as
+    :func:`pair_terms` and :func:`angle_terms` write them.
+
+    ``ints`` as in :func:`element_forces`; ``data = [params (S, 3), r (N, 3), the Hessians of
+    each section in turn (count, 3 V, 3 V) with V = P - 1 local vectors, bad]``, flat, ``bad``
+    as in :func:`element_forces`. One launch for all of a system's element forces.
+    """
+    nsec = ints[0]
+    n = ints[1]
+    r0 = 3 * nsec
+    start = r0 + 3 * n
+    first_bad = -1
+    offset = 0
+    ti.loop_config(serialize=True)
+    for s in range(nsec):
+        beads = ints[2 + 4 * s]
+        law = ints[3 + 4 * s]
+        first = ints[4 + 4 * s]
+        count = ints[5 + 4 * s]
+        p1 = data[3 * s]
+        if beads == 2:
+            p2 = data[3 * s + 1]
+            p3 = data[3 * s + 2]
+            for e in range(count):
+                x = _flat_pos(data, r0, ints[first + 2 * e + 1]) - _flat_pos(
+                    data, r0, ints[first + 2 * e]
+                )
+                length = x.norm()
+                u = x / length
+                law_terms = _radial_law(law, length, p1, p2, p3)
+                if law_terms[3] != 0.0 and first_bad < 0:
+                    first_bad = offset + e
+                h = _radial_hessian(u, length, law_terms[1], law_terms[2])
+                _store_flat_hess(data, start + 9 * e, 3, 0, 0, h)
+            start += 9 * count
+        else:
+            for e in range(count):
+                i0 = ints[first + 3 * e]
+                i1 = ints[first + 3 * e + 1]
+                i2 = ints[first + 3 * e + 2]
+                a = _flat_pos(data, r0, i1) - _flat_pos(data, r0, i0)
+                b = _flat_pos(data, r0, i2) - _flat_pos(data, r0, i1)
+                la = a.norm()
+                lb = b.norm()
+                ua = a / la
+                ub = b / lb
+                c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
+                law_terms = _bending_law(law, c, p1)
+                u_c = law_terms[1]
+                u_cc = law_terms[2]
+                ga = (ub - c * ua) / la  # dc/da
+                gb = (ua - c * ub) / lb  # dc/db
+                eye = ti.Matrix.identity(ti.f64, 3)
+                h_aa = -(_outer(ua, ga) + _outer(ga, ua)) / la - c * (eye - _outer(ua, ua)) / (
+                    la * la
+                )
+                h_bb = -(_outer(ub, gb) + _outer(gb, ub)) / lb - c * (eye - _outer(ub, ub)) / (
+                    lb * lb
+                )
+                h_ab = ((eye - _outer(ub, ub)) / lb - _outer(ua, gb)) / la
+                at = start + 36 * e
+                _store_flat_hess(data, at, 6, 0, 0, u_c * h_aa + u_cc * _outer(ga, ga))
+                _store_flat_hess(data, at, 6, 1, 1, u_c * h_bb + u_cc * _outer(gb, gb))
+                cross = u_c * h_ab + u_cc * _outer(ga, gb)
+                _store_flat_hess(data, at, 6, 0, 1, cross)
+                _store_flat_hess(data, at, 6, 1, 0, cross.transpose())
+            start += 36 * count
+        offset += count
+    data[start] = ti.cast(first_bad, ti.f64)

@@ -1,8 +1,9 @@
 """The cheaper paths of a right-hand side give the numbers of the plain ones, bit for bit.
 
-The bead forces of all element forces come from one kernel launch (``forces.total``) and the
-force Jacobian is scattered with ``np.bincount``; both must add the same terms in the same order
-as one force at a time and ``np.einsum`` + ``np.add.at`` did, so that trajectories do not change
+The bead forces and the per-element Hessians of all element forces come from one kernel launch
+each (``forces.total``, ``forces.total_jacobian``), and the Hessians are scattered onto the
+beads with ``np.bincount``; they must add the same terms in the same order as one force at a
+time and ``np.einsum`` + ``np.add.at`` did, so that trajectories do not change
 (``tests/test_bitwise.py`` holds them).
 """
 
@@ -81,14 +82,23 @@ def test_total_is_the_sum_in_list_order_bit_for_bit(closed, arch):
     assert np.abs(contact.forces(shapes(pinch=True)[0])).max() > 1.0  # it acts
 
 
+@pytest.mark.parametrize("closed", [True, False])
+def test_total_jacobian_is_the_sum_in_list_order_bit_for_bit(closed, arch):
+    for forces, r in cases(closed):
+        plain = sum((f.jacobian(r) for f in forces), np.zeros((3 * N, 3 * N)))
+        assert F.total_jacobian(forces, r).tobytes() == plain.tobytes()
+        assert len({f.evaluations["jacobian"] for f in forces}) == 1  # each counted once a call
+
+
 def test_total_of_one_force_and_of_none():
     r = shapes()[-1]
     fene = F.FENE(N, True, K, L0)
     assert F.total([fene], r).tobytes() == fene.forces(r).tobytes()
-    assert not F.total([], r).any()
+    assert not F.total([], r).any() and not F.total_jacobian([], r).any()
     two = np.stack([r[0], r[0] + [L0, 0.0, 0.0]])  # an open dimer has no angle to bend
     bending = F.HarmonicBending(2, False, A, L0)
     assert len(bending.elements) == 0 and not F.total([bending], two).any()
+    assert not F.total_jacobian([bending], two).any()
 
 
 def test_total_raises_the_first_error_in_list_order():
@@ -96,12 +106,13 @@ def test_total_raises_the_first_error_in_list_order():
     r[7] = r[2] + [0.0, 0.9, 0.0]  # beads 2 and 7 overlap
     r[1] = r[0] + [0.6, 0.0, 0.0]  # bond 0 too short
     fene, contact = F.FENE(N, True, K, L0), F.Contact(N, True, 1.0, 0.01)
-    with pytest.raises(F.FENERangeError, match="bond 0"):
-        F.total([fene, contact], r)
-    with pytest.raises(F.ContactOverlapError, match="beads 2 and 7"):
-        F.total([contact, fene], r)
-    with pytest.raises(ValueError, match="positions must have 10 beads"):
-        F.total([fene], r[:-1])
+    for total in (F.total, F.total_jacobian):
+        with pytest.raises(F.FENERangeError, match="bond 0"):
+            total([fene, contact], r)
+        with pytest.raises(F.ContactOverlapError, match="beads 2 and 7"):
+            total([contact, fene], r)
+        with pytest.raises(ValueError, match="positions must have 10 beads"):
+            total([fene], r[:-1])
 
 
 @pytest.mark.parametrize("closed", [True, False])

@@ -45,8 +45,9 @@ class Force(abc.ABC):
        (N, 3), either as ``_section()``, the law and parameters with which the element-forces
        kernel adds the elements' terms in order (the right-hand side asks for forces most
        often: all such forces of a system in one launch, :func:`total`, nothing scattered in
-       Python), or as ``_forces(r)``. Subclasses without elements (gravity) override
-       ``_energy``, ``_forces`` and ``_jacobian`` instead.
+       Python; their Hessians likewise, :func:`total_jacobian`), or as ``_forces(r)``.
+       Subclasses without elements (gravity) override ``_energy``, ``_forces`` and
+       ``_jacobian`` instead.
     3. ``settings()``: the parameters that define the force.
     4. For the registry (:data:`REGISTRY`, from which the scene's ``[effects]`` keys come):
        ``effect``, the ``[effects]`` key that selects it; ``choice``, the value of that key
@@ -155,7 +156,11 @@ class Force(abc.ABC):
         return out[0]
 
     def _jacobian(self, r: np.ndarray) -> np.ndarray:
-        _, _, hess = self._terms(r, True)
+        return self._on_beads(self._terms(r, True)[2])
+
+    def _on_beads(self, hess: np.ndarray) -> np.ndarray:
+        """The per-element Hessians ``hess`` (E, 3V, 3V) mapped onto the beads, summed and
+        negated: dF/dr (3N, 3N) [G/(N d)]."""
         e, v, p = len(self.elements), len(self.local), self.elements.shape[1]
         h = hess.reshape(e, v, 3, v, 3)
         # per bead pair (p, q): -sum_(v, w) local[v, p] local[w, q] h[:, v, :, w, :], the
@@ -174,9 +179,9 @@ class Force(abc.ABC):
     @functools.cached_property
     def _scatter(self) -> np.ndarray:
         """Flat index ``3 N (3 i + a) + 3 j + b`` of every entry of the per-element Hessians on
-        the beads, in the order of ``per_bead`` (E, P, 3, P, 3) of :meth:`_jacobian`, int64."""
-        e = len(self.elements)
-        idx = (3 * self.elements[:, :, None].astype(np.int64) + np.arange(3)).reshape(e, -1)
+        the beads, in the order of ``per_bead`` (E, P, 3, P, 3) of :meth:`_on_beads`, int64."""
+        e, p = self.elements.shape
+        idx = (3 * self.elements[:, :, None].astype(np.int64) + np.arange(3)).reshape(e, 3 * p)
         return (3 * self.n_beads * idx[:, :, None] + idx[:, None, :]).ravel()
 
     def _buffers(self, want_hess: bool):
@@ -256,22 +261,78 @@ def total(forces: Sequence[Force], positions: Any) -> np.ndarray:
     return out
 
 
+def total_jacobian(forces: Sequence[Force], positions: Any) -> np.ndarray:
+    """The sum of the force Jacobians of ``forces``, added in list order.
+
+    Every force counts one evaluation, as with :meth:`Force.jacobian`; the per-element
+    Hessians of the forces that have a kernel section come from one kernel launch.
+
+    Parameters
+    ----------
+    forces : sequence of Force
+    positions : array_like, shape (N, 3), float64 [d]
+
+    Returns
+    -------
+    ndarray, shape (3N, 3N), float64 [G/(N d)]
+
+    Raises
+    ------
+    ValueError
+        As :func:`total`.
+    """
+    r = as_positions(positions)
+    for force in forces:
+        if force.n_beads != len(r):
+            raise ValueError(f"positions must have {force.n_beads} beads, got {len(r)}")
+    plan = tuple((force, force._section()) for force in forces)
+    hessians, bad = _launch(tuple(item for item in plan if item[1] is not None), r, True)
+    out = np.zeros((3 * len(r), 3 * len(r)))
+    k = 0
+    for force, section in plan:
+        force.evaluations["jacobian"] += 1
+        if section is None:
+            out += force._jacobian(r)
+            continue
+        if bad is not None and bad[0] == k:
+            raise force._outside(r, bad[1])
+        out += force._on_beads(hessians[k])
+        k += 1
+    return out
+
+
 def _launch(
-    sections: tuple[tuple[Force, tuple[int, float, float, float]], ...], r: np.ndarray
-) -> tuple[np.ndarray, tuple[int, int] | None]:
-    """The bead forces of the ``(force, its kernel section)`` pairs at ``r`` (N, 3) [d], from
-    one launch of the element-forces kernel: shape (S, N, 3), float64 [G/N], and the first
-    (section, element) out of its law's domain, or None."""
+    sections: tuple[tuple[Force, tuple[int, float, float, float]], ...],
+    r: np.ndarray,
+    hessians: bool = False,
+) -> tuple[list[np.ndarray], tuple[int, int] | None]:
+    """One launch of the element-forces kernel (or, with ``hessians``, the element-Hessians
+    kernel) for the ``(force, its kernel section)`` pairs at ``r`` (N, 3) [d].
+
+    Returns
+    -------
+    list of ndarray
+        Per section, the bead forces (N, 3), float64 [G/N], or the per-element Hessians
+        (E, 3V, 3V), float64 [G/(N d)].
+    tuple of int, or None
+        The first (section, element) out of its law's domain, or None.
+    """
     ints, params, counts = _packed(len(r), sections)
-    data = np.zeros(len(params) + 3 * len(r) * (len(sections) + 1) + 1)
+    if hessians:
+        shapes = [(len(f.elements), 3 * len(f.local), 3 * len(f.local)) for f, _ in sections]
+    else:
+        shapes = [r.shape] * len(sections)
+    sizes = [int(np.prod(shape)) for shape in shapes]
+    data = np.zeros(len(params) + r.size + sum(sizes) + 1)
     data[: len(params)] = params
     data[len(params) : len(params) + r.size] = r.ravel()
-    out = data[len(params) + r.size : -1].reshape(len(sections), len(r), 3)
+    ends = len(params) + r.size + np.cumsum([0, *sizes])
+    out = [data[a:b].reshape(s) for a, b, s in zip(ends[:-1], ends[1:], shapes, strict=True)]
     if not counts[-1]:
         return out, None
     from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
-    kern.element_forces(ints, data)
+    (kern.element_hessians if hessians else kern.element_forces)(ints, data)
     first_bad = int(data[-1])
     if first_bad < 0:
         return out, None

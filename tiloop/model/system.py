@@ -107,9 +107,9 @@ class System:
         return F.total(self.forces, r)
 
     def total_jacobian(self, r: np.ndarray) -> np.ndarray:
-        """Sum of all force Jacobians dF/dr, shape (3N, 3N), float64 [G/(N d)]."""
-        n3 = 3 * self.n_beads
-        return sum((f.jacobian(r) for f in self.forces), np.zeros((n3, n3)))
+        """Sum of all force Jacobians dF/dr, shape (3N, 3N), float64 [G/(N d)]
+        (:func:`tiloop.model.forces.total_jacobian`)."""
+        return F.total_jacobian(self.forces, r)
 
     def energy(self, r: np.ndarray) -> float:
         """Total potential energy [(G/N) d]."""
