@@ -184,9 +184,14 @@ def test_newton_reports_a_start_far_from_a_state():
 # critical B
 
 
-def test_critical_b_of_the_vertical_ring_is_a_pitchfork(vertical):
+@pytest.fixture(scope="module")
+def pitchfork(vertical):
+    return critical.critical(scene(300.0), vertical[1].positions, 3000.0, 10000.0)
+
+
+def test_critical_b_of_the_vertical_ring_is_a_pitchfork(vertical, pitchfork):
     system, state, _ = vertical
-    res = critical.critical(scene(300.0), state.positions, 3000.0, 10000.0)
+    res = pitchfork
     assert res.kind == "pitchfork" and res.frequency is None
     assert 3000.0 < res.b_critical < 10000.0
     assert abs(res.eigenvalue.real) < 1e-8
@@ -194,6 +199,35 @@ def test_critical_b_of_the_vertical_ring_is_a_pitchfork(vertical):
     # the followed eigenvalue changes sign across the critical B
     below = critical.continuation(scene(300.0), state.positions, [0.99 * res.b_critical])[0]
     assert below.spectrum.leading().real < 0
+
+
+def test_walking_start_finds_the_crossing_from_either_side(tmp_path, capsys, vertical, pitchfork):
+    """From a guess where the ring is unstable the walk goes down in B, from one where it is
+    stable up, and both find the bracketed crossing; a branch keeps every point it computed
+    (the same search again computes none); a walk too short to cross says so."""
+    _, state, _ = vertical
+    branch = critical.Branch(scene(300.0), state.positions)
+    branch.first()
+    branch.follow_leading(branch.at(9000.0))
+    assert branch.at(9000.0).eigenvalue.real > 0
+    above = critical.crossing(branch, 9000.0)
+    assert above.kind == "pitchfork" and above.parity == "antisymmetric"
+    assert above.b_critical == pytest.approx(pitchfork.b_critical, rel=1e-6)
+    low, high = above.bracket
+    assert low.b < above.b_critical < high.b < 9000.0
+    assert low.eigenvalue.real <= 0 < high.eigenvalue.real
+    computed = len(branch.points)
+    again = critical.crossing(branch, 9000.0)
+    assert len(branch.points) == computed and again.b_critical == above.b_critical
+    with pytest.raises(ValueError, match="no crossing of Re lambda walking 1 steps"):
+        critical.crossing(branch, 9000.0, step=0.001, max_steps=1)
+    path = state_file(tmp_path, state.positions)
+    assert main(["stability", str(path), "--json", "--critical", "4000", "--step", "0.1"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["kind"] == "pitchfork"
+    assert out["B_critical"] == pytest.approx(pitchfork.b_critical, rel=1e-6)
+    below, over = out["eigenvalues_at_bracket"]
+    assert 4000.0 < below["B"] < out["B_critical"] < over["B"]
 
 
 def test_bracket_without_a_crossing_is_an_error(vertical):
@@ -269,6 +303,10 @@ def test_cli_json_keys(tmp_path, capsys, vertical):
         (["--set", "hydrodynamics.modl=rpy"], "did you mean 'hydrodynamics.model'"),
         (["--set", "fibre.B=-1"], "fibre.B"),
         (["--critical", "500", "400"], "B_LO < B_HI"),
+        (["--critical", "500", "600", "700"], "B_LO B_HI (a bracket) or one B0"),
+        (["--critical", "500", "600", "--step", "0.1"], "--step: only with --critical B0"),
+        (["--step", "0.1"], "--step: only with --critical B0"),
+        (["--critical", "500", "--step", "2"], "0 < --step < 1"),
         (["--count", "3"], "at least 8"),
     ],
 )

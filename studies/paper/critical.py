@@ -18,11 +18,11 @@ For each variant (a list of ``SECTION.KEY=VALUE`` changes of the study's flat-ru
 * ``T_fr(22497)``: the period ``2 pi / |omega|`` of the frozen rotating relative equilibrium
   found by Newton from the flat run's state at 22497.
 
-The crossing is found with :class:`tiloop.dynamics.critical.Branch` (Newton continuation in B),
-walking from a guess until the followed eigenvalue changes sign and then regula falsi (Illinois)
-to ``RTOL_B``: the tool's ``critical()`` needs a bracket known to contain the crossing, and a
-variant's crossing is not known in advance, so this script brackets it itself on one branch
-(every point computed once). A variant with another bead count (N = 35, 37) starts from the
+The crossing is found with :func:`tiloop.dynamics.critical.crossing` on one
+:class:`~tiloop.dynamics.critical.Branch` (Newton continuation in B, every point computed once):
+a variant's crossing is not known in advance, so it walks from a guess (the study's model's
+value) until the followed eigenvalue changes sign and then runs regula falsi (Illinois) to
+``RTOL_B``. A variant with another bead count (N = 35, 37) starts from the
 N = 36 states resampled at equal arc length (Newton then finds that N's state); B is the
 paper's ``N^2 d^2 G / A``, so the critical B of N = 35 and 37 tests that scaling.
 
@@ -295,29 +295,30 @@ def source(state: str, variant: Variant, b: float | None = None, folder: Path = 
 # --- a crossing on one branch --------------------------------------------------------------
 
 
-def followed(point: crit.BranchPoint, transition: str) -> tuple[complex, str | None]:
-    """The eigenvalue that crosses at ``transition`` and its parity.
+def followed(point: crit.BranchPoint, transition: str) -> int:
+    """Index (in ``point.spectrum.eigenvalues``) of the eigenvalue that crosses at
+    ``transition``.
 
     ``pitchfork``: the leading real eigenvalue (``|Im| <= HOPF_IMAG``) that is not the beads'
     drift; ``hopf``: the leading complex one (``Im > HOPF_IMAG``) antisymmetric about the
-    tilted state's mirror plane (the symmetric pair beside it does not break the mirror).
+    tilted state's mirror plane (the symmetric pair beside it does not break the mirror);
+    ``leading``: the leading one.
     """
     spec = point.spectrum
     drift = spec.quasi_neutral()
     if transition == "leading":
-        k = spec.leading_index()
-        return complex(spec.eigenvalues[k]), spec.parities[k]
+        return spec.leading_index()
     for k, w in enumerate(spec.eigenvalues):
         if drift[k]:
             continue
         if transition == "pitchfork" and abs(w.imag) <= HOPF_IMAG:
-            return complex(w), spec.parities[k]
+            return k
         if (
             transition == "hopf"
             and w.imag > HOPF_IMAG
             and spec.parities[k] in ("antisymmetric", None)
         ):
-            return complex(w), spec.parities[k]
+            return k
     raise RuntimeError(f"no {transition} eigenvalue in the spectrum at B = {point.b:g}")
 
 
@@ -331,89 +332,30 @@ def crossing(
     unstable_above: bool = True,
 ) -> dict:
     """The B where the followed eigenvalue's real part crosses zero, found from ``guess``
-    (``transition``: ``pitchfork``, ``hopf`` or ``leading``, see :func:`followed`)."""
+    (``transition``: ``pitchfork``, ``hopf`` or ``leading``, see :func:`followed`) by
+    :func:`tiloop.dynamics.critical.crossing`: a walk from ``guess`` until it changes sign,
+    then regula falsi to ``RTOL_B``."""
     clock = time.process_time()
     branch = crit.Branch(scene, positions, kind=kind, tol=tol, log=lambda s: log("  " + s))
-    values: dict[float, complex] = {}
-
-    def f(b: float) -> float:
-        try:
-            point = branch.at(b)
-        finally:  # every point the continuation reached on the way counts
-            for p in branch.points:
-                if p.b not in values:
-                    values[p.b] = followed(p, transition)[0]
-        w, _ = followed(point, transition)
-        values[b] = w
-        return w.real
-
     first = branch.first()
-    b0 = first.b
-    w_first, _ = followed(first, transition)
-    a, fa = guess, f(guess)
-    step = 0.04
-    # walk towards the crossing: where unstable to lower B, where stable to higher B (the
-    # other way round for a branch that is unstable below its crossing)
-    direction = -1.0 if fa > 0 else 1.0
-    if not unstable_above:
-        direction = -direction
-    b, fb = a, fa
-    for _ in range(12):
-        b = a * (1.0 + direction * step)
-        try:
-            fb = f(b)
-        except crit.ContinuationError:
-            # the branch ends before b (a fold, or beads that touch): a crossing on the way?
-            other = [x for x, w in values.items() if (w.real > 0) != (fa > 0)]
-            if not other:
-                raise
-            b = min(other, key=lambda x: abs(x - a))
-            fb = values[b].real
-            break
-        if (fb > 0) != (fa > 0):
-            break
-        a, fa = b, fb
-        step = min(2 * step, 0.2)
-    else:
-        raise RuntimeError(f"no {transition} crossing found walking from B = {guess:g}")
-    side = 0
-    c = b
-    for _ in range(30):
-        c = (a * fb - b * fa) / (fb - fa)
-        fc = f(c)
-        if abs(b - a) < RTOL_B * c or abs(fc) < 1e-12:
-            break
-        if (fc > 0) == (fb > 0):
-            b, fb = c, fc
-            if side == -1:
-                fa /= 2.0
-            side = -1
-        else:
-            a, fa = c, fc
-            if side == 1:
-                fb /= 2.0
-            side = 1
-        if abs(b - a) < RTOL_B * c:
-            break
-    # the secant root through the two computed points nearest the crossing on either side
-    pos = [(x, w) for x, w in values.items() if w.real > 0]
-    neg = [(x, w) for x, w in values.items() if w.real <= 0]
-    (x1, w1) = min(pos, key=lambda p: abs(p[1].real))
-    (x2, w2) = min(neg, key=lambda p: abs(p[1].real))
-    t = -w1.real / (w2.real - w1.real)
-    b_star = x1 + t * (x2 - x1)
-    w_star = w1 + t * (w2 - w1)
-    point = branch.at(min(values, key=lambda x: abs(x - b_star)))
-    w_near, parity = followed(point, transition)
+    w_first = first.spectrum.eigenvalues[followed(first, transition)]
+    found = crit.crossing(
+        branch,
+        guess,
+        select=lambda p: followed(p, transition),
+        unstable_above=unstable_above,
+        rtol_b=RTOL_B,
+    )
+    w_star = found.eigenvalue
     return {
-        "B": float(b_star),
-        "frequency": float(abs(w_star.imag)) if abs(w_star.imag) > HOPF_IMAG else None,
-        "kind": "hopf" if abs(w_star.imag) > HOPF_IMAG else "real",
+        "B": found.b_critical,
+        "frequency": found.frequency,
+        "kind": "hopf" if found.frequency is not None else "real",
         "eigenvalue": [float(w_star.real), float(w_star.imag)],
-        "parity": parity,
-        "bracket": [float(min(x1, x2)), float(max(x1, x2))],
-        "eigenvalue_at_start": [b0, w_first.real, w_first.imag],
-        "points": len(branch.points),
+        "parity": found.parity,
+        "bracket": [found.bracket[0].b, found.bracket[1].b],
+        "eigenvalue_at_start": [first.b, float(w_first.real), float(w_first.imag)],
+        "points": len(found.points),
         "cpu_s": round(time.process_time() - clock, 1),
         "first_velocity": first.state.velocity.tolist(),
     }

@@ -46,10 +46,18 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--critical",
-        nargs=2,
+        nargs="+",
         type=float,
-        metavar=("B_LO", "B_HI"),
-        help="find the B in this bracket where the state loses stability",
+        metavar="B",
+        help="find where the state loses stability: B_LO B_HI, in this bracket; or one B0, "
+        "walking along the branch from it (down in B where unstable, up where stable)",
+    )
+    parser.add_argument(
+        "--step",
+        type=float,
+        default=None,
+        help=f"with --critical B0: first relative step of the walk (default "
+        f"{critical.FIRST_STEP:g}, doubled after each point up to {critical.LARGEST_STEP:g})",
     )
     parser.add_argument(
         "--continue",
@@ -89,6 +97,8 @@ def execute(args: argparse.Namespace) -> int:
         raise ValueError(f"--count {args.count}: must be at least 8")
     if args.critical is not None and args.branch is not None:
         raise ValueError("--critical and --continue: give one of them")
+    if args.step is not None and args.critical is None:
+        raise ValueError("--step: only with --critical B0")
     periodic = args.kind == "periodic"
     if args.period is not None and not periodic:
         raise ValueError("--period: only with --kind periodic")
@@ -165,8 +175,18 @@ def _steady(args: argparse.Namespace, src, kind: str, start: float) -> dict:
 
 def _critical(args: argparse.Namespace, src, kind: str, start: float) -> dict:
 
-    lo, hi = args.critical
-    res = critical.critical(src.scene, src.positions, lo, hi, kind=kind, log=_log(args))
+    if len(args.critical) == 2:
+        if args.step is not None:
+            raise ValueError("--step: only with --critical B0 (a walk), not with a bracket")
+        lo, hi = args.critical
+        res = critical.critical(src.scene, src.positions, lo, hi, kind=kind, log=_log(args))
+    elif len(args.critical) == 1:
+        step = critical.FIRST_STEP if args.step is None else args.step
+        res = critical.walk(
+            src.scene, src.positions, args.critical[0], step=step, kind=kind, log=_log(args)
+        )
+    else:
+        raise ValueError("--critical: give B_LO B_HI (a bracket) or one B0 (a walk from it)")
     out = {
         "B_critical": res.b_critical,
         "kind": res.kind,

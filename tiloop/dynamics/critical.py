@@ -7,12 +7,13 @@ spectrum is computed (:mod:`tiloop.dynamics.spectrum`) and one eigenvalue is fol
 point to point by the overlap of its eigenvector, within its parity, so that the crossing
 eigenvalue is the same mode on both sides.
 
-Critical B: in a bracket where the followed eigenvalue's real part changes sign, regula falsi
-(Illinois) on ``Re lambda(B)``. The kind: a complex pair crossing is a Hopf bifurcation (a
-periodic orbit of angular frequency ``Im lambda`` is born: tilted -> rocking); a real eigenvalue
-whose eigenvector is antisymmetric about a mirror plane of the state is a pitchfork (the mirror
-breaks: vertical -> tilted); a real one without broken symmetry is a fold (the branch turns
-back; Newton fails beyond it).
+Critical B (:func:`crossing`): from a guess, a walk along the branch until the followed
+eigenvalue's real part changes sign (or a bracket known to hold the crossing, :func:`critical`),
+then regula falsi (Illinois) on ``Re lambda(B)``, every point computed kept on the branch. The
+kind: a complex pair crossing is a Hopf bifurcation (a periodic orbit of angular frequency
+``Im lambda`` is born: tilted -> rocking); a real eigenvalue whose eigenvector is antisymmetric
+about a mirror plane of the state is a pitchfork (the mirror breaks: vertical -> tilted); a real
+one without broken symmetry is a fold (the branch turns back; Newton fails beyond it).
 """
 
 from __future__ import annotations
@@ -37,6 +38,13 @@ MIN_STEP = 1e-4
 
 HOPF_IMAG = 1e-6
 """``|Im lambda|`` [1 / tau_b] above which a crossing counts as complex (Hopf)."""
+
+FIRST_STEP = 0.04
+"""First relative step in B of the walk of :func:`crossing`."""
+
+LARGEST_STEP = 0.2
+"""Largest relative step in B of that walk (the step doubles after each point without a sign
+change)."""
 
 
 class ContinuationError(RuntimeError):
@@ -255,7 +263,8 @@ class Critical:
     parity : str or None
         Its parity about the state's first mirror plane.
     bracket : tuple of BranchPoint
-        The points at the two ends of the bracket.
+        The computed points nearest the crossing on either side (lower B first), whose secant
+        gives ``b_critical``.
     points : list of BranchPoint
         Every point computed, in order of B.
     cpu_seconds : float
@@ -271,6 +280,140 @@ class Critical:
     cpu_seconds: float
 
 
+def leading_or_followed(point: BranchPoint) -> int:
+    """Index of the eigenvalue :func:`crossing` follows by default: the branch's followed one
+    (:meth:`Branch.follow_leading`), else the leading one."""
+    return point.followed if point.followed >= 0 else point.spectrum.leading_index()
+
+
+def crossing(
+    branch: Branch,
+    guess: float,
+    step: float = FIRST_STEP,
+    select: Callable[[BranchPoint], int] = leading_or_followed,
+    unstable_above: bool = True,
+    rtol_b: float = 1e-6,
+    max_steps: int = 12,
+    max_iterations: int = 30,
+) -> Critical:
+    """The B where the followed eigenvalue's real part crosses zero, walking from ``guess``.
+
+    Walk: from ``guess`` along the branch, towards lower B where the eigenvalue is unstable
+    (``Re > 0``) and towards higher B where it is stable (the other way round with
+    ``unstable_above=False``), by a relative ``step`` that doubles after each point without a
+    sign change, up to :data:`LARGEST_STEP`, at most ``max_steps`` points. Where the
+    continuation fails on the way (:class:`ContinuationError`: a fold, beads that touch), a
+    point of the other sign it reached before failing ends the walk; without one the error is
+    raised. Then regula falsi (Illinois) between the walk's last two points until the bracket
+    is narrower than ``rtol_b * B`` or ``|Re| < 1e-12``. Every point the continuation computes
+    on the way stays on the branch and counts; the crossing is the root of the secant through
+    the computed points nearest zero on either side.
+
+    Parameters
+    ----------
+    branch : Branch
+        The branch, with the points computed so far (kept and reused).
+    guess : float
+        Where the walk starts, dimensionless.
+    step : float
+        First relative step of the walk (a bracket ``[b_lo, b_hi]``: ``b_hi / b_lo - 1`` with
+        ``max_steps = 1``).
+    select : callable
+        The index (in ``point.spectrum.eigenvalues``) of the followed eigenvalue of a point;
+        default :func:`leading_or_followed`.
+    unstable_above : bool
+        Whether the branch is unstable above its crossing.
+    rtol_b : float
+    max_steps : int
+    max_iterations : int
+
+    Raises
+    ------
+    ValueError
+        Where the walk finds no sign change in ``max_steps`` points.
+    ContinuationError
+        Where the branch cannot be followed and no point of the other sign was reached.
+    """
+    clock = time.process_time()
+    values: dict[float, complex] = {}
+
+    def f(b: float) -> float:
+        try:
+            point = branch.at(b)
+        finally:  # every point the continuation reached on the way counts
+            for p in branch.points:
+                if p.b not in values:
+                    values[p.b] = complex(p.spectrum.eigenvalues[select(p)])
+        return values[point.b].real
+
+    a, fa = guess, f(guess)
+    direction = -1.0 if fa > 0 else 1.0
+    if not unstable_above:
+        direction = -direction
+    b, fb = a, fa
+    for _ in range(max_steps):
+        b = a * (1.0 + direction * step)
+        try:
+            fb = f(b)
+        except ContinuationError:
+            other = [x for x, w in values.items() if (w.real > 0) != (fa > 0)]
+            if not other:
+                raise
+            b = min(other, key=lambda x: abs(x - a))
+            fb = values[b].real
+            break
+        if (fb > 0) != (fa > 0):
+            break
+        a, fa = b, fb
+        step = min(2 * step, LARGEST_STEP)
+    else:
+        raise ValueError(
+            f"no crossing of Re lambda walking {max_steps} steps from B = {guess:g} "
+            f"(to B = {b:g}, Re lambda {fb:+.3e} / tau_b)"
+        )
+    side = 0
+    for _ in range(max_iterations):
+        c = (a * fb - b * fa) / (fb - fa)
+        fc = f(c)
+        if abs(b - a) < rtol_b * c or abs(fc) < 1e-12:
+            break
+        if (fc > 0) == (fb > 0):
+            b, fb = c, fc
+            if side == -1:
+                fa /= 2.0
+            side = -1
+        else:
+            a, fa = c, fc
+            if side == 1:
+                fb /= 2.0
+            side = 1
+        if abs(b - a) < rtol_b * c:
+            break
+    x1 = min((x for x, w in values.items() if w.real > 0), key=lambda x: abs(values[x].real))
+    x2 = min((x for x, w in values.items() if w.real <= 0), key=lambda x: abs(values[x].real))
+    w1, w2 = values[x1], values[x2]
+    t = -w1.real / (w2.real - w1.real)
+    b_star, w_star = x1 + t * (x2 - x1), w1 + t * (w2 - w1)
+    point = branch.at(min(values, key=lambda x: abs(x - b_star)))
+    k = select(point)
+    if abs(w_star.imag) > HOPF_IMAG:
+        found, frequency = "hopf", abs(w_star.imag)
+    else:
+        found = "pitchfork" if -1 in point.spectrum.signs[k] else "fold"
+        frequency = None
+    ends = sorted((branch.at(x1), branch.at(x2)), key=lambda p: p.b)
+    return Critical(
+        b_critical=float(b_star),
+        kind=found,
+        frequency=frequency,
+        eigenvalue=complex(w_star),
+        parity=point.spectrum.parities[k],
+        bracket=(ends[0], ends[1]),
+        points=list(branch.points),
+        cpu_seconds=time.process_time() - clock,
+    )
+
+
 def critical(
     scene: Scene,
     positions: np.ndarray,
@@ -284,7 +427,9 @@ def critical(
     """The B in ``[b_lo, b_hi]`` where the followed eigenvalue's real part crosses zero.
 
     The eigenvalue followed is the leading one (not the beads' drift) at the end of the bracket
-    where it is unstable; it must be stable at the other end.
+    where it is unstable; it must be stable at the other end. :func:`crossing` then walks one
+    step across the tightest bracket among the points the continuation computed between the
+    ends.
 
     Parameters
     ----------
@@ -296,7 +441,7 @@ def critical(
         The bracket, ``0 < b_lo < b_hi``.
     kind : {"auto", "translating", "rotating"}
     rtol_b : float
-        Stop when the bracket is narrower than ``rtol_b * B`` (or ``Re lambda`` below 1e-11).
+        Stop when the bracket is narrower than ``rtol_b * B`` (or ``Re lambda`` below 1e-12).
     max_iterations : int
     log : callable, optional
         Called with one line per point.
@@ -333,59 +478,67 @@ def critical(
             f"--critical {b_lo:g} {b_hi:g}: the unstable eigenvalue at one end does not cross "
             f"zero within the bracket (Re {f_lo:+.3e} and {f_hi:+.3e} / tau_b)"
         )
-    # the tightest bracket among the points the continuation computed on the way
     inside = [p for p in branch.points if b_lo <= p.b <= b_hi]
-    a, fa, b, fb = b_lo, f_lo, b_hi, f_hi
-    for p, q in zip(inside, inside[1:], strict=False):
-        if (p.eigenvalue.real > 0) != (q.eigenvalue.real > 0):
-            a, fa, b, fb = p.b, p.eigenvalue.real, q.b, q.eigenvalue.real
-            break
-    side = 0
-    point = lo
-    for _ in range(max_iterations):
-        c = (a * fb - b * fa) / (fb - fa)
-        point = branch.at(c)
-        fc = point.eigenvalue.real
-        if abs(fc) < 1e-11 or abs(b - a) < rtol_b * c:
-            break
-        if (fc > 0) == (fb > 0):
-            b, fb = c, fc
-            if side == -1:
-                fa /= 2.0
-            side = -1
-        else:
-            a, fa = c, fc
-            if side == 1:
-                fb /= 2.0
-            side = 1
-        if abs(b - a) < rtol_b * c:
-            break
-    # the root of the secant through the last two points bracketing it
-    near = sorted(branch.points, key=lambda p: abs(p.b - point.b))[:2]
-    (p1, p2) = near
-    w1, w2 = p1.eigenvalue, p2.eigenvalue
-    if w1.real != w2.real:
-        t = -w1.real / (w2.real - w1.real)
-        b_star = p1.b + t * (p2.b - p1.b)
-        w_star = w1 + t * (w2 - w1)
-    else:
-        b_star, w_star = point.b, point.eigenvalue
-    k = point.followed
-    signs = point.spectrum.signs[k]
-    if abs(w_star.imag) > HOPF_IMAG:
-        found, frequency = "hopf", abs(w_star.imag)
-    else:
-        found, frequency = ("pitchfork" if -1 in signs else "fold"), None
-    return Critical(
-        b_critical=float(b_star),
-        kind=found,
-        frequency=frequency,
-        eigenvalue=complex(w_star),
-        parity=point.spectrum.parities[k],
-        bracket=(lo, hi),
-        points=list(branch.points),
-        cpu_seconds=time.process_time() - start,
+    p, q = next(
+        (p, q)
+        for p, q in zip(inside, inside[1:], strict=False)
+        if (p.eigenvalue.real > 0) != (q.eigenvalue.real > 0)
     )
+    found = crossing(
+        branch,
+        p.b,
+        step=q.b / p.b - 1.0,
+        unstable_above=f_hi > 0,
+        rtol_b=rtol_b,
+        max_steps=1,
+        max_iterations=max_iterations,
+    )
+    return dataclasses.replace(found, cpu_seconds=time.process_time() - start)
+
+
+def walk(
+    scene: Scene,
+    positions: np.ndarray,
+    guess: float,
+    step: float = FIRST_STEP,
+    kind: str = "auto",
+    rtol_b: float = 1e-6,
+    log: Callable[[str], None] | None = None,
+) -> Critical:
+    """The B nearest ``guess`` where the state's leading eigenvalue crosses zero: the leading
+    eigenvalue (not the beads' drift) at ``guess`` is followed and :func:`crossing` walks from
+    there, down in B if it is unstable, up if stable (the branch taken unstable above).
+
+    Parameters
+    ----------
+    scene : Scene
+        The scene (its B is that of ``positions``).
+    positions : ndarray, shape (N, 3), float64 [d]
+        A state of the branch at ``scene.fibre.B``.
+    guess : float
+        Dimensionless, positive.
+    step : float
+        First relative step of the walk.
+    kind : {"auto", "translating", "rotating"}
+    rtol_b : float
+    log : callable, optional
+        Called with one line per point.
+
+    Raises
+    ------
+    ValueError
+        For a bad guess or step, or where the walk finds no crossing.
+    ContinuationError
+        Where the branch cannot be followed.
+    """
+    if not (guess > 0 and 0 < step < 1):
+        raise ValueError(f"--critical B0: need B0 > 0 and 0 < --step < 1, got {guess:g}, {step:g}")
+    start = time.process_time()
+    branch = Branch(scene, np.asarray(positions, np.float64), kind=kind, log=log)
+    branch.first()
+    branch.follow_leading(branch.at(guess))
+    found = crossing(branch, guess, step=step, rtol_b=rtol_b)
+    return dataclasses.replace(found, cpu_seconds=time.process_time() - start)
 
 
 def continuation(
