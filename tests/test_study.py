@@ -281,3 +281,62 @@ def test_model_label_names_every_model_choice():
     assert label(lubrication=False) == "L2"
     assert label(lubrication=True, rotation=False) == "L2+lub-rot"
     assert model_label({"hydrodynamics": {"model": "rpy"}}) == "rpy"
+
+
+def test_side_by_side_shows_every_model_and_counts_its_reproduced_modes():
+    """Every model of results.csv gets a column (the no-lubrication L2 after the standing
+    ones, L3+lub not run), and the first two rows count the paper's modes each model's
+    settled runs reproduce, of the B it ran and of the B named in the paper's text."""
+    paper = [
+        {"start": "flat", "B": 1000.0, "quantity": "mode", "paper": "vertical", "source": "text"},
+        {"start": "flat", "B": 3000.0, "quantity": "mode", "paper": "vertical", "source": "range"},
+        {"start": "flat", "B": 14098.0, "quantity": "mode", "paper": "rocking", "source": "text"},
+        {"start": "flat", "B": 14248.0, "quantity": "mode", "paper": "grtt", "source": "text"},
+        {"start": "flat", "B": 14098.0, "quantity": "T_r", "paper": "296", "source": "text"},
+    ]
+
+    def row(model, b, mode, status="finished"):
+        out = dict.fromkeys(phase.RESULT_COLUMNS)
+        out.update(model=model, start="flat", B=b, mode=mode, status=status, t_end=88000.0)
+        return out
+
+    rows = [
+        row("L2+lub", 1000.0, "vertical", "certified"),
+        row("L2+lub", 3000.0, "vertical"),
+        row("L2+lub", 14098.0, "tilted"),
+        row("L2+lub", 14248.0, "grtt", "running"),  # in the paper's mode, not at its end
+        row("rpy", 1000.0, "vertical"),
+        row("L2", 3000.0, "vertical"),
+        row("L2", 14098.0, "rocking"),
+        row("L2", 14248.0, "grtt"),
+    ]
+    rows[6]["T_r"] = 290.0
+    assert phase.study_models(rows) == ["L2+lub", "rpy", "L3+lub", "L2"]
+    lines = phase.comparison(paper, rows, {}).splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert head[4:] == [
+        "tiloop L = 2 + lubrication",
+        "tiloop RPY",
+        "tiloop L = 3 + lubrication",
+        "tiloop L = 2, no lubrication",
+    ]
+
+    def cells(line):
+        return [c.strip() for c in line.strip("|").split("|")]
+
+    assert cells(lines[2]) == [
+        "modes reproduced", "", "every B it ran", "4 modes", "2 of 4", "1 of 1", phase.NOT_RUN,
+        "3 of 3",
+    ]  # fmt: skip
+    assert cells(lines[3]) == [
+        "modes reproduced", "", "the B named in the text", "3 modes", "1 of 3", "1 of 1",
+        phase.NOT_RUN, "2 of 2",
+    ]  # fmt: skip
+    t_r = next(cells(line) for line in lines if line.startswith("| T_r | flat | 14098 |"))
+    assert t_r[4:] == ["– (tilted)", phase.NOT_RUN, phase.NOT_RUN, "290"]
+    line = phase.mode_agreement(paper, rows, "L2")
+    assert line.startswith("L2: 3 of 3 finished runs in an attracting mode reach the paper's")
+    assert "(2 of the 2 runs at a B named in the paper's text)" in line and "1 not run yet" in line
+    line = phase.mode_agreement(paper, rows, "L2+lub")
+    assert "2 of 3 finished runs" in line and "differing: flat 14098 (tilted)" in line
+    assert "1 cut short" in line

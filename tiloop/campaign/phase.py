@@ -30,6 +30,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -98,14 +99,15 @@ run is meant to reach, its status (``finished``, ``running``, ``interrupted``, `
 ``failed``), the seeded perturbation [d], mobility evaluations per time unit and wall hours of
 its finished segments, why it is transient or cut short, and the run's name."""
 
-MODEL_COLUMNS = (
-    ("L2+lub", "tiloop L = 2 + lubrication"),
-    ("rpy", "tiloop RPY"),
-    ("L3+lub", "tiloop L = 3 + lubrication"),
-)
-"""Models of the side-by-side table, beside the paper's values."""
+MODELS = ("L2+lub", "rpy", "L3+lub")
+"""Models the side-by-side table always shows, beside the paper's values (``not run yet``
+where a model has no row); every other model of ``results.csv`` follows them
+(:func:`study_models`)."""
 
 NOT_RUN = "not run yet"
+
+SETTLED = ("finished", "certified")
+"""Statuses of a run that reached its end: its t_end, or a certified attractor."""
 
 
 def _result_columns() -> tuple[str, ...]:
@@ -167,6 +169,37 @@ def recorded_scene(traj: Any) -> dict[str, Any]:
     if isinstance(settings, dict) and isinstance(settings.get("scene"), dict):
         return settings["scene"]
     return scene_module.loads(str(traj.parameters.get("scene") or "")).resolved()
+
+
+def model_title(label: str) -> str:
+    """Column title of a model label (:func:`model_label`) in the study's tables.
+
+    Examples
+    --------
+    >>> model_title("L2+lub"), model_title("L2"), model_title("rpy")
+    ('tiloop L = 2 + lubrication', 'tiloop L = 2, no lubrication', 'tiloop RPY')
+    >>> model_title("L3+lub<1.5-rot")
+    'tiloop L = 3 + lubrication cut at 1.5 d, beads not rotating'
+    """
+    if label == "rpy":
+        return "tiloop RPY"
+    multipole = re.fullmatch(r"L(\d+)(\+lub)?(?:<([^-]+))?(-rot)?", label)
+    if multipole is None:
+        return f"tiloop {label}"
+    order, lubricated, reach, held = multipole.groups()
+    title = f"tiloop L = {order}" + (" + lubrication" if lubricated else ", no lubrication")
+    if reach:
+        title += f" cut at {reach} d"
+    if held:
+        title += ", beads not rotating"
+    return title
+
+
+def study_models(rows: list[dict[str, Any]]) -> list[str]:
+    """The models of the study's tables: :data:`MODELS`, then every other model of the rows
+    (sorted)."""
+    present = {r["model"] for r in rows}
+    return list(MODELS) + sorted(present - set(MODELS))
 
 
 def model_label(scene: dict[str, Any]) -> str:
@@ -596,17 +629,68 @@ def _cell(row: dict[str, Any] | None, quantity: str, fits: dict[str, Any], label
     return f"{_short(value)}{mark}"
 
 
-def comparison(paper: list[dict[str, Any]], rows: list[dict[str, Any]], fits: dict) -> str:
-    """Markdown side-by-side table: each paper value and tiloop's for every model of
-    :data:`MODEL_COLUMNS` (``not run yet`` where there is no row)."""
+def reproduced(
+    paper: list[dict[str, Any]], rows: list[dict[str, Any]], model: str, source: str | None = None
+) -> tuple[int, int]:
+    """How many of the paper's mode assignments a model reproduces.
+
+    Parameters
+    ----------
+    paper, rows : list of dict
+        Rows of ``paper.csv`` and of ``results.csv``.
+    model : str
+    source : str, optional
+        Only the assignments of this ``source`` of ``paper.csv`` (``text``: the B the paper
+        names in its text; ``range``: filled in from a range of B), default all.
+
+    Returns
+    -------
+    (reproduced, ran)
+        Of the assignments the model has a run for (``ran``), those whose run reached its end
+        (:data:`SETTLED`) in the paper's mode.
+    """
     by_key = {_key(r): r for r in rows}
-    head = ["quantity", "start", "B", "paper"] + [title for _, title in MODEL_COLUMNS]
+    same = ran = 0
+    for entry in paper:
+        if entry["quantity"] != "mode" or entry["B"] is None:
+            continue
+        if source is not None and entry.get("source") != source:
+            continue
+        row = by_key.get((model, entry["start"], entry["B"]))
+        if row is None:
+            continue
+        ran += 1
+        same += row["status"] in SETTLED and row["mode"] == entry["paper"]
+    return same, ran
+
+
+def comparison(
+    paper: list[dict[str, Any]],
+    rows: list[dict[str, Any]],
+    fits: dict,
+    models: list[str] | None = None,
+) -> str:
+    """Markdown side-by-side table: each paper value and tiloop's for every model (default
+    :func:`study_models`; ``not run yet`` where there is no row), after two rows counting the
+    paper's mode assignments each model reproduces (:func:`reproduced`): over every B it ran,
+    and over the B the paper names in its text."""
+    models = study_models(rows) if models is None else models
+    by_key = {_key(r): r for r in rows}
+    head = ["quantity", "start", "B", "paper"] + [model_title(m) for m in models]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    assignments = [e for e in paper if e["quantity"] == "mode" and e["B"] is not None]
+    for source, which in ((None, "every B it ran"), ("text", "the B named in the text")):
+        count = sum(1 for e in assignments if source is None or e.get("source") == source)
+        cells = ["modes reproduced", "", which, f"{count} modes"]
+        for model in models:
+            same, ran = reproduced(paper, rows, model, source)
+            cells.append(f"{same} of {ran}" if ran else NOT_RUN)
+        lines.append("| " + " | ".join(cells) + " |")
     for entry in paper:
         b = entry["B"]
         cells = [entry["quantity"], entry["start"], "" if b is None else f"{b:g}"]
         cells.append(entry["paper"] + (f" ({entry['note']})" if entry.get("note") else ""))
-        for model, _ in MODEL_COLUMNS:
+        for model in models:
             label = f"{model}, {entry['start']}"
             if b is None:
                 group = [r for r in rows if r["model"] == model and r["start"] == entry["start"]]
@@ -619,7 +703,8 @@ def comparison(paper: list[dict[str, Any]], rows: list[dict[str, Any]], fits: di
 
 
 def mode_agreement(paper: list[dict[str, Any]], rows: list[dict[str, Any]], model: str) -> str:
-    """One line: how many of the paper's mode assignments the model's finished runs reproduce."""
+    """One line: how many of the paper's mode assignments the model's settled runs
+    (:data:`SETTLED`) reproduce, over all and over the B named in the paper's text."""
     by_key = {_key(r): r for r in rows}
     same, other, unsettled, short, absent = [], [], [], [], 0
     for entry in paper:
@@ -628,7 +713,7 @@ def mode_agreement(paper: list[dict[str, Any]], rows: list[dict[str, Any]], mode
         row = by_key.get((model, entry["start"], entry["B"]))
         if row is None:
             absent += 1
-        elif row["status"] != "finished":
+        elif row["status"] not in SETTLED:
             short.append(row)
         elif row["mode"] == entry["paper"]:
             same.append(row)
@@ -638,9 +723,11 @@ def mode_agreement(paper: list[dict[str, Any]], rows: list[dict[str, Any]], mode
             other.append(row)
     differing = ", ".join(f"{r['start']} {r['B']:g} ({r['mode']})" for r in other) or "none"
     counted = len(same) + len(other)
+    named, ran = reproduced(paper, rows, model, "text")
     return (
         f"{model}: {len(same)} of {counted} finished runs in an attracting mode reach the "
-        f"paper's mode; differing: {differing}; {len(unsettled)} finished but transient, "
+        f"paper's mode ({named} of the {ran} runs at a B named in the paper's text); "
+        f"differing: {differing}; {len(unsettled)} finished but transient, "
         f"{len(short)} cut short, {absent} {NOT_RUN}"
     )
 
@@ -729,10 +816,10 @@ def render(study: Path) -> dict[str, Any]:
         shown = [{**display_row(r), "initial": r["start"]} for r in rows if r["model"] == model]
         mine = {k: v for k, v in fits.items() if k.startswith(f"{model}, ")}
         path = study / f"phase_{_file_label(model)}.png"
-        figure(shown, mine, path, title=dict(MODEL_COLUMNS).get(model, model))
+        figure(shown, mine, path, title=model_title(model))
         figures.append(path)
     (study / "fits.json").write_text(json.dumps(jsonable(fits), indent=1) + "\n")
-    agreement = [mode_agreement(paper, rows, model) for model, _ in MODEL_COLUMNS]
+    agreement = [mode_agreement(paper, rows, model) for model in study_models(rows)]
     block = "\n".join(
         [
             BEGIN,
@@ -741,7 +828,11 @@ def render(study: Path) -> dict[str, Any]:
             "",
             "A cell of tiloop is the value in the classified window of the run at that B; "
             "`– (mode)` means tiloop's run is in a mode without that parameter; "
-            "`(t = ..., status)` marks a run that has not reached its t_end.",
+            "`(t = ..., status)` marks a run that has not reached its t_end. The first two "
+            "rows count the paper's mode assignments each model's runs reproduce (run to "
+            "their end in the paper's mode), of those it ran: at every B, and at the B the "
+            "paper names in its text (`paper.csv` `source`; the others are filled in from "
+            "its ranges of B).",
             "",
             comparison(paper, rows, fits),
             "### Mode assignments",
