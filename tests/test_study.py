@@ -340,3 +340,17 @@ def test_side_by_side_shows_every_model_and_counts_its_reproduced_modes():
     line = phase.mode_agreement(paper, rows, "L2+lub")
     assert "2 of 3 finished runs" in line and "differing: flat 14098 (tilted)" in line
     assert "1 cut short" in line
+
+
+def test_runs_table_says_why_a_window_is_not_the_second_half():
+    def row(b, note):
+        out = dict.fromkeys(phase.RESULT_COLUMNS)
+        out.update(model="L2+lub", start="flat", B=b, mode="rocking", status="finished")
+        out.update(t_end=88000.0, window_note=note)
+        return out
+
+    moved = "after the run's last change: the mirror broke at t = 45490"
+    half = "the second half of the run; its last change, theta settled at t = 1328, is earlier"
+    lines = phase.runs_table([row(15200.0, moved), row(15000.0, half)]).splitlines()
+    assert lines[2].endswith("|  |") and "15000" in lines[2]
+    assert lines[3].endswith(f"| window {moved} |") and "15200" in lines[3]

@@ -84,6 +84,7 @@ END = "<!-- end: written by tiloop phase-diagram -->"
 
 RESULT_EXTRAS = (
     "reached_at",
+    "window_note",
     "attractor",
     "t_target",
     "status",
@@ -94,7 +95,8 @@ RESULT_EXTRAS = (
     "name",
 )
 """Columns of ``results.csv`` after the mode parameters: the time the mode was reached
-[tau_b], whether the window holds an attracting mode (``yes``/``no``: transient), the t_end the
+[tau_b], where the classified window starts and why (``ModeResult.start``), whether the window
+holds an attracting mode (``yes``/``no``: transient), the t_end the
 run is meant to reach, its status (``finished``, ``running``, ``interrupted``, ``to continue``,
 ``failed``), the seeded perturbation [d], mobility evaluations per time unit and wall hours of
 its finished segments, why it is transient or cut short, and the run's name."""
@@ -120,7 +122,7 @@ RESULT_COLUMNS = _result_columns()
 ``window_start`` (of the classified window [tau_b]), ``mode``, the mode parameters
 (:data:`tiloop.analysis.modes.PARAMETERS`, empty where not defined), then :data:`RESULT_EXTRAS`."""
 
-TEXT_COLUMNS = ("start", "model", "mode", "attractor", "status", "reason", "name")
+TEXT_COLUMNS = ("start", "model", "mode", "window_note", "attractor", "status", "reason", "name")
 
 
 def runs_of(folder: Path) -> list[dict[str, Any]]:
@@ -282,6 +284,7 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         window_start=result.window[0],
         mode=result.mode,
         reached_at=result.reached_at,
+        window_note=result.start,
         attractor="yes" if result.mode != "transient" else "no",
         t_target=target,
         status=status,
@@ -737,7 +740,8 @@ def _num(row: dict[str, Any], key: str, digits: str) -> str:
 
 
 def runs_table(rows: list[dict[str, Any]]) -> str:
-    """Markdown list of the runs: model, start, B, mode, how far and why."""
+    """Markdown list of the runs: model, start, B, mode, how far and why (and why the window
+    starts where it does, where that is not the second half of the run)."""
     head = ["model", "start", "perturbation", "B", "mode", "t_end", "window", "reached_at"]
     head += ["status", "evals / t", "wall h", "note"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -746,7 +750,10 @@ def runs_table(rows: list[dict[str, Any]]) -> str:
         cells += [r["mode"], _num(r, "t_end", "g"), _num(r, "window_start", "g")]
         cells += [_num(r, "reached_at", ".0f"), r["status"] or ""]
         cells += [_num(r, "evaluations_per_time", ".3g"), _num(r, "wall_hours", ".2g")]
-        cells.append((r.get("reason") or "").replace("|", "/"))
+        note = r.get("reason") or ""
+        if r.get("window_note") and not r["window_note"].startswith(modes.SECOND_HALF):
+            note = "; ".join(filter(None, [note, f"window {r['window_note']}"]))
+        cells.append(note.replace("|", "/"))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -81,7 +81,7 @@ from tiloop.analysis.modes.parameters import (
     markdown_table,
 )
 from tiloop.analysis.modes.tolerances import Tolerances, default_after
-from tiloop.analysis.modes.window import HARMONICS, window_start
+from tiloop.analysis.modes.window import HARMONICS, SECOND_HALF, window_start
 
 __all__ = [
     "Change",
@@ -89,6 +89,7 @@ __all__ = [
     "HARMONICS",
     "MODES",
     "PARAMETERS",
+    "SECOND_HALF",
     "UNRESOLVED_T_CHAR",
     "ModeResult",
     "Parameters",

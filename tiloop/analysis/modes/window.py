@@ -62,6 +62,11 @@ class Run:
     changed: float | None = None
 
 
+SECOND_HALF = "the second half of the run"
+"""How :func:`window_start` begins the words of a default window that is the run's second
+half."""
+
+
 def window_start(
     times: np.ndarray, change: Change | None, after: float | None, tol: Tolerances
 ) -> tuple[float, str]:
@@ -90,9 +95,9 @@ def window_start(
     middle = default_after(times)
     latest = float(times[-1] - tol.min_window * (times[-1] - times[0]))
     if change is None:
-        return middle, "the second half of the run: no change of its mirror or theta"
+        return middle, f"{SECOND_HALF}: no change of its mirror or theta"
     if change.settled <= middle:
-        return middle, f"the second half of the run; its last change, {last}, is earlier"
+        return middle, f"{SECOND_HALF}; its last change, {last}, is earlier"
     if change.settled <= latest:
         return change.settled, f"after the run's last change: {last}"
     return latest, (
