@@ -217,28 +217,30 @@ def angle_terms(
 def element_forces(ints: iarr1, data: arr1):
     """Add the bead forces of several element forces onto the beads, one section each.
 
-    ``ints = [S, N, then per section (P, law, first, count), then the elements' beads]``:
-    section ``s`` is one force, whose elements have ``P`` beads (2: a radial pair law as in
-    :func:`pair_terms`, 3: a bending law as in :func:`angle_terms`), listed in ``ints[first :
-    first + P * count]``. ``data = [params (S, 3), r (N, 3), out (S, N, 3), bad]``, flat: the
-    law's three parameters of each section (a bending law's kappa = A / l0 first), the
-    positions, the forces that section ``s`` adds to ``out[s]``, and one slot where the kernel
-    writes the first element out of its law's domain, counted over the sections in order (-1
-    if none). The sections, and the elements of each, are visited in order, one at a time (a
-    deterministic sum, no atomics). Every argument costs launch time: hence two packed ones.
+    ``ints = [S, N, E, H, then per section (P, law, first, count, offset, hessians), then the
+    elements' beads]``: section ``s`` is one force, whose ``count`` elements have ``P`` beads
+    each (2: a radial pair law as in :func:`pair_terms`, 3: a bending law as in
+    :func:`angle_terms`), listed in ``ints[first : first + P * count]``; ``offset`` elements and
+    ``hessians`` Hessian entries come before them, ``E`` and ``H`` in all. ``data = [params
+    (S, 3), r (N, 3), out (S, N, 3), bad]``, flat: the law's three parameters of each section (a
+    bending law's kappa = A / l0 first), the positions, the forces that section ``s`` adds to
+    ``out[s]``, and one slot where the kernel writes the first element out of its law's domain,
+    counted over the sections in order (-1 if none). The sections, and the elements of each,
+    are visited in order, one at a time (a deterministic sum, no atomics). Every argument costs
+    launch time: hence two packed ones.
     """
     nsec = ints[0]
     n = ints[1]
     r0 = 3 * nsec
     out0 = r0 + 3 * n
     first_bad = -1
-    offset = 0
     ti.loop_config(serialize=True)
     for s in range(nsec):
-        beads = ints[2 + 4 * s]
-        law = ints[3 + 4 * s]
-        first = ints[4 + 4 * s]
-        count = ints[5 + 4 * s]
+        beads = ints[4 + 6 * s]
+        law = ints[5 + 6 * s]
+        first = ints[6 + 6 * s]
+        count = ints[7 + 6 * s]
+        offset = ints[8 + 6 * s]
         p1 = data[3 * s]
         base = out0 + 3 * n * s
         if beads == 2:
@@ -274,7 +276,6 @@ def element_forces(ints: iarr1, data: arr1):
                     data[base + 3 * i0 + k] += g_a[k]
                     data[base + 3 * i1 + k] += -(g_a[k] - g_b[k])
                     data[base + 3 * i2 + k] += -g_b[k]
-        offset += count
     data[out0 + 3 * n * nsec] = ti.cast(first_bad, ti.f64)
 
 
@@ -292,68 +293,59 @@ def element_hessians(ints: iarr1, data: arr1):
     :func:`pair_terms` and :func:`angle_terms` write them.
 
     ``ints`` as in :func:`element_forces`; ``data = [params (S, 3), r (N, 3), the Hessians of
-    each section in turn (count, 3 V, 3 V) with V = P - 1 local vectors, bad]``, flat, ``bad``
-    as in :func:`element_forces`. One launch for all of a system's element forces.
+    each section in turn (count, 3 V, 3 V) with V = P - 1 local vectors, status (E,)]``, flat,
+    ``status`` 1 where an element is out of its law's domain, else 0. One launch for all of a
+    system's element forces, the elements in parallel (each writes its own entries).
     """
     nsec = ints[0]
     n = ints[1]
     r0 = 3 * nsec
-    start = r0 + 3 * n
-    first_bad = -1
-    offset = 0
-    ti.loop_config(serialize=True)
-    for s in range(nsec):
-        beads = ints[2 + 4 * s]
-        law = ints[3 + 4 * s]
-        first = ints[4 + 4 * s]
-        count = ints[5 + 4 * s]
+    h0 = r0 + 3 * n
+    status0 = h0 + ints[3]
+    for g in range(ints[2]):
+        s = 0
+        while s + 1 < nsec and g >= ints[8 + 6 * (s + 1)]:
+            s += 1
+        law = ints[5 + 6 * s]
+        first = ints[6 + 6 * s]
+        e = g - ints[8 + 6 * s]
+        start = h0 + ints[9 + 6 * s]
         p1 = data[3 * s]
-        if beads == 2:
-            p2 = data[3 * s + 1]
-            p3 = data[3 * s + 2]
-            for e in range(count):
-                x = _flat_pos(data, r0, ints[first + 2 * e + 1]) - _flat_pos(
-                    data, r0, ints[first + 2 * e]
-                )
-                length = x.norm()
-                u = x / length
-                law_terms = _radial_law(law, length, p1, p2, p3)
-                if law_terms[3] != 0.0 and first_bad < 0:
-                    first_bad = offset + e
-                h = _radial_hessian(u, length, law_terms[1], law_terms[2])
-                _store_flat_hess(data, start + 9 * e, 3, 0, 0, h)
-            start += 9 * count
+        bad = 0.0
+        if ints[4 + 6 * s] == 2:
+            x = _flat_pos(data, r0, ints[first + 2 * e + 1]) - _flat_pos(
+                data, r0, ints[first + 2 * e]
+            )
+            length = x.norm()
+            u = x / length
+            law_terms = _radial_law(law, length, p1, data[3 * s + 1], data[3 * s + 2])
+            bad = law_terms[3]
+            h = _radial_hessian(u, length, law_terms[1], law_terms[2])
+            _store_flat_hess(data, start + 9 * e, 3, 0, 0, h)
         else:
-            for e in range(count):
-                i0 = ints[first + 3 * e]
-                i1 = ints[first + 3 * e + 1]
-                i2 = ints[first + 3 * e + 2]
-                a = _flat_pos(data, r0, i1) - _flat_pos(data, r0, i0)
-                b = _flat_pos(data, r0, i2) - _flat_pos(data, r0, i1)
-                la = a.norm()
-                lb = b.norm()
-                ua = a / la
-                ub = b / lb
-                c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
-                law_terms = _bending_law(law, c, p1)
-                u_c = law_terms[1]
-                u_cc = law_terms[2]
-                ga = (ub - c * ua) / la  # dc/da
-                gb = (ua - c * ub) / lb  # dc/db
-                eye = ti.Matrix.identity(ti.f64, 3)
-                h_aa = -(_outer(ua, ga) + _outer(ga, ua)) / la - c * (eye - _outer(ua, ua)) / (
-                    la * la
-                )
-                h_bb = -(_outer(ub, gb) + _outer(gb, ub)) / lb - c * (eye - _outer(ub, ub)) / (
-                    lb * lb
-                )
-                h_ab = ((eye - _outer(ub, ub)) / lb - _outer(ua, gb)) / la
-                at = start + 36 * e
-                _store_flat_hess(data, at, 6, 0, 0, u_c * h_aa + u_cc * _outer(ga, ga))
-                _store_flat_hess(data, at, 6, 1, 1, u_c * h_bb + u_cc * _outer(gb, gb))
-                cross = u_c * h_ab + u_cc * _outer(ga, gb)
-                _store_flat_hess(data, at, 6, 0, 1, cross)
-                _store_flat_hess(data, at, 6, 1, 0, cross.transpose())
-            start += 36 * count
-        offset += count
-    data[start] = ti.cast(first_bad, ti.f64)
+            i0 = ints[first + 3 * e]
+            i1 = ints[first + 3 * e + 1]
+            i2 = ints[first + 3 * e + 2]
+            a = _flat_pos(data, r0, i1) - _flat_pos(data, r0, i0)
+            b = _flat_pos(data, r0, i2) - _flat_pos(data, r0, i1)
+            la = a.norm()
+            lb = b.norm()
+            ua = a / la
+            ub = b / lb
+            c = ti.min(1.0, ti.max(-1.0, ua.dot(ub)))
+            law_terms = _bending_law(law, c, p1)
+            u_c = law_terms[1]
+            u_cc = law_terms[2]
+            ga = (ub - c * ua) / la  # dc/da
+            gb = (ua - c * ub) / lb  # dc/db
+            eye = ti.Matrix.identity(ti.f64, 3)
+            h_aa = -(_outer(ua, ga) + _outer(ga, ua)) / la - c * (eye - _outer(ua, ua)) / (la * la)
+            h_bb = -(_outer(ub, gb) + _outer(gb, ub)) / lb - c * (eye - _outer(ub, ub)) / (lb * lb)
+            h_ab = ((eye - _outer(ub, ub)) / lb - _outer(ua, gb)) / la
+            at = start + 36 * e
+            _store_flat_hess(data, at, 6, 0, 0, u_c * h_aa + u_cc * _outer(ga, ga))
+            _store_flat_hess(data, at, 6, 1, 1, u_c * h_bb + u_cc * _outer(gb, gb))
+            cross = u_c * h_ab + u_cc * _outer(ga, gb)
+            _store_flat_hess(data, at, 6, 0, 1, cross)
+            _store_flat_hess(data, at, 6, 1, 0, cross.transpose())
+        data[status0 + g] = bad

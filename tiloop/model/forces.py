@@ -317,13 +317,12 @@ def _launch(
     tuple of int, or None
         The first (section, element) out of its law's domain, or None.
     """
-    ints, params, counts = _packed(len(r), sections)
-    if hessians:
-        shapes = [(len(f.elements), 3 * len(f.local), 3 * len(f.local)) for f, _ in sections]
-    else:
-        shapes = [r.shape] * len(sections)
+    ints, params, counts, shapes = _packed(len(r), sections)
+    if not hessians:
+        shapes = ((len(r), 3),) * len(sections)
     sizes = [int(np.prod(shape)) for shape in shapes]
-    data = np.zeros(len(params) + r.size + sum(sizes) + 1)
+    flags = int(counts[-1]) if hessians else 1  # per element, or the first bad element
+    data = np.zeros(len(params) + r.size + sum(sizes) + flags)
     data[: len(params)] = params
     data[len(params) : len(params) + r.size] = r.ravel()
     ends = len(params) + r.size + np.cumsum([0, *sizes])
@@ -332,8 +331,13 @@ def _launch(
         return out, None
     from tiloop.kernels import forces as kern  # Taichi: compiled on first use
 
-    (kern.element_hessians if hessians else kern.element_forces)(ints, data)
-    first_bad = int(data[-1])
+    if hessians:
+        kern.element_hessians(ints, data)
+        bad = np.flatnonzero(data[len(data) - flags :])
+        first_bad = int(bad[0]) if len(bad) else -1
+    else:
+        kern.element_forces(ints, data)
+        first_bad = int(data[-1])
     if first_bad < 0:
         return out, None
     section = int(np.searchsorted(counts, first_bad, side="right")) - 1
@@ -343,22 +347,30 @@ def _launch(
 @functools.lru_cache(maxsize=16)
 def _packed(
     n_beads: int, sections: tuple[tuple[Force, tuple[int, float, float, float]], ...]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The kernel's view of ``(force, section)`` pairs: the int32 table and elements, the
-    float64 parameters (three per section), and the elements before each section (S + 1,)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[tuple[int, int, int], ...]]:
+    """The kernels' view of ``(force, section)`` pairs: the int32 table and elements (see
+    :func:`tiloop.kernels.forces.element_forces`), the float64 parameters (three per
+    section), the elements before each section (S + 1,), and the shape of each section's
+    per-element Hessians (E, 3V, 3V)."""
     sizes = [len(force.elements) for force, _ in sections]
     counts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    table, first = [len(sections), n_beads], 2 + 4 * len(sections)
-    for (force, (law, *_)), size in zip(sections, sizes, strict=True):
+    shapes = tuple((len(f.elements), 3 * len(f.local), 3 * len(f.local)) for f, _ in sections)
+    entries = [e * width * width for e, width, _ in shapes]
+    table = [len(sections), n_beads, int(counts[-1]), sum(entries)]
+    first, hessians = 4 + 6 * len(sections), 0
+    for (force, (law, *_)), size, offset, entry in zip(
+        sections, sizes, counts[:-1], entries, strict=True
+    ):
         beads = force.elements.shape[1]
-        table += [beads, law, first, size]
+        table += [beads, law, first, size, int(offset), hessians]
         first += beads * size
+        hessians += entry
     elements = [np.ravel(force.elements) for force, _ in sections]
     ints = np.concatenate([np.array(table), *elements]).astype(np.int32)
     params = np.array([section[1:] for _, section in sections], dtype=np.float64).ravel()
     for array in (ints, params, counts):
         array.flags.writeable = False
-    return ints, params, counts
+    return ints, params, counts, shapes
 
 
 def bonds(n_beads: int, closed: bool) -> np.ndarray:
