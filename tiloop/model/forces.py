@@ -141,6 +141,11 @@ class Force(abc.ABC):
     def _energy(self, r: np.ndarray) -> float:
         return float(np.sum(self._terms(r, False)[0]))
 
+    def _outside(self, r: np.ndarray, element: int) -> Exception:
+        """The error of element ``element`` out of its law's domain at ``r`` (N, 3) [d]."""
+        beads = " and ".join(str(int(b)) for b in self.elements[element])
+        return ValueError(f"{self.name}: beads {beads} are outside the law's domain")
+
     def _section(self) -> tuple[int, float, float, float] | None:
         """The law and its three parameters with which the element-forces kernel
         (:func:`tiloop.kernels.forces.element_forces`) sums this force's elements onto the
@@ -241,24 +246,7 @@ def total(forces: Sequence[Force], positions: Any) -> np.ndarray:
     >>> out.shape, bool(abs(out[:, 2] + 1.0).max() < 1e-4)
     ((3, 3), True)
     """
-    r = as_positions(positions)
-    for force in forces:
-        if force.n_beads != len(r):
-            raise ValueError(f"positions must have {force.n_beads} beads, got {len(r)}")
-    plan = tuple((force, force._section()) for force in forces)
-    sections, bad = _launch(tuple(item for item in plan if item[1] is not None), r)
-    out = np.zeros((len(r), 3))
-    k = 0
-    for force, section in plan:
-        force.evaluations["forces"] += 1
-        if section is None:
-            out += force._forces(r)
-            continue
-        if bad is not None and bad[0] == k:
-            raise force._outside(r, bad[1])
-        out += sections[k]
-        k += 1
-    return out
+    return _summed(forces, positions, jacobian=False)
 
 
 def total_jacobian(forces: Sequence[Force], positions: Any) -> np.ndarray:
@@ -281,22 +269,28 @@ def total_jacobian(forces: Sequence[Force], positions: Any) -> np.ndarray:
     ValueError
         As :func:`total`.
     """
+    return _summed(forces, positions, jacobian=True)
+
+
+def _summed(forces: Sequence[Force], positions: Any, jacobian: bool) -> np.ndarray:
+    """:func:`total`, or with ``jacobian`` :func:`total_jacobian`."""
     r = as_positions(positions)
     for force in forces:
         if force.n_beads != len(r):
             raise ValueError(f"positions must have {force.n_beads} beads, got {len(r)}")
     plan = tuple((force, force._section()) for force in forces)
-    hessians, bad = _launch(tuple(item for item in plan if item[1] is not None), r, True)
-    out = np.zeros((3 * len(r), 3 * len(r)))
+    terms, bad = _launch(tuple(item for item in plan if item[1] is not None), r, jacobian)
+    size = 3 * len(r) if jacobian else len(r)
+    out = np.zeros((size, size) if jacobian else (size, 3))
     k = 0
     for force, section in plan:
-        force.evaluations["jacobian"] += 1
+        force.evaluations["jacobian" if jacobian else "forces"] += 1
         if section is None:
-            out += force._jacobian(r)
+            out += force._jacobian(r) if jacobian else force._forces(r)
             continue
         if bad is not None and bad[0] == k:
             raise force._outside(r, bad[1])
-        out += force._on_beads(hessians[k])
+        out += force._on_beads(terms[k]) if jacobian else terms[k]
         k += 1
     return out
 
@@ -415,10 +409,6 @@ class _PairForce(Force):
 
     @abc.abstractmethod
     def _law(self) -> tuple[int, float, float, float]: ...
-
-    def _outside(self, r: np.ndarray, pair: int) -> Exception:
-        i, j = self.elements[pair]
-        return ValueError(f"{self.name}: beads {i} and {j} are outside the law's domain")
 
     def _terms(self, r: np.ndarray, want_hess: bool):
         from tiloop.kernels import forces as kern  # Taichi: compiled on first use
