@@ -3,19 +3,21 @@ old code against new, interleaved in one run.
 
 The scene is the paper's (N = 36 loop, multipole L = 2 + lubrication, FENE, harmonic bending,
 gravity, the contact floor, rtol 1e-5) at the committed final state of the flat start at
-B = 40000 (flapping, ``studies/paper/state/flat/flat_B040000.json``). Two measurements, both in
-process CPU time on one thread, old and new alternating:
+B = 40000 (flapping, ``studies/paper/state/flat/flat_B040000.json``). Everything is process CPU
+time on one thread, old and new alternating:
 
-* the parts, per call: ``Mobility.matrix`` at a configuration not cached, split into the
-  Galerkin fill with the 864 x 864 Cholesky (``_schur_factor``), the lubrication kernel
-  (``_friction_correction``), the 216 x 216 algebra with the numpy around it (``_mobility_rows``
-  with those two parts handed in precomputed), and the Python rest; ``System.total_forces``;
-  ``System.total_jacobian``;
 * the run: one default-integrator solver (``bdf-step``) per code from the same state, advanced
-  in chunks of steps, old chunk then new chunk; CPU per step and per mobility evaluation, split
-  into the parts above by the counts of each per chunk (the rest is scipy's BDF and the system's
-  glue). The two solvers must stay bit for bit on the same trajectory (checked after every
-  chunk), so they do the same work.
+  in chunks of steps, an old chunk then a new one. The two must stay bit for bit on the same
+  trajectory (checked after every chunk), so they do the same work. Timers wrapped around the
+  parts (on the objects and the Galerkin kernel's module, here only) split each chunk's CPU
+  into the Galerkin fill kernel, the rest of ``_schur_factor`` (the 864 x 864 Cholesky, the
+  overlap check, the copy of L_PP), the lubrication kernel (``_friction_correction``), the
+  216 x 216 algebra (``_mobility_rows`` less those), the mobility's other Python
+  (``Mobility.matrix`` and ``velocity_jacobian`` less ``_mobility_rows``), the bead forces
+  (``System.total_forces``), the force Jacobian (``System.total_jacobian``) and the rest
+  (scipy's BDF and the system's glue);
+* per call, at the state: ``Mobility.matrix`` at a configuration not cached,
+  ``System.total_forces`` and ``System.total_jacobian``.
 
 The old code is the package at ``--baseline`` (default: the commit before the bead forces came
 from one kernel launch), read from the git history into private modules: its forces, force
@@ -100,83 +102,77 @@ def systems(old: dict[str, ModuleType]) -> tuple[Any, dict[str, Any]]:
     }
 
 
-def part_calls(system: Any, configurations: list[np.ndarray]) -> dict[str, Callable[[], Any]]:
-    """The timed calls of one code: the parts of an evaluation, the forces, the Jacobian."""
-    model = system.mobility
-    r = configurations[0]
-    l_pp = model._schur_factor(r)
-    dzeta = model._friction_correction(r)
-    rows = 3 * len(r)
-    given = type(model)(order=ORDER)  # the rest of an evaluation alone: its inputs handed in
-    given._schur_factor = lambda x: l_pp
-    given._friction_correction = lambda x: dzeta.copy()  # overwritten by the algebra
+class Meter:
+    """CPU seconds spent inside wrapped calls, per code and part; ``code`` says whose calls
+    are running."""
+
+    def __init__(self, clock: Callable[[], float]) -> None:
+        self.clock = clock
+        self.code = ""
+        self.seconds: dict[tuple[str, str], float] = {}
+
+    def wrap(self, part: str, call: Callable[..., Any]) -> Callable[..., Any]:
+        """``call`` with its CPU time added to ``part`` of the running code."""
+
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = self.clock()
+            try:
+                return call(*args, **kwargs)
+            finally:
+                key = (self.code, part)
+                self.seconds[key] = self.seconds.get(key, 0.0) + self.clock() - t0
+
+        return timed
+
+    def instrument(self, system: Any) -> None:
+        """Time the parts of ``system`` (instance attributes shadow its methods)."""
+        model = system.mobility
+        for part in ("matrix", "velocity_jacobian", "_mobility_rows", "_schur_factor"):
+            setattr(model, part, self.wrap(part, getattr(model, part)))
+        model._friction_correction = self.wrap("lubrication", model._friction_correction)
+        system.total_forces = self.wrap("forces", system.total_forces)
+        system.total_jacobian = self.wrap("jacobian", system.total_jacobian)
+
+
+RUN_PARTS = {
+    "Galerkin fill kernel": lambda t: t["fill"],
+    "864 x 864 Cholesky, overlap check, copy": lambda t: t["_schur_factor"] - t["fill"],
+    "lubrication kernel": lambda t: t["lubrication"],
+    "216 x 216 algebra": lambda t: t["_mobility_rows"] - t["_schur_factor"] - t["lubrication"],
+    "mobility's other Python": lambda t: t["matrix"] + t["velocity_jacobian"] - t["_mobility_rows"],
+    "bead forces": lambda t: t["forces"],
+    "force Jacobian": lambda t: t["jacobian"],
+    "BDF and system glue": lambda t: (
+        t["chunk"] - t["matrix"] - t["velocity_jacobian"] - t["forces"] - t["jacobian"]
+    ),
+    "total": lambda t: t["chunk"],
+}
+"""Rows of the run's table, from the metered seconds of one code."""
+
+
+def per_call(system: Any, configurations: list[np.ndarray]) -> dict[str, Callable[[], Any]]:
+    """The calls timed one by one at the state."""
+    model, r = system.mobility, configurations[0]
 
     def matrix() -> Any:  # a configuration not cached: the two alternate
         return model.matrix(configurations[model.evaluations % len(configurations)])
 
-    def light() -> Any:  # the same with the fill, Cholesky and lubrication handed in
-        return given.matrix(configurations[given.evaluations % len(configurations)])
-
-    from scipy.linalg import lapack
-
-    from tiloop.kernels import multipole as kernel
-    from tiloop.model.hydro import multipole
-
-    tab = multipole.tables(ORDER)  # both codes: the same kernel and tables
-    layout = multipole._rigid_last(len(r), tab.size)
-    buffer = np.empty((len(r) * tab.size, len(r) * tab.size))
-
-    def fill_and_factor(clock: Callable[[], float]) -> tuple[float, float]:
-        t0 = clock()
-        m = kernel.galerkin_matrix(r, tab, layout, upper_only=True, out=buffer)
-        t1 = clock()
-        lapack.dpotrf(m.T, lower=1, overwrite_a=1, clean=0)
-        return t1 - t0, clock() - t1
-
     return {
-        "matrix": matrix,
-        "schur": lambda: model._schur_factor(r),
-        "fill_and_factor": fill_and_factor,
-        "lubrication": lambda: model._friction_correction(r),
-        "light": light,
-        "algebra": lambda: given._mobility_rows(r, rows),
-        "copy": dzeta.copy,
-        "forces": lambda: system.total_forces(r),
-        "jacobian": lambda: system.total_jacobian(r),
+        "Mobility.matrix": matrix,
+        "System.total_forces": lambda: system.total_forces(r),
+        "System.total_jacobian": lambda: system.total_jacobian(r),
     }
 
 
-CALLS = {
-    "matrix": 2,
-    "schur": 2,
-    "fill_and_factor": 2,
-    "lubrication": 5,
-    "light": 5,
-    "algebra": 5,
-    "copy": 5,
-}
-"""Calls per repeat of each part (the others: 20)."""
-
-
-def time_parts(calls: dict[str, Callable[[], Any]], clock: Callable[[], float]) -> dict[str, float]:
-    """One repeat of every call of :func:`part_calls`, seconds per call; and the parts of an
-    evaluation derived from them (``algebra`` less the copy of its input, ``python``: the
-    evaluation with its inputs handed in less the algebra)."""
+def time_calls(calls: dict[str, Callable[[], Any]], clock: Callable[[], float]) -> dict[str, float]:
+    """One repeat of every call of :func:`per_call`, seconds per call."""
     out = {}
     for name, call in calls.items():
-        times = CALLS.get(name, 20)
-        if name == "fill_and_factor":
-            split = [call(clock) for _ in range(times)]
-            out["fill"] = sum(t[0] for t in split) / times
-            out["cholesky"] = sum(t[1] for t in split) / times
-            continue
+        times = 2 if name == "Mobility.matrix" else 10
         t0 = clock()
         for _ in range(times):
             call()
         out[name] = (clock() - t0) / times
-    out["around"] = out["schur"] - out["fill"] - out["cholesky"]
-    out["algebra"] -= out["copy"]
-    out["python"] = out["light"] - out["copy"] - out["algebra"]
     return out
 
 
@@ -190,30 +186,18 @@ def solver(system: Any, positions: np.ndarray, rtol: float, atol: float) -> Any:
 
 
 def counts(system: Any) -> dict[str, int]:
-    """Mobility evaluations, force sums (``total_forces``) and Jacobians so far."""
+    """Mobility evaluations, force sums (``total_forces``) and force Jacobians so far."""
     return {
         "evaluations": system.mobility.evaluations,
         "forces": system.forces[0].evaluations["forces"],
-        "jacobians": system.jacobian_evaluations,
+        "jacobians": system.forces[0].evaluations["jacobian"],
     }
 
 
-def chunk(run: Any, steps: int, clock: Callable[[], float]) -> tuple[float, dict[str, int]]:
-    """Seconds of ``steps`` solver steps and what they counted."""
-    before = counts(run.system)
-    t0 = clock()
-    for _ in range(steps):
-        run.step()
-    seconds = clock() - t0
-    after = counts(run.system)
-    return seconds, {key: after[key] - before[key] for key in after}
-
-
-def measure(
-    repeats: int, chunks: int, steps: int, baseline: str
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Interleave old and new: the parts, then the run; medians and totals per code."""
+def measure(repeats: int, chunks: int, steps: int, baseline: str) -> dict[str, Any]:
+    """Interleave old and new: the calls one by one, then the run, metered."""
     from tiloop.bench.ladder import lu_call
+    from tiloop.kernels import multipole as kernel
 
     clock = time.process_time
     lu = lu_call()
@@ -224,171 +208,165 @@ def measure(
             [[np.cos(1e-4), -np.sin(1e-4), 0], [np.sin(1e-4), np.cos(1e-4), 0], [0, 0, 1]]
         )
         configurations = [positions, positions @ turn.T]
-        calls = {code: part_calls(system, configurations) for code, system in codes.items()}
         same = {
-            "matrix": np.array_equal(
+            "mobility": np.array_equal(
                 codes["old"].mobility.matrix(positions), codes["new"].mobility.matrix(positions)
             ),
             "forces": np.array_equal(
                 codes["old"].total_forces(positions), codes["new"].total_forces(positions)
             ),
-            "jacobian": np.array_equal(
+            "Jacobian": np.array_equal(
                 codes["old"].total_jacobian(positions), codes["new"].total_jacobian(positions)
             ),
         }
+        calls = {code: per_call(system, configurations) for code, system in codes.items()}
         for code in codes:  # warm-up: kernels compiled, caches filled
-            time_parts(calls[code], clock)
-        parts: dict[str, list[dict[str, float]]] = {code: [] for code in codes}
+            time_calls(calls[code], clock)
+        samples: dict[str, list[dict[str, float]]] = {code: [] for code in codes}
         lu_times = []
         for _ in range(repeats):
             for code in codes:
-                parts[code].append(time_parts(calls[code], clock))
+                samples[code].append(time_calls(calls[code], clock))
             t0 = clock()
             lu()
             lu_times.append(clock() - t0)
+
+        meter = Meter(clock)
+        kernel.galerkin_matrix = meter.wrap("fill", kernel.galerkin_matrix)  # both codes call it
         rtol, atol = scene.run.rtol, scene.run.atol
         runs = {code: solver(system, positions, rtol, atol) for code, system in codes.items()}
         for code in codes:  # warm-up: the solver's first steps are short and of order 1
-            chunk(runs[code], steps, clock)
-        totals = {code: {"seconds": 0.0, "steps": 0} for code in codes}
-        per_eval: dict[str, list[float]] = {code: [] for code in codes}
+            for _ in range(steps):
+                runs[code].step()
+            meter.instrument(codes[code])
+        before = {code: counts(system) for code, system in codes.items()}
+        chunk_seconds: dict[str, list[float]] = {code: [] for code in codes}
         identical = True
         for _ in range(chunks):
-            for code in codes:
-                seconds, counted = chunk(runs[code], steps, clock)
-                per_eval[code].append(seconds / counted["evaluations"])
-                totals[code]["seconds"] += seconds
-                totals[code]["steps"] += steps
-                for key, value in counted.items():
-                    totals[code][key] = totals[code].get(key, 0) + value
+            for code, run in runs.items():
+                meter.code = code
+                evaluations = run.system.mobility.evaluations
+                t0 = clock()
+                for _ in range(steps):
+                    run.step()
+                seconds = clock() - t0
+                meter.seconds[code, "chunk"] = meter.seconds.get((code, "chunk"), 0.0) + seconds
+                chunk_seconds[code].append(
+                    seconds / (run.system.mobility.evaluations - evaluations)
+                )
             identical &= runs["old"].y.tobytes() == runs["new"].y.tobytes()
-    part_medians = {
-        code: {name: statistics.median(s[name] for s in samples) for name in samples[0]}
-        for code, samples in parts.items()
+    counted = {
+        code: {k: v - before[code][k] for k, v in counts(system).items()}
+        for code, system in codes.items()
     }
-    part_medians["ratio"] = {
-        name: statistics.median(
-            n[name] / o[name] for o, n in zip(parts["old"], parts["new"], strict=True)
-        )
-        for name in parts["old"][0]
-    }
-    summary = {
+    for code in codes:
+        counted[code]["steps"] = chunks * steps
+    seconds = {code: {p: t for (c, p), t in meter.seconds.items() if c == code} for code in codes}
+    return {
         "lu": statistics.median(lu_times),
         "same": same,
         "identical": identical,
         "t": float(runs["new"].t),
-        "per_evaluation": {code: statistics.median(v) for code, v in per_eval.items()},
-        "ratio": statistics.median(
-            n / o for o, n in zip(per_eval["old"], per_eval["new"], strict=True)
+        "calls": {
+            code: {k: statistics.median(s[k] for s in v) for k in v[0]}
+            for code, v in samples.items()
+        },
+        "call_ratio": {
+            k: statistics.median(n[k] / o[k] for o, n in zip(*samples.values(), strict=True))
+            for k in samples["old"][0]
+        },
+        "counted": counted,
+        "run": {
+            code: {
+                row: part(seconds[code]) / counted[code]["evaluations"]
+                for row, part in RUN_PARTS.items()
+            }
+            for code in codes
+        },
+        "chunk_ratio": statistics.median(
+            n / o for o, n in zip(*chunk_seconds.values(), strict=True)
         ),
     }
-    return part_medians, {"totals": totals, **summary}
 
 
-PARTS = {
-    "Galerkin fill kernel": "fill",
-    "864 x 864 Cholesky": "cholesky",
-    "Python around them": "around",
-    "lubrication kernel": "lubrication",
-    "216 x 216 algebra": "algebra",
-    "Python rest": "python",
-    "Mobility.matrix": "matrix",
-    "System.total_forces": "forces",
-    "System.total_jacobian": "jacobian",
-}
-"""Rows of the per-call table and the measurements they show."""
-
-
-def tables(parts: dict[str, Any], run: dict[str, Any], args: argparse.Namespace) -> str:
+def tables(result: dict[str, Any], args: argparse.Namespace) -> str:
     """The Markdown report of :func:`measure`."""
     from tiloop.bench.ladder import machine
 
-    lu = run["lu"]
-    same = run["same"]
+    lu = result["lu"]
+    same = ", ".join(f"{k} {v}" for k, v in result["same"].items())
+
+    def row(label: str, o: float, n: float, ratio: float) -> str:
+        return (
+            f"| {label} | {o * 1e3:.3f} | {n * 1e3:.3f} | {ratio:.2f} | {o / lu:.3f} | "
+            f"{n / lu:.3f} |"
+        )
+
+    header = [
+        "| old ms | new ms | new / old | old / LU | new / LU |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    run, counted = result["run"], result["counted"]
     lines = [
         "# Overhead of one mobility evaluation: multipole L = 2 + lubrication, N = 36, B = 40000",
         "",
         f"Machine: {machine()}; load average {os.getloadavg()[0]:.1f} at the end; process CPU "
         f"time, one thread; old = {args.baseline}, new = the working tree, interleaved.",
         f"Yardstick: scipy LU of 864 x 864, median {lu * 1e3:.2f} ms.",
-        f"Old and new give the same numbers bit for bit: mobility {same['matrix']}, forces "
-        f"{same['forces']}, Jacobian {same['jacobian']}; the two runs below stay on the same "
-        f"state bit for bit: {run['identical']}.",
+        f"Old and new give the same numbers bit for bit at the state: {same}; the two runs "
+        f"stay on the same trajectory bit for bit: {result['identical']}.",
         "",
-        f"## Per call (median of {args.repeats} repeats)",
+        f"## Per mobility evaluation of the default integrator's run ({args.chunks} chunks of "
+        f"{args.steps} steps per code after {args.steps} of warm-up, t = {result['t']:.1f} at "
+        "the end)",
         "",
-        "| part | old ms | new ms | new / old | old / LU | new / LU |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| part " + header[0],
+        header[1],
     ]
-    for label, key in PARTS.items():
-        o, n = parts["old"][key], parts["new"][key]
-        lines.append(
-            f"| {label} | {o * 1e3:.3f} | {n * 1e3:.3f} | {parts['ratio'][key]:.2f} | "
-            f"{o / lu:.3f} | {n / lu:.3f} |"
-        )
+    for label in RUN_PARTS:
+        o, n = run["old"][label], run["new"][label]
+        lines.append(row(label, o, n, n / o))
     lines += [
+        row(
+            "total, median chunk",
+            run["old"]["total"],
+            run["old"]["total"] * result["chunk_ratio"],
+            result["chunk_ratio"],
+        ),
         "",
-        "Galerkin fill kernel and 864 x 864 Cholesky: the two calls of `_schur_factor` timed "
-        "alone, back to back; Python around them: `_schur_factor` (overlap check, the two, "
-        "copy of L_PP) less the two; lubrication kernel: `_friction_correction`; 216 x 216 "
-        "algebra: `_mobility_rows` with those two handed in (two triangular products, a 216 x "
-        "216 Cholesky, a triangular solve, X^T X, and the numpy around them); Python rest: "
-        "`Mobility.matrix` with those two handed in, less the algebra (validation, cache). "
-        "new / old: median of the ratios of the repeats.",
-        "",
-        f"## The run: {args.chunks} chunks of {args.steps} steps per code, after {args.steps} "
-        f"steps of warm-up (t = {run['t']:.1f} at the end)",
-        "",
-        "| per mobility evaluation | old ms | new ms | new / old | old / LU | new / LU |",
-        "| --- | --- | --- | --- | --- | --- |",
-    ]
-    spread = {}
-    for code, total in run["totals"].items():
-        e, p = total["evaluations"], parts[code]
-        forces = total["forces"] / e * p["forces"]
-        jacobian = total["jacobians"] / e * p["jacobian"]
-        whole = total["seconds"] / e
-        spread[code] = {
-            "Galerkin fill kernel": p["fill"],
-            "864 x 864 Cholesky": p["cholesky"],
-            "Python around them": p["around"],
-            "lubrication kernel": p["lubrication"],
-            "216 x 216 algebra": p["algebra"],
-            "mobility's Python rest": p["python"],
-            "bead forces": forces,
-            "force Jacobian": jacobian,
-            "BDF and system (rest)": whole - p["matrix"] - forces - jacobian,
-            "total": whole,
-        }
-    for name in spread["old"]:
-        o, n = spread["old"][name], spread["new"][name]
-        lines.append(
-            f"| {name} | {o * 1e3:.3f} | {n * 1e3:.3f} | {n / o:.2f} | {o / lu:.3f} | "
-            f"{n / lu:.3f} |"
-        )
-    o, n = run["per_evaluation"]["old"], run["per_evaluation"]["new"]
-    lines += [
-        f"| total, median chunk | {o * 1e3:.3f} | {n * 1e3:.3f} | {run['ratio']:.2f} | "
-        f"{o / lu:.3f} | {n / lu:.3f} |",
-        "",
-        "| run | old | new |",
+        "| the run | old | new |",
         "| --- | --- | --- |",
     ]
     for key, label in (
         ("steps", "steps"),
         ("evaluations", "mobility evaluations"),
-        ("forces", "force sums"),
+        ("forces", "bead-force sums"),
         ("jacobians", "force Jacobians"),
     ):
-        lines.append(f"| {label} | {run['totals']['old'][key]} | {run['totals']['new'][key]} |")
+        lines.append(f"| {label} | {counted['old'][key]} | {counted['new'][key]} |")
     lines += [
         "",
-        "Per evaluation: the mobility's parts as measured per call; bead forces and force "
-        "Jacobian: their cost per call times the calls per evaluation in the run; BDF and "
-        "system: the run's CPU per evaluation less all those (scipy's BDF: Newton iterations, "
-        "108 x 108 LU and solves; the system's and the solver's Python); total: the run's CPU "
-        "over its evaluations; total, median chunk: the median over chunks (its new / old: the "
-        "median of the ratios of the chunks, old and new run back to back).",
+        "Each part is the CPU time inside its calls over the timed chunks, per mobility "
+        "evaluation: the Galerkin fill kernel (`galerkin_matrix`), the rest of `_schur_factor`, "
+        "`_friction_correction`, `_mobility_rows` less those, `Mobility.matrix` and "
+        "`velocity_jacobian` less `_mobility_rows` (validation, the close pairs, the cache), "
+        "`System.total_forces`, `System.total_jacobian`, and the chunks' CPU less all of them "
+        "(scipy's BDF: Newton iterations, 108 x 108 LU and solves, and the system's glue). "
+        "total, median chunk: new / old is the median of the ratios of old and new chunks run "
+        "back to back (the new ms shown at that ratio).",
+        "",
+        f"## Per call at the state (median of {args.repeats} repeats)",
+        "",
+        "| call " + header[0],
+        header[1],
+    ]
+    for label, o in result["calls"]["old"].items():
+        n = result["calls"]["new"][label]
+        lines.append(row(label, o, n, result["call_ratio"][label]))
+    lines += [
+        "",
+        "`Mobility.matrix` at a configuration not cached; new / old: the median of the ratios "
+        "of the repeats.",
     ]
     return "\n".join(lines) + "\n"
 
@@ -401,8 +379,7 @@ def main() -> int:
     parser.add_argument("--baseline", default=BASELINE, help="git commit of the old code")
     parser.add_argument("--out", type=Path, default=REPO / "bench" / "results")
     args = parser.parse_args()
-    parts, run = measure(args.repeats, args.chunks, args.steps, args.baseline)
-    text = tables(parts, run, args)
+    text = tables(measure(args.repeats, args.chunks, args.steps, args.baseline), args)
     print(text)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "overhead_cost.md").write_text(text)
