@@ -229,6 +229,16 @@ def test_rocking_mode_recovers_fitting_form_parameters():
     assert p.v_h_max > 0.166 > p.v_h_min >= 0
 
 
+def test_small_rocking_seen_in_phi_alone():
+    """Just past the Hopf point the plane rocks by a few degrees in phi while theta moves at
+    2 omega_r by less than the constant-angle tolerance (0.2 deg): still rocking."""
+    t = np.arange(0.0, 6001.0)
+    p = _check(modes.classify(_traj(t, _rocking(t, 0.08))), "rocking")
+    assert p.phi_1 == pytest.approx(6.0, rel=0.02)
+    assert p.theta_2 == pytest.approx(0.08, rel=0.05)
+    assert p.T_r == pytest.approx(2 * math.pi / 2.12e-2, rel=1e-3)
+
+
 def test_rocking_after_a_quasi_tilted_plateau():
     # paper, figure 5 (B = 14174): a tilted plateau theta_t = 54.16 from t ~ 4000, then an
     # oscillation growing as exp(lambda t) about the lower theta_0 = 53 until it saturates

@@ -108,20 +108,28 @@ def _decide(win: Window, run: Run, tol: Tolerances) -> ModeResult:
         "theta_frames": float(win.defined.mean()),
         "phi_frames": float(win.angles.mean()),
     }
-    theta_amplitude = 0.0
+    theta_amplitude = phi_amplitude = 0.0
     if angles_ok:
         ta, theta = win.theta()
         slope, _, intercept, _ = line_fit(ta, theta)
-        residual = theta - (slope * (ta - ta[0]) + intercept)
-        theta_amplitude = float(0.5 * (np.percentile(residual, 99) - np.percentile(residual, 1)))
+        theta_amplitude = _amplitude(theta - (slope * (ta - ta[0]) + intercept))
         diag.update(
             theta_mean=float(theta.mean()),
             theta_amplitude=theta_amplitude,
             theta_drift=float(slope * (ta[-1] - ta[0])),
         )
+    if int(win.angles.sum()) >= tol.min_frames and diag.get("theta_mean", 0.0) > 20.0:
+        # a small rocking swings the plane in phi at omega_r, theta only at 2 omega_r with an
+        # amplitude of second order in phi's (section 3.3): the oscillation is seen in phi
+        tp, phi = t[win.angles], obs["phi"][win.angles]
+        slope, _, intercept, _ = line_fit(tp, phi)
+        phi_amplitude = _amplitude(phi - (slope * (tp - tp[0]) + intercept))
+        diag["phi_amplitude"] = phi_amplitude
+    rocking_in_phi = phi_amplitude >= tol.oscillation_deg
+    oscillating = rocking_in_phi or theta_amplitude >= tol.oscillation_deg
     rotating = turns * 4 >= 1 and rot_r2 > 0.9
 
-    if angles_ok and not rotating and diag["end_rigid_error"] < tol.rigid:
+    if angles_ok and not rotating and not rocking_in_phi and diag["end_rigid_error"] < tol.rigid:
         approach = fitting.fit_approach(ta, theta)
         diag["approach_rms"] = approach.values["rms"]
         if approach.values["rms"] < tol.approach_deg:
@@ -150,7 +158,7 @@ def _decide(win: Window, run: Run, tol: Tolerances) -> ModeResult:
         return fits.flapping(win, tol, diag)
     if len(planes) == 1:
         return fits.swinging(win, tol, planes[0], diag)
-    if win.angles.sum() >= tol.min_frames and theta_amplitude >= tol.oscillation_deg:
+    if win.angles.sum() >= tol.min_frames and oscillating:
         phi = np.radians(obs["phi"][win.angles])
         gyrating = abs(line_fit(t[win.angles], phi)[0]) * win.duration >= math.pi / 2
         if gyrating:
@@ -160,6 +168,11 @@ def _decide(win: Window, run: Run, tol: Tolerances) -> ModeResult:
         if periodic is not None:
             return periodic
     return fits.irregular(win, tol, diag)
+
+
+def _amplitude(residual: np.ndarray) -> float:
+    """Half the 1 .. 99 percentile range of a detrended angle [degrees]."""
+    return float(0.5 * (np.percentile(residual, 99) - np.percentile(residual, 1)))
 
 
 def _run_longer(t: np.ndarray, theta: np.ndarray, tol: Tolerances) -> str:
