@@ -111,6 +111,12 @@ NOT_RUN = "not run yet"
 SETTLED = ("finished", "certified")
 """Statuses of a run that reached its end: its t_end, or a certified attractor."""
 
+RERUNS = {"kicked": "flat"}
+"""Starts that continue another start's run: ``kicked`` is the tilted state the flat start
+ends in, displaced 1e-3 d along its unstable eigenvector (above the integrator's tolerances,
+which hold a sub-atol seed there). Its settled row stands in for the flat row of the same
+model and B in the second count of :func:`mode_agreement`."""
+
 
 def _result_columns() -> tuple[str, ...]:
     head = ("B", "start", "model", "t_end", "window_start", "mode")
@@ -727,12 +733,52 @@ def mode_agreement(paper: list[dict[str, Any]], rows: list[dict[str, Any]], mode
     differing = ", ".join(f"{r['start']} {r['B']:g} ({r['mode']})" for r in other) or "none"
     counted = len(same) + len(other)
     named, ran = reproduced(paper, rows, model, "text")
-    return (
+    line = (
         f"{model}: {len(same)} of {counted} finished runs in an attracting mode reach the "
         f"paper's mode ({named} of the {ran} runs at a B named in the paper's text); "
         f"differing: {differing}; {len(unsettled)} finished but transient, "
         f"{len(short)} cut short, {absent} {NOT_RUN}"
     )
+    resolved, replaced = with_reruns(rows, model)
+    if not replaced:
+        return line
+    every, of_every = reproduced(paper, resolved, model)
+    named, of_named = reproduced(paper, resolved, model, "text")
+    changes = ", ".join(
+        f"{r['B']:g} {old} -> {r['mode']}" for r, old in sorted(replaced, key=lambda x: x[0]["B"])
+    )
+    return (
+        f"{line}. With the reruns from the flat start's end state (start `kicked`) in place of "
+        f"its {len(replaced)} flat rows: {every} of {of_every} ({named} of {of_named} named "
+        f"in the text); the rows: {changes}"
+    )
+
+
+def with_reruns(
+    rows: list[dict[str, Any]], model: str
+) -> tuple[list[dict[str, Any]], list[tuple[dict[str, Any], str]]]:
+    """The model's rows with each settled row of a rerun start (:data:`RERUNS`) in place of
+    the row it continues (same model and B).
+
+    Returns
+    -------
+    (rows, replaced)
+        The rows (the reruns under the start they continue), and each substituted row with
+        the mode of the row it replaced.
+    """
+    by_key = {_key(r): r for r in rows}
+    out = {k: r for k, r in by_key.items() if k[0] == model}
+    replaced = []
+    for (m, start, b), row in by_key.items():
+        target = RERUNS.get(start)
+        if m != model or target is None or row["status"] not in SETTLED:
+            continue
+        old = out.get((m, target, b))
+        if old is None:
+            continue
+        out[(m, target, b)] = {**row, "start": target}
+        replaced.append(({**row, "start": target}, old["mode"]))
+    return list(out.values()), replaced
 
 
 def _num(row: dict[str, Any], key: str, digits: str) -> str:
