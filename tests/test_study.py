@@ -344,7 +344,8 @@ def test_side_by_side_shows_every_model_and_counts_its_reproduced_modes():
 
 def test_a_kicked_rerun_stands_in_for_the_flat_row_it_continues_in_the_second_count():
     """A settled row of start ``kicked`` replaces the flat row of the same model and B in the
-    second count only; an unsettled one, or one of another model, changes nothing."""
+    second count only (or stands for one not run); an unsettled one, or one of another model,
+    changes nothing."""
     paper = [
         {"start": "flat", "B": 14098.0, "quantity": "mode", "paper": "rocking", "source": "text"},
         {"start": "flat", "B": 15000.0, "quantity": "mode", "paper": "grtt", "source": "range"},
@@ -361,14 +362,15 @@ def test_a_kicked_rerun_stands_in_for_the_flat_row_it_continues_in_the_second_co
         row("L2", "kicked", 14098.0, "rocking"),
         row("L2", "kicked", 15000.0, "grtt", "running"),
         row("L2+lub", "kicked", 15000.0, "grtt"),
+        row("L2", "kicked", 14600.0, "rocking"),
     ]
     line = phase.mode_agreement(paper, rows, "L2")
     assert line.startswith("L2: 0 of 2 finished runs")
-    assert "in place of its 1 flat rows: 1 of 2 (1 of 1 named in the text)" in line
-    assert line.endswith("the rows: 14098 tilted -> rocking")
+    assert "in place of 2 flat rows: 1 of 2 (1 of 1 named in the text)" in line
+    assert line.endswith(f"the rows: 14098 tilted -> rocking, 14600 {phase.NOT_RUN} -> rocking")
     resolved, replaced = phase.with_reruns(rows, "L2")
-    assert [r["start"] for r, _ in replaced] == ["flat"]
-    assert all(r["model"] == "L2" for r in resolved) and len(resolved) == 4
+    assert [r["start"] for r, _ in replaced] == ["flat", "flat"]
+    assert all(r["model"] == "L2" for r in resolved) and len(resolved) == 6
     assert "in place of" not in phase.mode_agreement(paper, rows[:2], "L2")
 
 

@@ -749,7 +749,7 @@ def mode_agreement(paper: list[dict[str, Any]], rows: list[dict[str, Any]], mode
     )
     return (
         f"{line}. With the reruns from the flat start's end state (start `kicked`) in place of "
-        f"its {len(replaced)} flat rows: {every} of {of_every} ({named} of {of_named} named "
+        f"{len(replaced)} flat rows: {every} of {of_every} ({named} of {of_named} named "
         f"in the text); the rows: {changes}"
     )
 
@@ -758,13 +758,13 @@ def with_reruns(
     rows: list[dict[str, Any]], model: str
 ) -> tuple[list[dict[str, Any]], list[tuple[dict[str, Any], str]]]:
     """The model's rows with each settled row of a rerun start (:data:`RERUNS`) in place of
-    the row it continues (same model and B).
+    the row it continues (same model and B), or added where that start has no row.
 
     Returns
     -------
     (rows, replaced)
         The rows (the reruns under the start they continue), and each substituted row with
-        the mode of the row it replaced.
+        the mode of the row it replaced (:data:`NOT_RUN` where there was none).
     """
     by_key = {_key(r): r for r in rows}
     out = {k: r for k, r in by_key.items() if k[0] == model}
@@ -774,10 +774,8 @@ def with_reruns(
         if m != model or target is None or row["status"] not in SETTLED:
             continue
         old = out.get((m, target, b))
-        if old is None:
-            continue
         out[(m, target, b)] = {**row, "start": target}
-        replaced.append(({**row, "start": target}, old["mode"]))
+        replaced.append(({**row, "start": target}, NOT_RUN if old is None else old["mode"]))
     return list(out.values()), replaced
 
 
