@@ -35,6 +35,15 @@ TOLERANCE_ONLY = RUNS / "tolerance_only" / "rows.json"
 """Rows run with the tolerance criterion only (``tolerance`` command; the rows B = 1000, 3000,
 5000 were run so by the sweep before the linear-decay criterion existed)."""
 STEADY = ("vertical", "tilted", "frozen_rotating")
+PERIODIC = ("rocking", "swinging", "flapping")
+"""t = 88000 verdicts that are attractors the check can certify: steady states and periodic
+orbits (GRTT's two periods, tank-treading and irregular runs go to t_end)."""
+PERIOD_OF = {
+    "frozen_rotating": "T_fr",
+    "rocking": "T_r",
+    "swinging": "T_swing",
+    "flapping": "T_flap",
+}
 
 
 def _folders(start: str) -> tuple[Path, Path]:
@@ -49,8 +58,8 @@ def _ledger() -> dict:
 
 
 def run(starts: list[str]) -> None:
-    """Run the rows not complete yet; those whose t = 88000 verdict is a steady mode first (an
-    order only: every row runs, each to its certificate or to t_end)."""
+    """Run the rows not complete yet; those whose t = 88000 verdict is a steady mode first, then
+    the periodic ones (an order only: every row runs, each to its certificate or to t_end)."""
     from tiloop.campaign import chain, sweep
 
     RUNS.mkdir(exist_ok=True)
@@ -60,7 +69,7 @@ def run(starts: list[str]) -> None:
         out, state = _folders(start)
         for task in sweep.prepare(sweep.load(SWEEPS[start]), out, state=state):
             mode = reference.get((start, task.b), {}).get("mode", "")
-            pending.append((mode not in STEADY, task))
+            pending.append((0 if mode in STEADY else 1 if mode in PERIODIC else 2, task))
     pending.sort(key=lambda item: item[0])
     for _, task in pending:
         if chain.complete(task, sweep.read_done(task)):
@@ -157,7 +166,7 @@ def table() -> None:
             per_time = _number(ref.get("evaluations_per_time")) or 0.0
             evaluations = per_time * float(ref.get("t_end") or 0.0)
             grid[start] = grid.get(start, 0.0) + evaluations
-            waiting[(start, task.b)] = (evaluations, ref.get("mode", "") in STEADY)
+            waiting[(start, task.b)] = (evaluations, ref.get("mode", "") in STEADY + PERIODIC)
         if not out.is_dir():
             continue
         for task in sweep.tasks(sweep.load(SWEEPS[start]), out, state=state):
@@ -174,7 +183,7 @@ def table() -> None:
             verdict = cert["mode"] if cert else ""
             if cert is None:
                 agree = "not certified"
-            elif ref_mode in STEADY:
+            elif ref_mode in STEADY + PERIODIC:
                 agree = "yes" if verdict == ref_mode else "NO"
             else:
                 agree = f"t = 88000: {ref_mode or '-'}"
@@ -201,8 +210,8 @@ def table() -> None:
                 "v_h_88000": _number(ref.get("v_h")),
                 "theta": cert["theta"] if cert else None,
                 "theta_88000": _number(ref.get("theta_F") or ref.get("theta_mean")),
-                "T_fr": cert["period"] if cert else None,
-                "T_fr_88000": _number(ref.get("T_fr")),
+                "period": cert["period"] if cert else None,
+                "period_88000": _number(ref.get(PERIOD_OF.get(ref_mode, "T_fr"))),
                 "leading_re": cert["leading"]["re"] if cert else None,
                 "leading_im": cert["leading"]["im"] if cert else None,
                 "check_cpu_s": cert["cpu_seconds"] if cert else None,
@@ -235,7 +244,7 @@ def _uncertified_lines(done: list[dict]) -> list[str]:
         "## Rows that ended without a certificate",
         "",
         "They ran to t_end = 88000 as in the t = 88000 study (the check found no stable",
-        "relative equilibrium; periodic orbits are not certified yet), at about the cost of",
+        "relative equilibrium and no stable periodic orbit near the run), at about the cost of",
         "that run plus the checks.",
         "",
         "| start | B | t = 88000 | last check | CPU s | evaluations (88000) |",
@@ -322,11 +331,14 @@ def _markdown(
         "tolerance 1e-3 d, the linear-decay criterion on: tiloop/run/certify.py), one row at a",
         "time in one process on one of the machine's two cores, the other busy with other work.",
         "`agree` compares the certified mode with the t = 88000 verdict of `results.csv` where",
-        "that one is a steady attractor; the certified velocities, angle and period are those of",
-        "the converged equilibrium (Newton), the t = 88000 ones fitted over the second half of",
-        "that run. `how`: `tolerance` (the converged state within 1e-3 d of the run) or",
-        "`linear decay` (within 0.1 d, the distance observed shrinking at the leading",
-        "eigenvalue's rate over one e-fold).",
+        "that one is an attractor the check can certify (a steady state or a periodic orbit);",
+        "the certified velocities, angle and period are those of the converged equilibrium",
+        "(Newton) or orbit (shooting: its period, drift / period, mean polar angle), the",
+        "t = 88000 ones fitted over the analysis window of that run (`period`: T_fr, T_r,",
+        "T_swing or T_flap). `how`: `tolerance` (the converged state within 1e-3 d of the run)",
+        "or `linear decay` (within 0.1 d, the distance observed shrinking at the leading",
+        "eigenvalue's rate over one e-fold); `leading`: the eigenvalue, or for an orbit",
+        "ln|mu| / T + i arg(mu) / T of its leading Floquet multiplier mu.",
         "",
         "Cost. `CPU s`: process CPU time of the row in this process (integration and checks).",
         "`evaluations`: mobility evaluations of the certified run, the checks' Newton solves and",
@@ -346,10 +358,10 @@ def _markdown(
         f"{sum(e for e, _ in waiting.values()):.0f} evaluations, "
         f"{sum(e for e, steady in waiting.values() if not steady):.0f} of them in the "
         f"{sum(not steady for _, steady in waiting.values())} rows whose t = 88000 verdict is "
-        "not a steady mode (these run to t_end here as there).",
+        "neither a steady mode nor a periodic orbit (these run to t_end here as there).",
         "",
         "| start | B | status | t | how | certified | t = 88000 | agree | v_z (88000) "
-        "| theta (88000) | T_fr (88000) | leading eigenvalue | CPU s | evaluations (88000) "
+        "| theta (88000) | period (88000) | leading eigenvalue | CPU s | evaluations (88000) "
         "| wall s (88000) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -370,7 +382,7 @@ def _markdown(
             f"{r['criterion'].replace('_', ' ') or '-'} | "
             f"{r['certified_mode'] or '-'} | {r['t_88000_mode'] or '-'} | {r['agree']} | "
             f"{pair(r['v_z'], r['v_z_88000'], 7)} | {pair(r['theta'], r['theta_88000'])} | "
-            f"{pair(r['T_fr'], r['T_fr_88000'])} | {lead} | "
+            f"{pair(r['period'], r['period_88000'])} | {lead} | "
             f"{cpu_text(r['cpu_s'])} | {evaluations} | {cpu_text(r['wall_s_88000'])} |"
         )
     lines += _uncertified_lines(done)
