@@ -290,7 +290,19 @@ def test_critical_fits_recover_known_b_crit():
         {"B": b, "mode": "tilted", "lambda": -1.1e-6 * (b - 13167), "initial": "curved"}
         for b in (12000, 12558, 13012)
     ]
-    fits = phase.critical_fits(_rows(rocking + grtt + growth))
+    # t_char diverges at 6366 on both sides; past 12000 the tilted side rises again (the
+    # slowing down near its own Hopf point), which the fit must leave out
+    law = lambda b: 2e5 * abs(b - 6366) ** -0.5  # noqa: E731
+    vertical = [{"B": b, "mode": "vertical", "t_char": law(b)} for b in (5000, 6000, 6282)]
+    tilted = [
+        {"B": b, "mode": "tilted", "t_char": law(b) + (0.3 * (b - 12000) if b > 12000 else 0)}
+        for b in (7000, 8000, 10000, 12000, 13500, 14500)
+    ]
+    fits = phase.critical_fits(_rows(rocking + grtt + growth + vertical + tilted))
+    side = fits["t_char tilted side"]
+    assert side["points"] == 4 and side["values"]["B_crit"] == pytest.approx(6366, rel=1e-6)
+    assert side["values"]["p"] == pytest.approx(0.5, rel=1e-6)
+    assert fits["t_char vertical side"]["values"]["B_crit"] == pytest.approx(6366, rel=1e-6)
     assert fits["rocking theta_2 -> 0"]["values"]["B_crit"] == pytest.approx(13877, abs=1)
     assert fits["T_g divergence"]["values"]["B_crit"] == pytest.approx(14218, abs=2)
     assert fits["T_g divergence"]["values"]["p"] == pytest.approx(0.556, rel=0.01)

@@ -404,6 +404,27 @@ def _side(rows: list[dict[str, Any]], mode: str, key: str) -> tuple[list[float],
     return [r["B"] for r in chosen], [r[key] for r in chosen]
 
 
+def _diverging_branch(
+    b: list[float], y: list[float], toward: float
+) -> tuple[list[float], list[float]]:
+    """The points of one side of a boundary from the side's minimum of ``y`` to the point
+    nearest the boundary ``toward``: where a divergence ``|B - B_crit|^(-p)`` can hold
+    (``y`` rising towards B_crit). Farther from the boundary ``y`` may rise again (t_char of the
+    tilted state near the next transition), which that law does not describe.
+
+    Returns
+    -------
+    (B, y)
+        Sorted by distance from ``toward``, nearest first.
+    """
+    order = sorted(range(len(b)), key=lambda k: abs(b[k] - toward))
+    b, y = [b[k] for k in order], [y[k] for k in order]
+    if not y:
+        return b, y
+    lowest = min(range(len(y)), key=y.__getitem__)
+    return b[: lowest + 1], y[: lowest + 1]
+
+
 def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """Fits for the critical B of each initial shape, where there are enough points.
 
@@ -411,7 +432,8 @@ def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
     -------
     dict
         ``"<initial>: <fit>"`` -> ``{"values", "errors", "points", "r2"}``; fits are
-        ``t_char vertical side`` / ``t_char tilted side`` (power law, >= 3 points each side),
+        ``t_char vertical side`` / ``t_char tilted side`` (power law, >= 3 points each side,
+        from the boundary to the side's minimum of t_char: :func:`_diverging_branch`),
         ``rocking theta_2 -> 0`` (line, >= 2 points), ``T_g divergence`` (power law, >= 3
         points), ``growth rate lambda -> 0`` (line, >= 2 points).
     """
@@ -442,6 +464,7 @@ def critical_fits(rows: list[dict[str, Any]]) -> dict[str, Any]:
             between = (max(bv), min(bt))
             guess = 0.5 * (max(bv) + min(bt))
             for label, b, t in (("vertical", bv, tv), ("tilted", bt, tt)):
+                b, t = _diverging_branch(b, t, toward=guess)
                 if len(b) >= 3:
                     power_law(f"{prefix}t_char {label} side", b, t, guess, between)
         b, a = _side(group, "rocking", "theta_2")
