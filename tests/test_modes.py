@@ -628,9 +628,10 @@ def test_mode_is_not_reached_before_the_mirror_broke():
 @pytest.mark.parametrize(("drop", "mode"), [(12000.0, "tilted"), (17000.0, "transient")])
 def test_window_starts_after_theta_leaves_a_vertical_stand(drop, mode):
     """A loop standing at theta = 90 tips over at ``drop`` to the tilted theta = 53
-    (t_char = 400): theta is settled from when it stays within 5 degrees of the range it keeps
-    over the run's last 5% (t = 19000 .. 20000), where the window starts; a drop within the
-    last quarter of the run leaves the shortest window, the last quarter, with the drop in it."""
+    (t_char = 400): the change is when theta stays within 5 degrees of the range it keeps
+    over the run's last 5% (t = 19000 .. 20000), the window starts once it is within 0.5
+    degrees of it; a drop within the last quarter of the run leaves the shortest window, the
+    last quarter, with the drop in it."""
     t = np.arange(0.0, 20001.0, 4.0)
     theta = np.where(t < drop, 90.0, 53.0 + 37.0 * np.exp(-(t - drop) / 400.0))
     result = modes.classify(_traj(t, _circle_with_normal(theta, 0.0, _drift(t, 0.17, 1.52))))
@@ -639,8 +640,11 @@ def test_window_starts_after_theta_leaves_a_vertical_stand(drop, mode):
     settled = drop + 400.0 * math.log(37.0 / above)
     assert result.diagnostics["last_change"] == pytest.approx(settled, abs=4.0)
     if mode == "tilted":
-        assert result.window[0] == pytest.approx(settled, abs=4.0)
+        # the window starts once theta is within steady_deg (0.5) of where it ends
+        steady = drop + 400.0 * math.log(37.0 / (above - 5.0 + 0.5))
+        assert result.window[0] == pytest.approx(steady, abs=4.0)
         assert result.start.startswith("after the run's last change: theta settled at t = ")
+        assert f"(theta steady from t = {result.window[0]:g})" in result.start
         assert p.theta_F == pytest.approx(53.0, abs=1e-3)
         assert result.reached_at == pytest.approx(drop + 400.0 * math.log(37.0 / 0.5), abs=4.0)
     else:

@@ -13,7 +13,7 @@ from scipy.signal import find_peaks
 
 from tiloop.analysis import fitting
 from tiloop.analysis.modes.geometry import mirror_candidates, mirror_errors
-from tiloop.analysis.modes.tolerances import Tolerances
+from tiloop.analysis.modes.tolerances import Tolerances, default_after
 
 
 def oscillation_amplitude(
@@ -269,7 +269,9 @@ def last_change(
     Settled is from when the amplitude of the theta oscillation (:func:`oscillation_amplitude`
     of ``theta_signed``) stays within the range it has over the run's last ``tol.min_window``
     (from 0.8 times its smallest to 1.25 times its largest); where the run ends without an
-    oscillation (amplitude below ``tol.oscillation_deg``), the change's own time.
+    oscillation (amplitude below ``tol.oscillation_deg``), the change's own time, or, for a
+    change after the middle of the run (where the window would start at it), from when theta
+    stays within ``tol.steady_deg`` of the range it keeps over the end of the run.
 
     Parameters
     ----------
@@ -292,9 +294,10 @@ def last_change(
     tail = times >= times[-1] - tol.min_window * duration
     end = times >= times[-1] - END_STRETCH * tol.min_window * duration
     good = np.isfinite(theta)
+    final_range = None
     if (end & good).sum() >= 2:
-        low = float(theta[end & good].min()) - tol.settled_deg
-        high = float(theta[end & good].max()) + tol.settled_deg
+        final_range = float(theta[end & good].min()), float(theta[end & good].max())
+        low, high = final_range[0] - tol.settled_deg, final_range[1] + tol.settled_deg
         entered = reached_at(times, theta, low, high)
         if entered is not None and entered > times[good][0]:
             changes.append((entered, "theta settled"))
@@ -308,4 +311,15 @@ def last_change(
     if len(final) and final.max() >= tol.oscillation_deg and after.any():
         band = reached_at(amp_t[after], amplitude[after], 0.8 * final.min(), 1.25 * final.max())
         settled = max(time, band if band is not None else float(times[-1]))
+    elif final_range is not None and time > default_after(times):
+        # a late change and no oscillation at the end: settled once theta is within steady_deg
+        # of where it ends (the approach after the change is not yet the steady mode)
+        late = times >= time
+        band = reached_at(
+            times[late],
+            theta[late],
+            final_range[0] - tol.steady_deg,
+            final_range[1] + tol.steady_deg,
+        )
+        settled = max(time, band if band is not None else time)
     return Change(time, what, settled)

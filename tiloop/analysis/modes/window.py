@@ -89,7 +89,7 @@ def window_start(
     """
     last = "" if change is None else f"{change.what} at t = {change.time:g}"
     if change is not None and change.settled > change.time:
-        last += f" (the theta oscillation steady from t = {change.settled:g})"
+        last += f" (theta steady from t = {change.settled:g})"
     if after is not None:
         return float(after), "--after" + (f"; the run's last change: {last}" if last else "")
     middle = default_after(times)
