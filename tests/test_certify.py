@@ -182,7 +182,11 @@ def test_a_neutral_state_never_ends_the_run():
 
 def _paper_state(name: str, run_keys: str, perturbation: float = 0.0, seed: int = 3):
     state = json.loads((STATES / f"{name}.json").read_text())
-    text = re.sub(r"t_end = .*", run_keys, state["scene"])
+    text = state["scene"]
+    for key in re.findall(r"^(\w+) =", run_keys, flags=re.M):  # the given keys replace the state's
+        if key != "t_end":
+            text = re.sub(rf"^{key} = .*\n", "", text, flags=re.M)
+    text = re.sub(r"t_end = .*", run_keys, text)
     scene = scenes.loads(text)
     r = np.array(state["positions"])
     r = r - r.mean(axis=0)
@@ -429,3 +433,105 @@ def test_recurrence_reads_the_period_from_the_frames():
     assert rec.period == pytest.approx(161.3, rel=1e-6) and rec.residual < 1e-5
     assert len(rec.times) >= 4
     assert orbit.recurrence(t, frames(0.05)).residual > 1e-3
+
+
+def _section_period(times: np.ndarray, positions: np.ndarray, skip: float) -> tuple[float, int]:
+    """Mean interval [tau_b] of a run's returns to the section through its last frame after
+    ``skip``, and how many (the long run's period)."""
+    keep = times >= skip
+    rec = orbit.recurrence(times[keep], positions[keep])
+    return float(np.mean(np.diff(rec.times))), len(rec.times) - 1
+
+
+@pytest.mark.slow
+def test_flapping_orbit_is_certified_with_the_long_runs_period():
+    """From the study's B = 40000 state (flapping, t = 88000), run at rtol 1e-7, atol 1e-9:
+    the run ends certified as a stable periodic orbit, its period equal to 1e-6 to the mean
+    interval of the same run's returns to a section over ten periods without the check, the
+    beads' drift multiplier flagged and left out, the leading multiplier the known 0.932
+    pair, and the frames up to the stop those of the run without the check."""
+    tight = "rtol = 1e-7\natol = 1e-9\nblock = 128"
+    keys = f't_end = 1700.0\nstop = "attractor"\ncertify_every = 200.0\n{tight}'
+    scene, r = _paper_state("flat_B040000", keys)
+    memory = Memory()
+    result = _simulation(scene, r, memory).run()
+    assert result.status == Status.ATTRACTOR and result.t < 1000.0
+    cert = result.certificate
+    assert cert["certified"] and cert["kind"] == "periodic"
+    assert cert["mode"] == _long_run(40000)["mode"] == "flapping"
+    assert cert["distance"] <= 1e-3 and cert["residual"] <= 1e-6
+    lead = cert["leading"]
+    assert lead["abs"] + lead["error"] < cert["bound"] == pytest.approx(np.exp(-1e-5 * 160.93))
+    assert lead["abs"] == pytest.approx(0.932, abs=0.01) and abs(lead["arg"]) > 0.03
+    assert len(cert["drift"]) == 1 and abs(cert["drift"][0]["abs"] - 1.0) < 1e-3
+    assert cert["flow_maps"] <= 40 and result.statistics[KEY]["shootings"] == 1
+    assert cert["v_z"] == pytest.approx(-cert["drift_per_period"][2] / cert["period"])
+    plain_scene, _ = _paper_state("flat_B040000", f"t_end = 1700.0\n{tight}")
+    plain = Memory()
+    _simulation(plain_scene, r, plain, certify=False).run()
+    frames = len(memory.times)
+    assert np.array_equal(plain.positions[:frames], memory.positions)
+    period, returns = _section_period(np.asarray(plain.times), np.asarray(plain.positions), 100.0)
+    assert returns >= 9
+    assert cert["period"] == pytest.approx(period, rel=1e-6)
+    assert cert["v_z"] == pytest.approx(float(_long_run(40000)["v_z"]), rel=1e-4)
+
+
+class _Oscillator:
+    """A stand-in for a system and its flow map with a known limit cycle: two saddle modes of
+    a six-bead ring follow a Hopf normal form (radius 1, period 7), every other shape
+    coordinate decays as exp(-t), the centre sinks at 1.5 d / tau_b; beyond radius 1.3 the
+    map has no value (as a bond beyond its FENE maximum)."""
+
+    omega, growth = 2 * np.pi / 7.0, 0.05
+
+    def __init__(self) -> None:
+        self.ring = _ring(6)
+        angle = 2 * np.pi * np.arange(6) / 6
+        self.modes = np.zeros((2, 6, 3))
+        self.modes[0, :, 2], self.modes[1, :, 2] = np.cos(2 * angle), np.sin(2 * angle)
+        self.modes /= np.linalg.norm(self.modes[0])
+        self.mobility = self
+        self.flows = 0
+
+    def split(self, x):
+        y = x - x.mean(axis=0)
+        a, b = (float(np.sum((y - self.ring) * m)) for m in self.modes)
+        return x.mean(axis=0), a, b, y - self.ring - a * self.modes[0] - b * self.modes[1]
+
+    def total_forces(self, x):
+        return x
+
+    def velocities(self, x, forces):
+        _, a, b, rest = self.split(np.asarray(x).reshape(-1, 3))
+        s = self.growth * (1 - a * a - b * b)
+        da, db = s * a - self.omega * b, s * b + self.omega * a
+        return da * self.modes[0] + db * self.modes[1] - rest + [0.0, 0.0, -1.5]
+
+    def __call__(self, x, t):
+        self.flows += 1
+        c, a, b, rest = self.split(np.asarray(x, dtype=np.float64).reshape(-1, 3))
+        r0, phase = np.hypot(a, b), np.arctan2(b, a) + self.omega * t
+        if r0 > 1.3:
+            return np.full_like(x, np.nan)
+        r = r0 / np.sqrt(r0 * r0 + (1 - r0 * r0) * np.exp(-2 * self.growth * t))
+        shape = self.ring + r * (np.cos(phase) * self.modes[0] + np.sin(phase) * self.modes[1])
+        return shape + np.exp(-t) * rest + c + [0.0, 0.0, -1.5 * t]
+
+
+def test_shooting_limits_and_backtracks_its_steps():
+    """From radius 0.7, where a full Newton step jumps past radius 1.3 (no value there: the
+    unlimited step of earlier versions ended in NaN), shooting with limited, backtracked steps
+    converges to the cycle: period 7 and radius 1 to 1e-7, the drift per period that of the
+    sinking centre."""
+    osc, radius = _Oscillator(), 0.7
+    start = (
+        osc.ring + radius * osc.modes[0] + 0.02 * np.random.default_rng(2).standard_normal((6, 3))
+    )
+    found = orbit.shoot(osc, start, 7.4, flow=osc, tol=1e-10, max_iterations=30, krylov=20)
+    _, a, b, _ = osc.split(found.positions)
+    assert found.period == pytest.approx(7.0, rel=1e-7) and np.hypot(a, b) == pytest.approx(
+        1.0, abs=1e-7
+    )
+    assert found.residual < 1e-10 and found.drift[2] == pytest.approx(-1.5 * 7.0, rel=1e-7)
+    assert found.flows == osc.flows

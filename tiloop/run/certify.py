@@ -154,9 +154,13 @@ ORBIT_ITERATIONS = 3
 ORBIT_BUDGET = 3 * (ORBIT_KRYLOV + 2) + 2
 """Most flow maps one shooting may spend."""
 
-ORBIT_CLOSURE = 1e-7
+ORBIT_CLOSURE = 1e-6
 """Shooting's convergence: largest closure error [d]; an orbit closing only to ten times this
-after :data:`ORBIT_ITERATIONS` is not certified."""
+after :data:`ORBIT_ITERATIONS` is not certified. The flow maps' own reproducibility sets how
+far it can go: on the flapping orbit at B = 40000 (L = 2 + lubrication, period 160.93) the
+closure from a run at rtol 1e-7 went 9.9e-7, 7.2e-7, 7.0e-7 d over three iterations (26 flow
+maps), stalled there. 1e-6 d is a thousandth of the default ``certify_tolerance``; the period
+it leaves uncertain is ~1e-6 d over the shape's speed, below 1e-7 of the period."""
 
 ORBIT_STEP = 1e-5
 """Perturbation [d] of the differenced flow maps of the Floquet multipliers."""
