@@ -386,3 +386,22 @@ def test_runs_table_says_why_a_window_is_not_the_second_half():
     lines = phase.runs_table([row(15200.0, moved), row(15000.0, half)]).splitlines()
     assert lines[2].endswith("|  |") and "15000" in lines[2]
     assert lines[3].endswith(f"| window {moved} |") and "15200" in lines[3]
+
+
+@pytest.mark.parametrize(
+    ("kind", "mode", "expected"),
+    [
+        ("translating", "tilted", {"theta_F": 53.6}),
+        ("rotating", "frozen_rotating", {"omega_fr": 0.027, "T_fr": 228.0}),
+        ("periodic", "flapping", {"theta_mean": 53.6, "T_flap": 228.0, "omega_flap": 0.02756}),
+        ("periodic", "rocking", {"theta_mean": 53.6, "T_r": 228.0, "omega_r": 0.02756}),
+        ("periodic", "periodic", {"theta_mean": 53.6}),
+    ],
+)
+def test_a_certificate_fills_the_columns_of_its_kind(kind, mode, expected):
+    """A certified run's row takes the converged state's numbers: the angle, rotation or
+    period each kind has, and no column of another kind."""
+    cert = {"kind": kind, "mode": mode, "v_z": 1.6, "v_h": 0.1, "theta": 53.6,
+            "omega": 0.027, "period": 228.0}  # fmt: skip
+    values = phase.certified_values(cert)
+    assert values == pytest.approx({"v_z": 1.6, "v_h": 0.1, **expected}, rel=1e-3)

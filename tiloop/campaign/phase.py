@@ -111,6 +111,13 @@ NOT_RUN = "not run yet"
 SETTLED = ("finished", "certified")
 """Statuses of a run that reached its end: its t_end, or a certified attractor."""
 
+ORBIT_PERIODS = {
+    "rocking": ("omega_r", "T_r"),
+    "swinging": ("omega_swing", "T_swing"),
+    "flapping": ("omega_flap", "T_flap"),
+}
+"""The frequency and period columns a certified periodic orbit of each mode fills."""
+
 RERUNS = {"kicked": "flat"}
 """Starts that continue another start's run: ``kicked`` is the tilted state the flat start
 ends in, displaced 1e-3 d along its unstable eigenvector (above the integrator's tolerances,
@@ -274,11 +281,7 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         # ended on purpose at a certified stable equilibrium: its mode, not the window's
         status, reason = "certified", f"certified at t = {certificate['t']:g}"
         result = replace(result, mode=certificate["mode"], reason="")
-        row.update(v_z=certificate["v_z"], v_h=certificate["v_h"])  # the converged state's
-        if certificate["kind"] == "rotating":
-            row.update(omega_fr=certificate["omega"], T_fr=certificate["period"])
-        else:
-            row.update(theta_F=certificate["theta"])
+        row.update(certified_values(certificate))  # the converged state's, not the window's
     elif status != "finished":
         reason = "; ".join(filter(None, [f"cut short at t = {t_end:g} ({status})", reason]))
     per_time, hours = _statistics(traj.parameters["segments"])
@@ -302,6 +305,24 @@ def result_row(folder: Path, run: dict[str, Any], after: float | None) -> dict[s
         classification=result,
     )
     return row
+
+
+def certified_values(certificate: dict[str, Any]) -> dict[str, float]:
+    """The results columns a certificate gives exactly: v_z, v_h, and theta_F (translating),
+    omega_fr and T_fr (rotating), or theta_mean and the mode's period and frequency
+    (:data:`ORBIT_PERIODS`; periodic)."""
+    out = {"v_z": certificate["v_z"], "v_h": certificate["v_h"]}
+    period = certificate.get("period")
+    if certificate["kind"] == "rotating":
+        out.update(omega_fr=certificate["omega"], T_fr=period)
+    elif certificate["kind"] == "periodic":
+        out["theta_mean"] = certificate["theta"]
+        if certificate["mode"] in ORBIT_PERIODS:
+            omega, name = ORBIT_PERIODS[certificate["mode"]]
+            out.update({name: period, omega: 2 * math.pi / period})
+    else:
+        out["theta_F"] = certificate["theta"]
+    return out
 
 
 def display_row(result: dict[str, Any]) -> dict[str, Any]:
