@@ -268,6 +268,7 @@ def shoot(
     max_step: float = MAX_STEP,
     budget: int | None = None,
     gmres_tol: float = 1e-4,
+    difference: float | None = None,
 ) -> PeriodicOrbit:
     """Newton-Krylov shooting for a periodic orbit through (near) ``start``.
 
@@ -300,6 +301,11 @@ def shoot(
         Most flow maps to spend; reaching it raises :class:`OrbitError`.
     gmres_tol : float
         Relative residual at which GMRES stops early.
+    difference : float [d], optional
+        Norm of the differenced perturbation of the Jacobian-vector products; default 1e-7
+        of the unknowns' norm, right for a flow map smooth to rounding. An adaptive
+        integrator's map is smooth only for perturbations that keep its step sequence: give
+        it a step well above its global error (see :data:`tiloop.run.certify.ORBIT_STEP`).
 
     Raises
     ------
@@ -364,9 +370,10 @@ def shoot(
             its -= 1
             break
         scale = max(np.linalg.norm(z[:n3]), 1.0)
+        size = 1e-7 * scale if difference is None else difference
 
-        def product(v, z=z, g=g, scale=scale):
-            h = 1e-7 * scale / max(np.linalg.norm(v), 1e-300)
+        def product(v, z=z, g=g, size=size):
+            h = size / max(np.linalg.norm(v), 1e-300)
             return (equations(z + h * v) - g) / h
 
         op = LinearOperator((len(z), len(z)), matvec=product, dtype=np.float64)

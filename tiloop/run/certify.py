@@ -154,16 +154,23 @@ ORBIT_ITERATIONS = 3
 ORBIT_BUDGET = 3 * (ORBIT_KRYLOV + 2) + 2
 """Most flow maps one shooting may spend."""
 
-ORBIT_CLOSURE = 1e-6
+ORBIT_CLOSURE = 1e-5
 """Shooting's convergence: largest closure error [d]; an orbit closing only to ten times this
-after :data:`ORBIT_ITERATIONS` is not certified. The flow maps' own reproducibility sets how
-far it can go: on the flapping orbit at B = 40000 (L = 2 + lubrication, period 160.93) the
-closure from a run at rtol 1e-7 went 9.9e-7, 7.2e-7, 7.0e-7 d over three iterations (26 flow
-maps), stalled there. 1e-6 d is a thousandth of the default ``certify_tolerance``; the period
-it leaves uncertain is ~1e-6 d over the shape's speed, below 1e-7 of the period."""
+after :data:`ORBIT_ITERATIONS` is not certified. What shooting can reach is bounded by the
+flow maps' global error (~1e-6 d, :data:`ORBIT_STEP`) and by the beads' near-neutral drift
+along the loop, which leaves the closure equations nearly singular: on the flapping orbit at
+B = 40000 (L = 2 + lubrication, period 160.93) from a run at rtol 1e-7, the closure at the
+frames' period was 4.0e-6 d and one Newton iteration (10 flow maps) brought it to 3.9e-6 d;
+from another period estimate 9.9e-7 d, then 7.2e-7, 7.0e-7 d. 1e-5 d is a hundredth of the
+default ``certify_tolerance``."""
 
-ORBIT_STEP = 1e-5
-"""Perturbation [d] of the differenced flow maps of the Floquet multipliers."""
+ORBIT_STEP = 1e-3
+"""Norm [d] of the perturbation of the differenced flow maps, in shooting and the Floquet
+multipliers. Measured on the flapping orbit at B = 40000 (flow maps at :data:`ORBIT_RTOL`):
+two maps from starts 1e-9 d apart differ by 2.3e-8 d (their common step sequence), but a
+product ``J v`` differenced with 1e-6, 1e-5, 1e-4 d differs from the next larger by 64 %,
+15 %, 1.5 % and with 1e-3 d from 1e-4 by 0.24 %: a perturbation that changes the step sequence
+carries the map's global error, ~1e-6 d, so the step must be far above it."""
 
 ORBIT_SAMPLES = 64
 """Frames of the converged orbit over one period, for its mean angle and amplitudes."""
@@ -544,6 +551,7 @@ class Certifier:
                 krylov=ORBIT_KRYLOV,
                 accept=10 * ORBIT_CLOSURE,
                 budget=ORBIT_BUDGET,
+                difference=ORBIT_STEP,
             )
             samples = np.linspace(0.0, found.period, ORBIT_SAMPLES + 1)
             path = flow.path(found.positions, samples)
