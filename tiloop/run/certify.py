@@ -453,22 +453,32 @@ class Certifier:
             )
             return outcome
         if outcome["distance"] > self.tolerance:
-            wait = math.log(outcome["distance"] / self.tolerance) / -lead
-            self.next = t + min(max(1.05 * wait, self.every), WAIT_LIMIT * self.every)
+            self._wait(t, outcome["distance"], -lead)
             if self.linear and outcome["distance"] <= LINEAR_BOUND:
                 span = efold(outcome["leading"])
                 if t + span < self.next:  # the rate is measured before the tolerance is met
                     self.next = t + span
                     self.approach = {"t": t, "distance": outcome["distance"], "span": span}
-            outcome.update(
-                certified=False,
-                reason=(
-                    f"{outcome['mode']}: stable, {outcome['distance']:.3g} d from the run "
-                    f"(tolerance {self.tolerance:g}); checked again at t = {self.next:.6g}"
-                ),
-            )
-            return outcome
+            return self._not_reached(outcome, "stable")
         outcome.update(certified=True, reason="", criterion="tolerance")
+        return outcome
+
+    def _wait(self, t: float, distance: float, rate: float) -> None:
+        """The next check after finding a stable attractor ``distance`` [d] from the run: when
+        a decay at ``rate`` [1 / tau_b] brings it within the tolerance (from one interval to
+        :data:`WAIT_LIMIT`)."""
+        wait = math.log(distance / self.tolerance) / rate
+        self.next = t + min(max(1.05 * wait, self.every), WAIT_LIMIT * self.every)
+
+    def _not_reached(self, outcome: dict[str, Any], what: str) -> dict[str, Any]:
+        """``outcome`` of a stable attractor not within the tolerance yet, with its reason."""
+        outcome.update(
+            certified=False,
+            reason=(
+                f"{outcome['mode']}: {what}, {outcome['distance']:.3g} d from the run "
+                f"(tolerance {self.tolerance:g}); checked again at t = {self.next:.6g}"
+            ),
+        )
         return outcome
 
     def _open(self, kind: str, residual: float) -> bool:
@@ -593,17 +603,8 @@ class Certifier:
             )
             return outcome
         if outcome["distance"] > self.tolerance:
-            rate = -outcome["leading"]["re"]
-            wait = math.log(outcome["distance"] / self.tolerance) / rate
-            self.next = t + min(max(1.05 * wait, self.every), WAIT_LIMIT * self.every)
-            outcome.update(
-                certified=False,
-                reason=(
-                    f"{outcome['mode']}: stable orbit, {outcome['distance']:.3g} d from the run "
-                    f"(tolerance {self.tolerance:g}); checked again at t = {self.next:.6g}"
-                ),
-            )
-            return outcome
+            self._wait(t, outcome["distance"], -outcome["leading"]["re"])
+            return self._not_reached(outcome, "stable orbit")
         outcome.update(certified=True, reason="", criterion="tolerance")
         return outcome
 
