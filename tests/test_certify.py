@@ -16,7 +16,15 @@ from tiloop.analysis import report
 from tiloop.dynamics import equilibrium, orbit, spectrum
 from tiloop.model import scene as scenes
 from tiloop.model.system import build
-from tiloop.run.certify import KEY, LINEAR_BOUND, RATE_TOL, Certifier, efold, shape_distance
+from tiloop.run.certify import (
+    KEY,
+    LINEAR_BOUND,
+    RATE_TOL,
+    Certifier,
+    amplitude_ratio,
+    efold,
+    shape_distance,
+)
 from tiloop.run.integrate import State, Status
 from tiloop.run.simulation import Simulation, integrator_of, times_of
 from tiloop.run.writers import Memory
@@ -536,3 +544,21 @@ def test_shooting_limits_and_backtracks_its_steps():
     )
     assert found.residual < 1e-10 and found.drift[2] == pytest.approx(-1.5 * 7.0, rel=1e-7)
     assert found.flows == osc.flows
+
+
+@pytest.mark.parametrize(("rate", "expected"), [(0.0, 1.0), (4e-3, np.exp(-4e-3 * 125.0))])
+def test_a_decaying_oscillation_is_told_from_an_orbit(rate, expected):
+    """A ring whose shape oscillates with period 125 (the frozen rotating focus at 28000) and
+    an amplitude decaying at ``rate``: the amplitude ratio over successive periods is
+    exp(-rate T), 1 for a steady oscillation; the check shoots only above DECAY_RATIO."""
+    from tiloop.run.certify import DECAY_RATIO
+
+    ring = _ring(12)
+    mode = np.zeros_like(ring)
+    mode[:, 2] = np.cos(2 * np.arctan2(ring[:, 1], ring[:, 0]))
+    t = np.arange(0.0, 500.0, 1.0)
+    amplitude = 0.05 * np.exp(-rate * t) * np.cos(2 * np.pi * t / 125.0)
+    frames = ring[None] + amplitude[:, None, None] * mode[None]
+    ratio = amplitude_ratio(t, frames, 499.0, 125.0)
+    assert ratio == pytest.approx(expected, rel=0.02)
+    assert (ratio < DECAY_RATIO) == (rate > 0)

@@ -172,6 +172,14 @@ product ``J v`` differenced with 1e-6, 1e-5, 1e-4 d differs from the next larger
 15 %, 1.5 % and with 1e-3 d from 1e-4 by 0.24 %: a perturbation that changes the step sequence
 carries the map's global error, ~1e-6 d, so the step must be far above it."""
 
+DECAY_RATIO = 0.9
+"""An oscillation whose amplitude over its last period is below this fraction of the period
+before is the approach to a stable steady state (a focus: the frozen rotating shape spirals
+in by a factor exp(Re lambda T) ~ 0.6 a period), not an orbit, and is not shot: its returns
+can pass the screen once its amplitude is near the tolerance. A stable orbit the run is
+near changes its amplitude by at most the screen's residual (1e-3 d against amplitudes of
+0.1 .. 5 d)."""
+
 ORBIT_SAMPLES = 64
 """Frames of the converged orbit over one period, for its mean angle and amplitudes."""
 
@@ -530,6 +538,13 @@ class Certifier:
                 f"(tolerance {self.tolerance:g})"
             )
             return moving
+        ratio = amplitude_ratio(times, frames, rec.times[-1], rec.period)
+        if ratio < DECAY_RATIO:
+            moving["reason"] += (
+                f"; the oscillation decays ({ratio:.3g} of its amplitude a period before): "
+                "the approach to a steady state"
+            )
+            return moving
         last = frames[-1]
         if self.orbit_known is not None and not self.orbit_known["stable"]:
             near = shape_distance(last, np.array(self.orbit_known["positions"]))
@@ -657,6 +672,35 @@ class Certifier:
         if shape_distance(positions, np.array(self.known["positions"])) > 1e3 * self.tolerance:
             return None
         return self._derivative
+
+
+def amplitude_ratio(times: np.ndarray, frames: np.ndarray, end: float, period: float) -> float:
+    """The amplitude of the shape's oscillation over the period before ``end``, over that of
+    the period before it (1.0 where a period has fewer than two frames).
+
+    Parameters
+    ----------
+    times : ndarray, shape (F,), float64 [tau_b]
+    frames : ndarray, shape (F, N, 3), float64 [d]
+    end, period : float [tau_b]
+
+    Returns
+    -------
+    float
+        The largest :func:`shape_distance` of a period's frames from its last frame, the last
+        period's over the one before.
+    """
+
+    def amplitude(lo: float, hi: float) -> float | None:
+        inside = frames[(times > lo) & (times <= hi)]
+        if len(inside) < 2:
+            return None
+        return max(shape_distance(f, inside[-1]) for f in inside)
+
+    last, before = amplitude(end - period, end), amplitude(end - 2 * period, end - period)
+    if last is None or not before:
+        return 1.0
+    return last / before
 
 
 def efold(leading: dict[str, float]) -> float:
