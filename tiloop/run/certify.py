@@ -31,7 +31,9 @@ evaluation, on the frames the check keeps (one per :data:`HISTORY_STRIDE` of the
 :data:`HISTORY_CHECKS` intervals, in its saved state): their returns to the section through
 the last kept frame normal to its velocity (:func:`tiloop.dynamics.orbit.recurrence`, cubic
 splines through the frames). Only if the shape returns at least twice, the last return within
-``certify_tolerance`` of the last frame and the intervals equal to 1 %, is the orbit solved:
+``certify_tolerance`` of the last frame, the intervals equal to 1 % and the oscillation's
+amplitude not decaying (:data:`DECAY_RATIO`: a focus spirals into its steady state), is the
+orbit solved:
 
 4. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`, Newton-Krylov with :data:`ORBIT_KRYLOV`
    vectors, steps limited and backtracked) from the last kept frame with the frames' period,
