@@ -1,6 +1,7 @@
 """The paper's grid with the certified stop, against the t = 88000 study (``results.csv``).
 
     python studies/paper/certified.py run     # run (or continue) both sweeps, one row at a time
+    python studies/paper/certified.py run flat 40000 35993   # some rows of one sweep
     python studies/paper/certified.py table   # certified.csv and certified.md from what ran
     python studies/paper/certified.py tolerance flat 8000   # a row with the tolerance criterion
                                                             # only, for the comparison table
@@ -57,7 +58,7 @@ def _ledger() -> dict:
         return {}
 
 
-def run(starts: list[str]) -> None:
+def run(starts: list[str], only: list[float] | None = None) -> None:
     """Run the rows not complete yet; those whose t = 88000 verdict is a steady mode first, then
     the periodic ones (an order only: every row runs, each to its certificate or to t_end)."""
     from tiloop.campaign import chain, sweep
@@ -68,6 +69,8 @@ def run(starts: list[str]) -> None:
     for start in starts:
         out, state = _folders(start)
         for task in sweep.prepare(sweep.load(SWEEPS[start]), out, state=state):
+            if only and task.b not in only:
+                continue
             mode = reference.get((start, task.b), {}).get("mode", "")
             pending.append((0 if mode in STEADY else 1 if mode in PERIODIC else 2, task))
     pending.sort(key=lambda item: item[0])
@@ -417,7 +420,9 @@ if __name__ == "__main__":
         os.environ[variable] = "1"
     command = sys.argv[1] if len(sys.argv) > 1 else "table"
     if command == "run":
-        run(sys.argv[2:] or list(SWEEPS))
+        names = [a for a in sys.argv[2:] if a in SWEEPS] or list(SWEEPS)
+        values = [float(a) for a in sys.argv[2:] if a not in SWEEPS]
+        run(names, values or None)
     elif command == "tolerance":
         tolerance_only(sys.argv[2], [float(b) for b in sys.argv[3:]])
     else:
