@@ -818,8 +818,8 @@ def with_reruns(
         if m != model or target is None or row["status"] not in SETTLED:
             continue
         old = out.get((m, target, b))
-        out[(m, target, b)] = {**row, "start": target}
-        replaced.append(({**row, "start": target}, NOT_RUN if old is None else old["mode"]))
+        out[(m, target, b)] = moved = {**row, "start": target}
+        replaced.append((moved, NOT_RUN if old is None else old["mode"]))
     return list(out.values()), replaced
 
 
