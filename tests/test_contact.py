@@ -357,13 +357,15 @@ def smallest_gap(positions: np.ndarray) -> float:
 
 @pytest.mark.slow
 def test_lubrication_alone_stops_at_the_gap_floor_with_a_message(tmp_path):
-    """The paper's model has no floor: the gap of the pressed pair falls exponentially until
-    the positions cannot resolve it; the run says so instead of crawling or overlapping."""
-    result, traj = contact_run(tmp_path, 80.0)
+    """The paper's model has no floor: pressed pairs close to gaps of 1e-9 .. 1e-6 d, and one
+    falls further until the positions cannot resolve it; the run says so instead of crawling or
+    overlapping. Which pair and when depends on the last bits of the dense solves (the gaps
+    pass through 1e-9 d), so the stop is bracketed, not pinned."""
+    result, traj = contact_run(tmp_path, 150.0)
     assert not result.success
     assert "closed to a gap" in result.message and "contact = true" in result.message
-    assert 50.0 < result.t < 80.0  # measured 72.6 (beads 12 and 32)
-    assert result.statistics["mobility_evaluations"] < 3000  # measured 1590
+    assert 50.0 < result.t < 150.0  # measured 72.6 (beads 12 and 32) and 92.5 (11 and 32)
+    assert result.statistics["mobility_evaluations"] < 5000  # measured 1590 and 2561
     assert smallest_gap(traj.positions) > 0.0
 
 
