@@ -387,6 +387,57 @@ def test_a_moving_run_spends_no_evaluation_on_its_checks(monkeypatch):
     assert rec["residual"] > 1e-3 and rec["period"] == pytest.approx(97.0, rel=1e-2)
 
 
+@pytest.mark.parametrize(
+    ("stable", "size", "rate", "shot"),
+    [(True, 0.02, 2.4e-4, False), (False, 0.02, -2.4e-4, False), (True, 0.3, 0.0, True)],
+)
+def test_an_oscillation_about_an_equilibrium_is_not_shot(monkeypatch, stable, size, rate, shot):
+    """A shape oscillating with period 125 about a relative equilibrium, its amplitude changing
+    by 3 % a period (a weakly damped or growing focus: the screen passes): Newton from the
+    oscillation's mean shape finds the equilibrium, and an oscillation within the linear bound
+    of it is not shot, stable or not (the unstable one not solved again); one reaching 0.3 d
+    is."""
+    scene = _scene('stop = "attractor"\n')
+    certifier = Certifier.of_scene(scene, build(scene))
+    ring, mode, other = _ring(), np.zeros((6, 3)), np.zeros((6, 3))
+    mode[0, 2], mode[3, 2], other[1, 2], other[4, 2] = 1.0, -1.0, 1.0, -1.0
+    guesses, shootings = [], []
+
+    def solve(self, t, guess, last):
+        guesses.append(shape_distance(guess, ring))
+        self.solves += 1
+        self.known = {"positions": ring.tolist(), "stable": stable}
+        lead = {"re": -2e-3 if stable else 1e-4, "im": 0.05, "parity": None}
+        return {
+            "t": t,
+            "kind": "translating",
+            "mode": "tilted",
+            "distance": shape_distance(ring, last),
+            "leading": lead,
+            "stable": stable,
+            "certified": False,
+            "reason": "stable" if stable else "tilted: unstable or marginal",
+        }
+
+    def shoot(*args, **kwargs):
+        shootings.append(1)
+        raise orbit.OrbitError("no orbit")
+
+    monkeypatch.setattr(Certifier, "_solve", solve)
+    monkeypatch.setattr(orbit, "shoot", shoot)
+
+    def oscillating(t):
+        phase = 2 * np.pi * t / 125.0
+        return ring + size * np.exp(-rate * t) * (np.sin(phase) * mode + np.cos(phase) * other)
+
+    for times, frames in _blocks([oscillating] * 3, every=500.0, block=256):
+        certifier.after_block(times, frames)
+    assert certifier.solves == 1 and max(guesses) < 1e-2 * size
+    assert bool(shootings) == shot and bool(certifier.shootings) == shot
+    if not shot:
+        assert ("stable" if stable else "no orbit there") in certifier.last["reason"]
+
+
 def test_a_failed_attempt_waits_for_the_residual_to_drop_and_resumes_so(monkeypatch):
     """After Newton fails on a shape changing by 6e-4 d per half block, the next checks at the
     same change solve nothing; once the change is below a quarter of it, Newton runs again. A

@@ -32,15 +32,29 @@ evaluation, on the frames the check keeps (one per :data:`HISTORY_STRIDE` of the
 the last kept frame normal to its velocity (:func:`tiloop.dynamics.orbit.recurrence`, cubic
 splines through the frames). Only if the shape returns at least twice, the last return within
 ``certify_tolerance`` of the last frame, the intervals equal to 1 % and the oscillation's
-amplitude not decaying (:data:`DECAY_RATIO`: a focus spirals into its steady state), is the
-orbit solved:
+amplitude neither decaying nor growing by more than :data:`DECAY_RATIO` a period (a focus
+spirals into its steady state or out of it; near a stable orbit the amplitude settles), and
+all this at two successive checks with the same period to 1 % (a transient passing an orbit
+recurs for a few periods and leaves it: the flat run at B = 20000 recurs with period 452 at
+t = 3500 while its shape changes by 7 d over half a block, and spent 26 flow maps on it), is
+the orbit looked for, and first about a steady state:
 
-4. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`, Newton-Krylov with :data:`ORBIT_KRYLOV`
+4. **Focus** (:meth:`Certifier._focus`): Newton from the oscillation's mean shape over its
+   last period. An oscillation that stays within :data:`LINEAR_BOUND` of the relative
+   equilibrium found there is that equilibrium's linear dynamics: a weakly damped one is
+   waited for (and certified as a steady state, by the tolerance or its linear decay), a
+   weakly unstable one is left at its eigenvalue's rate; neither has a periodic orbit within
+   reach, and neither is shot (the frozen rotating approach at B = 20000 and the non-planar
+   approach through the frozen rotating state at 13012 .. 13169 spent 16 .. 91 flow maps on
+   shootings that found nothing before this step). An oscillation reaching farther, or no
+   equilibrium near its mean, is shot:
+
+5. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`, Newton-Krylov with :data:`ORBIT_KRYLOV`
    vectors, steps limited and backtracked) from the last kept frame with the frames' period,
    on flow maps of the package's own integrator at :data:`ORBIT_RTOL` / :data:`ORBIT_ATOL`,
    at most :data:`ORBIT_BUDGET` of them; converged when the closure is below
    :data:`ORBIT_CLOSURE` [d].
-5. **Floquet multipliers** (:func:`tiloop.dynamics.orbit.floquet`, :data:`ORBIT_KRYLOV`
+6. **Floquet multipliers** (:func:`tiloop.dynamics.orbit.floquet`, :data:`ORBIT_KRYLOV`
    Arnoldi steps per parity block), the rigid and the phase multipliers (1) removed; the
    beads' drift along the loop is identified by its Ritz vector's overlap with the drift
    direction (:meth:`tiloop.dynamics.orbit.Floquet.quasi_neutral`), reported and only
@@ -178,9 +192,10 @@ DECAY_RATIO = 0.9
 """An oscillation whose amplitude over its last period is below this fraction of the period
 before is the approach to a stable steady state (a focus: the frozen rotating shape spirals
 in by a factor exp(Re lambda T) ~ 0.6 a period), not an orbit, and is not shot: its returns
-can pass the screen once its amplitude is near the tolerance. A stable orbit the run is
-near changes its amplitude by at most the screen's residual (1e-3 d against amplitudes of
-0.1 .. 5 d)."""
+can pass the screen once its amplitude is near the tolerance. One growing by more than its
+inverse a period (a run leaving an unstable focus) has not reached an orbit yet. A stable
+orbit the run is near changes its amplitude by at most the screen's residual (1e-3 d against
+amplitudes of 0.1 .. 5 d)."""
 
 ORBIT_SAMPLES = 64
 """Frames of the converged orbit over one period, for its mean angle and amplitudes."""
@@ -200,6 +215,22 @@ def shape_distance(shape: np.ndarray, reference: np.ndarray) -> float:
     >>> round(shape_distance(turned + 5.0, r), 12)
     0.0
     """
+    b = np.asarray(reference, dtype=np.float64) - np.mean(reference, axis=0)
+    return float(np.linalg.norm(aligned(shape, reference) - b, axis=1).max())
+
+
+def aligned(shape: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``shape`` centred and turned about z by the angle that best lays it onto ``reference``
+    (centred too): the least-squares turn of the bead positions.
+
+    Parameters
+    ----------
+    shape, reference : ndarray, shape (N, 3), float64 [d]
+
+    Returns
+    -------
+    ndarray, shape (N, 3), float64 [d], centred at the origin
+    """
     a = np.asarray(shape, dtype=np.float64) - np.mean(shape, axis=0)
     b = np.asarray(reference, dtype=np.float64) - np.mean(reference, axis=0)
     angle = math.atan2(
@@ -207,8 +238,7 @@ def shape_distance(shape: np.ndarray, reference: np.ndarray) -> float:
         float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])),
     )
     c, s = math.cos(angle), math.sin(angle)
-    turned = np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1], a[:, 2]], axis=1)
-    return float(np.linalg.norm(turned - b, axis=1).max())
+    return np.stack([c * a[:, 0] - s * a[:, 1], s * a[:, 0] + c * a[:, 1], a[:, 2]], axis=1)
 
 
 def mode_of(state: equilibrium.RelativeEquilibrium) -> str:
@@ -282,6 +312,7 @@ class Certifier:
         self.gate: dict[str, float] = dict(saved.get("gate") or {})
         self.orbit_known: dict[str, Any] | None = saved.get("orbit_known")
         self.shootings = int(saved.get("shootings", 0))
+        self.recurring: float | None = saved.get("recurring")  # the last check's passing period
         self.flows = int(saved.get("flows", 0))
         history = saved.get("history") or {"times": [], "positions": []}
         self.history_times: list[float] = [float(x) for x in history["times"]]
@@ -318,6 +349,7 @@ class Certifier:
             "orbit_known": self.orbit_known,
             "shootings": self.shootings,
             "flows": self.flows,
+            "recurring": self.recurring,
             "history": {
                 "times": list(self.history_times),
                 "positions": list(self.history_positions),
@@ -403,6 +435,7 @@ class Certifier:
         """One check at time ``t``: the outcome to record, None to keep the last one."""
         last = positions[-1]
         self.next = t + self.every
+        previous, self.recurring = self.recurring, None
         if self.approach is not None:
             decayed = self._linear_decay(t, times, positions)
             if decayed is not None:
@@ -411,7 +444,7 @@ class Certifier:
         drift = max(shape_distance(middle, last), shape_distance(positions[0], middle))
         if drift > self.tolerance or len(positions) < 3:
             moving = _moving(t, drift, float(times[-1] - times[len(times) // 2]))
-            return self._orbit_check(t, moving)
+            return self._orbit_check(t, moving, previous)
         if self.known is not None:
             near = shape_distance(last, np.array(self.known["positions"]))
             if near <= self.tolerance and not self.known["stable"]:
@@ -426,16 +459,8 @@ class Certifier:
                     "since Newton last failed"
                 ),
             }
-        self.solves += 1
-        try:
-            state = equilibrium.solve(
-                self.system,
-                last,
-                kind="auto",
-                tol=NEWTON_TOL,
-                derivative=self._derivative_near(last),
-            )
-        except (equilibrium.NewtonError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+        outcome = self._solve(t, last, last)
+        if outcome is None:
             self._close("steady", drift, t)
             return {
                 "certified": False,
@@ -444,6 +469,23 @@ class Certifier:
             }
         self.backoff = self.every
         self.gate.pop("steady", None)
+        return outcome
+
+    def _solve(self, t: float, guess: np.ndarray, last: np.ndarray) -> dict[str, Any] | None:
+        """Newton from ``guess`` and the spectrum of the equilibrium it finds, judged against
+        the run's frame ``last``: the outcome (certified, stable but not reached, or unstable),
+        None where Newton does not converge."""
+        self.solves += 1
+        try:
+            state = equilibrium.solve(
+                self.system,
+                guess,
+                kind="auto",
+                tol=NEWTON_TOL,
+                derivative=self._derivative_near(guess),
+            )
+        except (equilibrium.NewtonError, ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return None
         self._derivative = state.jacobian.derivative
         spec = spectrum.of_equilibrium(state)
         outcome = _outcome(t, state, spec, shape_distance(state.positions, last))
@@ -521,10 +563,13 @@ class Certifier:
             self.history_times.pop(0)
             self.history_positions.pop(0)
 
-    def _orbit_check(self, t: float, moving: dict[str, Any]) -> dict[str, Any]:
+    def _orbit_check(
+        self, t: float, moving: dict[str, Any], previous: float | None
+    ) -> dict[str, Any]:
         """The periodic-orbit check of a run whose shape still changes: the screen on the
         kept frames (their returns to a section through the last frame, no evaluation), then
-        shooting and the Floquet multipliers (module docstring)."""
+        the focus, shooting and the Floquet multipliers (module docstring). ``previous``: the
+        period with which the screen passed at the check before, if it did."""
         times = np.array(self.history_times)
         frames = np.array(self.history_positions)
         try:
@@ -547,6 +592,19 @@ class Certifier:
                 "the approach to a steady state"
             )
             return moving
+        if ratio > 1.0 / DECAY_RATIO:
+            moving["reason"] += (
+                f"; the oscillation grows ({ratio:.3g} times its amplitude a period before): "
+                "no orbit reached yet"
+            )
+            return moving
+        self.recurring = rec.period
+        if previous is None or abs(previous - rec.period) > 1e-2 * rec.period:
+            moving["reason"] += (
+                f"; the shape returns after {rec.period:.5g} tau_b to {rec.residual:.3g} d: "
+                "looked at again at the next check"
+            )
+            return moving
         last = frames[-1]
         if self.orbit_known is not None and not self.orbit_known["stable"]:
             near = shape_distance(last, np.array(self.orbit_known["positions"]))
@@ -559,6 +617,10 @@ class Certifier:
                 "since shooting last failed"
             )
             return moving
+        focus = self._focus(t, times, frames, rec)
+        if focus is not None:
+            focus["recurrence"] = screen
+            return focus
         self.shootings += 1
         flow = _Flow(self.system)
         spent = [0]
@@ -623,6 +685,53 @@ class Certifier:
             self._wait(t, outcome["distance"], -outcome["leading"]["re"])
             return self._not_reached(outcome, "stable orbit")
         outcome.update(certified=True, reason="", criterion="tolerance")
+        return outcome
+
+    def _focus(
+        self, t: float, times: np.ndarray, frames: np.ndarray, rec: orbit.Recurrence
+    ) -> dict[str, Any] | None:
+        """Whether the oscillation is the linear dynamics about a relative equilibrium (the
+        module docstring's focus): the outcome of that equilibrium, or None to shoot.
+
+        The equilibrium is solved from the oscillation's mean shape over its last period (the
+        frames turned about z onto the last one), unless the one known already lies within
+        :data:`LINEAR_BOUND` of it. Every frame of that period within :data:`LINEAR_BOUND` of
+        the equilibrium means the run oscillates inside its linear regime: a stable one is
+        approached (its wait, its linear decay), an unstable one is left at its eigenvalue's
+        rate, and no periodic orbit lies there to shoot for. An oscillation that reaches
+        farther, or no equilibrium near its mean, is shot."""
+        last = frames[-1]
+        period = (times > rec.times[-1] - rec.period) & (times <= rec.times[-1])
+        mean = np.mean([aligned(f, last) for f in frames[period]], axis=0) + last.mean(axis=0)
+        known = None if self.known is None else np.array(self.known["positions"])
+        if known is not None and shape_distance(mean, known) <= LINEAR_BOUND:
+            reach = max(shape_distance(f, known) for f in frames[period])
+            if reach > LINEAR_BOUND:
+                return None
+            if not self.known["stable"]:
+                return {
+                    "certified": False,
+                    "t": t,
+                    "reason": (
+                        f"oscillating within {reach:.3g} d of the unstable equilibrium found "
+                        "before: its linear growth, no orbit there"
+                    ),
+                }
+            if self.found is not None and self.found.get("kind") != "periodic":
+                outcome = dict(self.found)
+                outcome.update(t=t, distance=shape_distance(known, last))
+                self._wait(t, max(outcome["distance"], self.tolerance), -outcome["leading"]["re"])
+                return self._not_reached(outcome, "stable, its oscillating approach")
+        outcome = self._solve(t, mean, last)
+        if outcome is None:
+            return None
+        state = np.array(self.known["positions"])
+        reach = max(shape_distance(f, state) for f in frames[period])
+        if reach > LINEAR_BOUND:
+            return None
+        if outcome.get("certified") or outcome["stable"]:
+            return outcome
+        outcome["reason"] += f"; the run oscillates within {reach:.3g} d of it: no orbit there"
         return outcome
 
     def _linear_decay(
