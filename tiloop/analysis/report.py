@@ -371,6 +371,12 @@ def certificate_lines(cert: dict[str, Any] | None) -> list[str]:
             f"{cert['turn']:.4g} rad; theta {cert['theta_range'][0]:.3f} .. "
             f"{cert['theta_range'][1]:.3f} deg; closure {cert['residual']:.2g} d"
         )
+        if "orbit_within" in cert:
+            lines.append(
+                f"    the orbit within {cert['orbit_within']:.2g} d of the shot point "
+                f"(contraction bound); the beads slide {cert.get('slide', 0.0):.2g} d along "
+                "the loop per period"
+            )
         values = ", ".join(f"{m['abs']:.4g} exp({m['arg']:+.3g}i)" for m in cert["multipliers"][:4])
         lines.append(
             f"    leading multiplier {lead['abs']:.5g} exp({lead['arg']:+.4g}i) "

@@ -2,12 +2,16 @@
 multipliers.
 
 A periodic orbit returns to its shape after a period ``T`` up to a rigid motion the dynamics is
-invariant under: ``phi_T(x0) = R_z(theta) (x0 - c0) + c0 + d``, with ``phi_T`` the flow map over
-``T``, ``c0`` the centre of mass of ``x0``, ``d`` the drift per period [d] and ``theta`` the turn
-about the vertical per period [rad]. Unknowns ``(x0, T, d, theta)``, 3N + 5; equations: the
-closure (3N), the centre of mass of ``x0`` at the origin (3), no turn of ``x0`` against the start
-(1), and a Poincare section through the start, ``<f, x0 - x_start> = 0`` with ``f`` the start's
-shape velocity (its rigid part removed) (1). Newton's method with GMRES on finite differences of
+invariant under: ``phi_T(x0) = R_z(theta) (x0 - c0) + c0 + d + sigma s(x0)``, with ``phi_T`` the
+flow map over ``T``, ``c0`` the centre of mass of ``x0``, ``d`` the drift per period [d],
+``theta`` the turn about the vertical per period [rad] and, on a closed loop, ``sigma`` the
+beads' slide along the loop per period (:func:`slide_generator` ``s``; a symmetry of a
+continuous loop that the beads break only weakly: left free, the quasi-neutral direction no
+longer makes the closure equations singular). Unknowns ``(x0, T, d, theta, sigma)``, 3N + 6;
+equations: the closure (3N), the centre of mass of ``x0`` at the origin (3), no turn and no
+slide of ``x0`` against the start (2), and a Poincare section through the start,
+``<f, x0 - x_start> = 0`` with ``f`` the start's shape velocity (its rigid part removed) (1); an
+open fibre has ``sigma = 0``. Newton's method with GMRES on finite differences of
 the flow map (matrix free, one integration per product; the fast modes contract strongly over a
 period, so few products are needed).
 
@@ -69,6 +73,10 @@ class PeriodicOrbit:
     flows : int
         Flow-map integrations spent.
     cpu_seconds : float
+    slide : float [d]
+        Largest bead displacement per period along the loop (:func:`slide_generator`) beyond
+        the rigid motions: the beads' quasi-neutral drift, which the closure leaves free on a
+        closed loop; 0 on an open fibre.
     """
 
     positions: np.ndarray
@@ -79,6 +87,7 @@ class PeriodicOrbit:
     iterations: int
     flows: int
     cpu_seconds: float
+    slide: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -170,6 +179,18 @@ def scipy_flow(system: System, rtol: float = 1e-9, atol: float = 1e-11) -> Flow:
     return flow
 
 
+def slide_generator(x: np.ndarray) -> np.ndarray:
+    """The beads' slide along a closed loop: each bead moved along the chord between its
+    neighbours, ``(x_{i+1} - x_{i-1}) / 2`` [d per bead spacing], shape (N, 3).
+
+    On a continuous loop a slide of the material points along the curve leaves the shape and
+    the dynamics unchanged; the beads' discreteness breaks that symmetry only weakly (the
+    quasi-neutral drift multiplier, within 1e-3 of 1 on the flapping orbit), so a run carries
+    the slide that its integration errors excite, undamped over a run.
+    """
+    return 0.5 * (np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0))
+
+
 def turn_matrix(theta: float) -> np.ndarray:
     """Rotation about +z by ``theta`` [rad], shape (3, 3)."""
     c, s = np.cos(theta), np.sin(theta)
@@ -254,6 +275,12 @@ maximum, where the flow map has no value."""
 HALVINGS = 4
 """Most halvings of a shooting step whose closure did not decrease (backtracking)."""
 
+PERIOD_CORRECTIONS = 2
+"""Most corrections of the period guess along the flow before Newton (one flow map each).
+Newton-Krylov resolves a closure along the flow direction poorly: from the B = 40000 run's
+frames (rtol 1e-5) 99.4 % of the closure lay along the shape velocity, and three Newton
+iterations of eight Krylov vectors each took it only from 4.70e-4 to 4.61e-4 d."""
+
 
 def shoot(
     system: System,
@@ -293,8 +320,9 @@ def shoot(
         GMRES vectors per Newton iteration (one flow map each).
     log : callable, optional
     accept : float [d]
-        After ``max_iterations`` without reaching ``tol``, the orbit is still returned (its
-        ``residual`` says how well it closes) when the closure is below this.
+        After ``max_iterations`` without reaching ``tol``, or where no step decreases the
+        residual, the orbit is still returned (its ``residual`` says how well it closes) when
+        the closure is below this.
     max_step : float [d]
         Longest bead displacement of one step.
     budget : int, optional
@@ -324,8 +352,11 @@ def shoot(
     f_ref /= max(np.linalg.norm(f_ref), 1e-300)
     count = [0]
 
+    s_ref = slide_generator(ref).ravel() if system.closed else np.zeros(n3)
+    s_norm = max(float(np.linalg.norm(s_ref)), 1e-300)
+
     def unpack(z):
-        return z[:n3].reshape(-1, 3), z[n3], z[n3 + 1 : n3 + 4], z[n3 + 4]
+        return z[:n3].reshape(-1, 3), z[n3], z[n3 + 1 : n3 + 4], z[n3 + 4], z[n3 + 5]
 
     def mapped(x: np.ndarray, t: float) -> np.ndarray:
         if budget is not None and count[0] >= budget:
@@ -333,13 +364,19 @@ def shoot(
         count[0] += 1
         return flow(x, t)
 
-    def equations(z):
-        x, t, d, theta = unpack(z)
-        x1 = mapped(x, t)
+    def residual(z, x1):
+        """The equations at ``z`` given the flow map ``x1`` of its shape over its period."""
+        x, t, d, theta, sigma = unpack(z)
         c = x.mean(axis=0)
-        closure = x1 - ((x - c) @ turn_matrix(theta).T + c + d)
+        slid = sigma * slide_generator(x) if system.closed else 0.0
+        closure = x1 - ((x - c) @ turn_matrix(theta).T + c + d + slid)
         dx = (x - ref).ravel()
-        return np.concatenate([closure.ravel(), c, [g_ref @ dx, f_ref @ dx]])
+        phases = [g_ref @ dx, f_ref @ dx, s_ref @ dx / s_norm if system.closed else sigma]
+        return np.concatenate([closure.ravel(), c, phases])
+
+    def equations(z):
+        x, t = unpack(z)[:2]
+        return residual(z, mapped(x, t))
 
     def trial(z):
         """The equations at ``z``, None where the flow map fails there."""
@@ -355,12 +392,33 @@ def shoot(
             return None
         return g if np.all(np.isfinite(g)) else None
 
-    x1 = mapped(ref, period)
-    d0, theta0, _ = rigid_fit(ref, x1)
-    z = np.concatenate([ref.ravel(), [period], d0, [theta0]])
-    g = trial(z)
-    if g is None:
+    def started(t):
+        """The unknowns with shape ``ref`` and period ``t``, drift and turn fitted to its flow
+        map, and their equations; None where the map fails."""
+        try:
+            x1 = mapped(ref, t)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
+            return None
+        d1, theta1, _ = rigid_fit(ref, x1)
+        z1 = np.concatenate([ref.ravel(), [t], d1, [theta1, 0.0]])
+        g1 = residual(z1, x1)
+        return (z1, g1, x1) if np.all(np.isfinite(g1)) else None
+
+    first = started(period)
+    if first is None:
         raise OrbitError("the flow map fails at the start")
+    z, g, x1 = first
+    for _ in range(PERIOD_CORRECTIONS):
+        # A period guess off by dT leaves a closure f dT along the flow at the return (the
+        # shape velocity f, rigid motions removed): removed by one map at T + dT.
+        f1 = _shape_velocity(system, x1)
+        dt = -float(f1 @ g[:n3]) / max(float(f1 @ f1), 1e-300)
+        if not abs(dt) < 0.1 * z[n3]:
+            break
+        better = started(z[n3] + dt)
+        if better is None or not np.abs(better[1][:n3]).max() < np.abs(g[:n3]).max():
+            break
+        z, g, x1 = better
     norm = float(np.abs(g[:n3]).max())
     its = 0
     for its in range(1, max_iterations + 1):
@@ -388,6 +446,8 @@ def shoot(
                 break
             step = 0.5 * step
         else:
+            if norm < accept:
+                break
             raise OrbitError(
                 f"no shooting step decreases the residual {merit:.3g} d (iteration {its})"
             )
@@ -398,7 +458,7 @@ def shoot(
             raise OrbitError(
                 f"shooting reached closure {norm:.3g} d > {accept:g} d after {its} iterations"
             )
-    x, t, d, theta = unpack(z)
+    x, t, d, theta, sigma = unpack(z)
     return PeriodicOrbit(
         positions=x - x.mean(axis=0),
         period=float(t),
@@ -408,6 +468,7 @@ def shoot(
         iterations=its,
         flows=count[0],
         cpu_seconds=time.process_time() - t0,
+        slide=float(np.abs(sigma * slide_generator(x)).max()) if system.closed else 0.0,
     )
 
 

@@ -52,8 +52,9 @@ the orbit looked for, and first about a steady state:
 5. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`, Newton-Krylov with :data:`ORBIT_KRYLOV`
    vectors, steps limited and backtracked) from the last kept frame with the frames' period,
    on flow maps of the package's own integrator at :data:`ORBIT_RTOL` / :data:`ORBIT_ATOL`,
-   at most :data:`ORBIT_BUDGET` of them; converged when the closure is below
-   :data:`ORBIT_CLOSURE` [d].
+   at most :data:`ORBIT_BUDGET` of them, after the period guess is corrected along the flow
+   (:data:`tiloop.dynamics.orbit.PERIOD_CORRECTIONS`); converged when the closure is below
+   :data:`ORBIT_CLOSURE` [d], kept when below ten times that.
 6. **Floquet multipliers** (:func:`tiloop.dynamics.orbit.floquet`, :data:`ORBIT_KRYLOV`
    Arnoldi steps per parity block), the rigid and the phase multipliers (1) removed; the
    beads' drift along the loop is identified by its Ritz vector's overlap with the drift
@@ -67,11 +68,17 @@ the flapping period 160.93) and the converged orbit's point on the section throu
 frame is within ``certify_tolerance`` of that frame. A stable orbit not reached yet is checked
 again after the wait its leading multiplier needs. An orbit with a multiplier at or above the
 bound never ends a run, and is not solved again while the run stays within the tolerance of
-it. Quasi-periodic motions (GRTT's two periods) and irregular ones do not return to their
-shape within the tolerance and so run to ``t_end`` without a shooting. The certificate gives
-the converged orbit's period, drift per period, turn, the velocities and rotation rate they
-imply (drift / T, turn / T), the polar angle's mean and range over the orbit, the closure
-residual, the leading multipliers with their Arnoldi residuals, and the flow maps spent.
+it. The shot point need not close exactly: where the return map contracts by ``q = |mu| +
+error`` of the leading multiplier, a point that returns to within ``epsilon`` of itself has the
+orbit within ``epsilon / (1 - q)`` (the contraction mapping bound; the beads' slide along the
+loop, left free by the shooting, is not a distance between shapes), and the run is certified
+when that bound plus the shot point's distance from the run's frame is within
+``certify_tolerance``. Quasi-periodic motions (GRTT's two periods) and irregular ones do not
+return to their shape within the tolerance and so run to ``t_end`` without a shooting. The
+certificate gives the converged orbit's period, drift per period, turn, slide of the beads,
+the velocities and rotation rate they imply (drift / T, turn / T), the polar angle's mean and
+range over the orbit, the closure residual and the bound ``orbit_within``, the leading
+multipliers with their Arnoldi residuals, and the flow maps spent.
 
 **Cost while the run moves.** A Newton solve or a shooting that fails (or an orbit found
 unstable) closes a gate: the next attempt of that kind waits until the screen's residual has
@@ -164,11 +171,15 @@ ORBIT_KRYLOV = 8
 """GMRES vectors per shooting iteration and Arnoldi steps per parity block, one flow map each:
 the fast modes contract strongly over a period, so a few vectors carry the slow ones."""
 
-ORBIT_ITERATIONS = 3
-"""Most shooting iterations of one check."""
+ORBIT_ITERATIONS = 1
+"""Most shooting iterations of one check. With :data:`ORBIT_KRYLOV` vectors a Newton iteration
+barely lowers the closure of these orbits (flapping at B = 40000: from the rtol-1e-5 run's
+frame after the period's correction 4.86e-5 -> 4.63e-5 d, from the rtol-1e-7 run's 4.0e-6 ->
+3.9e-6 d), and the contraction bound certifies without it (module docstring)."""
 
-ORBIT_BUDGET = 3 * (ORBIT_KRYLOV + 2) + 2
-"""Most flow maps one shooting may spend."""
+ORBIT_BUDGET = 1 + orbit.PERIOD_CORRECTIONS + ORBIT_ITERATIONS * (ORBIT_KRYLOV + orbit.HALVINGS + 1)
+"""Most flow maps one shooting may spend: the start, the period's corrections, and per
+iteration the Krylov vectors and the backtracked trials."""
 
 ORBIT_CLOSURE = 1e-5
 """Shooting's convergence: largest closure error [d]; an orbit closing only to ten times this
@@ -674,14 +685,20 @@ class Certifier:
         if not stable:
             outcome.update(certified=False, reason=f"{outcome['mode']}: {outcome['why']}")
             return outcome
-        if found.residual > ORBIT_CLOSURE:
+        lead = outcome["leading"]
+        reach = found.residual / (1.0 - (lead["abs"] + lead["error"]))  # contraction bound
+        outcome["orbit_within"] = reach
+        if reach > self.tolerance:
             self.gate["orbit"] = rec.residual / GATE_FACTOR
             outcome.update(
                 certified=False,
-                reason=f"the orbit closes to {found.residual:.3g} d only (above {ORBIT_CLOSURE:g})",
+                reason=(
+                    f"the shot point closes to {found.residual:.3g} d only: the orbit is within "
+                    f"{reach:.3g} d of it (above the tolerance {self.tolerance:g})"
+                ),
             )
             return outcome
-        if outcome["distance"] > self.tolerance:
+        if outcome["distance"] + reach > self.tolerance:
             self._wait(t, outcome["distance"], -outcome["leading"]["re"])
             return self._not_reached(outcome, "stable orbit")
         outcome.update(certified=True, reason="", criterion="tolerance")
@@ -948,6 +965,7 @@ def _orbit_outcome(
         "period": float(period),
         "drift_per_period": [float(x) for x in d],
         "turn": float(found.turn),
+        "slide": float(found.slide),
         "velocity": [float(x) / period for x in d],
         "v_z": float(-d[2] / period),
         "v_h": float(math.hypot(d[0], d[1]) / period),
