@@ -49,12 +49,12 @@ the orbit looked for, and first about a steady state:
    shootings that found nothing before this step). An oscillation reaching farther, or no
    equilibrium near its mean, is shot:
 
-5. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`, Newton-Krylov with :data:`ORBIT_KRYLOV`
-   vectors, steps limited and backtracked) from the last kept frame with the frames' period,
-   on flow maps of the package's own integrator at :data:`ORBIT_RTOL` / :data:`ORBIT_ATOL`,
-   at most :data:`ORBIT_BUDGET` of them, after the period guess is corrected along the flow
-   (:data:`tiloop.dynamics.orbit.PERIOD_CORRECTIONS`); converged when the closure is below
-   :data:`ORBIT_CLOSURE` [d], kept when below ten times that.
+5. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`) from the last kept frame with the
+   frames' period, on flow maps of the package's own integrator at :data:`ORBIT_RTOL` /
+   :data:`ORBIT_ATOL`: the period guess corrected along the flow
+   (:data:`tiloop.dynamics.orbit.PERIOD_CORRECTIONS`), then :data:`ORBIT_ITERATIONS`
+   Newton-Krylov iterations, at most :data:`ORBIT_BUDGET` flow maps; the point is kept when it
+   closes to within ten times :data:`ORBIT_CLOSURE` [d].
 6. **Floquet multipliers** (:func:`tiloop.dynamics.orbit.floquet`, :data:`ORBIT_KRYLOV`
    Arnoldi steps per parity block), the rigid and the phase multipliers (1) removed; the
    beads' drift along the loop is identified by its Ritz vector's overlap with the drift
@@ -171,22 +171,24 @@ ORBIT_KRYLOV = 8
 """GMRES vectors per shooting iteration and Arnoldi steps per parity block, one flow map each:
 the fast modes contract strongly over a period, so a few vectors carry the slow ones."""
 
-ORBIT_ITERATIONS = 1
-"""Most shooting iterations of one check. With :data:`ORBIT_KRYLOV` vectors a Newton iteration
-barely lowers the closure of these orbits (flapping at B = 40000: from the rtol-1e-5 run's
-frame after the period's correction 4.86e-5 -> 4.63e-5 d, from the rtol-1e-7 run's 4.0e-6 ->
-3.9e-6 d), and the contraction bound certifies without it (module docstring)."""
+ORBIT_ITERATIONS = 0
+"""Newton iterations of a shooting: none, the period's correction along the flow only. With
+:data:`ORBIT_KRYLOV` vectors a Newton iteration barely lowers the closure of these orbits
+(flapping at B = 40000: from the rtol-1e-5 run's frame after the period's correction
+4.86e-5 -> 4.63e-5 d for 9 flow maps, from the rtol-1e-7 run's 4.0e-6 -> 3.9e-6 d), and the
+contraction bound certifies from the corrected point (module docstring)."""
 
-ORBIT_BUDGET = 1 + orbit.PERIOD_CORRECTIONS + ORBIT_ITERATIONS * (ORBIT_KRYLOV + orbit.HALVINGS + 1)
+ORBIT_BUDGET = 1 + orbit.PERIOD_CORRECTIONS + ORBIT_ITERATIONS * (ORBIT_KRYLOV + orbit.HALVINGS + 2)
 """Most flow maps one shooting may spend: the start, the period's corrections, and per
-iteration the Krylov vectors and the backtracked trials."""
+Newton iteration the Krylov vectors (and GMRES's first residual) and the backtracked trials."""
 
 ORBIT_CLOSURE = 1e-5
-"""Shooting's convergence: largest closure error [d]; an orbit closing only to ten times this
-after :data:`ORBIT_ITERATIONS` is not certified. What shooting can reach is bounded by the
-flow maps' global error (~1e-6 d, :data:`ORBIT_STEP`) and by the beads' near-neutral drift
-along the loop, which leaves the closure equations nearly singular: on the flapping orbit at
-B = 40000 (L = 2 + lubrication, period 160.93) from a run at rtol 1e-7, the closure at the
+"""Shooting's target closure [d] (for Newton iterations); a shot point closing to more than ten
+times this is not kept, and one kept is certified through the contraction bound on the
+closure it reached (module docstring). What Newton reaches is bounded by the flow maps'
+global error (~1e-6 d, :data:`ORBIT_STEP`) and by the quasi-neutral directions: on the
+flapping orbit at B = 40000 (L = 2 + lubrication, period 160.93) from a run at rtol 1e-7, the
+closure at the
 frames' period was 4.0e-6 d and one Newton iteration (10 flow maps) brought it to 3.9e-6 d;
 from another period estimate 9.9e-7 d, then 7.2e-7, 7.0e-7 d. 1e-5 d is a hundredth of the
 default ``certify_tolerance``."""
