@@ -598,6 +598,19 @@ def test_shooting_limits_and_backtracks_its_steps():
     assert found.flows == osc.flows
 
 
+def test_shooting_corrects_the_period_along_the_flow():
+    """On the cycle with a period guess 0.7 % long, the closure lies along the flow; the
+    period's corrections alone (no Newton iteration) bring it from 2e-2 to below 1e-6 d, for
+    three flow maps."""
+    osc = _Oscillator()
+    start = osc.ring + osc.modes[0]
+    found = orbit.shoot(osc, start, 7.05, flow=osc, max_iterations=0, accept=1e-6)
+    assert osc.flows == 1 + orbit.PERIOD_CORRECTIONS and found.iterations == 0
+    assert found.period == pytest.approx(7.0, rel=1e-6) and found.residual < 1e-6
+    first = osc(start, 7.05) - (start + [0.0, 0.0, -1.5 * 7.05])
+    assert np.abs(first).max() > 2e-2
+
+
 @pytest.mark.parametrize(("rate", "expected"), [(0.0, 1.0), (4e-3, np.exp(-4e-3 * 125.0))])
 def test_a_decaying_oscillation_is_told_from_an_orbit(rate, expected):
     """A ring whose shape oscillates with period 125 (the frozen rotating focus at 28000) and
