@@ -541,10 +541,9 @@ class _Oscillator:
     """A stand-in for a system and its flow map with a known limit cycle: two saddle modes of
     a six-bead ring follow a Hopf normal form (radius 1, period 7), every other shape
     coordinate decays as exp(-t), the centre sinks at 1.5 d / tau_b; beyond radius 1.3 the
-    map has no value (as a bond beyond its FENE maximum). Its other modes all decay: no slide
-    of the beads along the loop is neutral, so it is shot as an open fibre."""
+    map has no value (as a bond beyond its FENE maximum)."""
 
-    omega, growth, closed = 2 * np.pi / 7.0, 0.05, False
+    omega, growth = 2 * np.pi / 7.0, 0.05
 
     def __init__(self) -> None:
         self.ring = _ring(6)

@@ -374,8 +374,7 @@ def certificate_lines(cert: dict[str, Any] | None) -> list[str]:
         if "orbit_within" in cert:
             lines.append(
                 f"    the orbit within {cert['orbit_within']:.2g} d of the shot point "
-                f"(contraction bound); the beads slide {cert.get('slide', 0.0):.2g} d along "
-                "the loop per period"
+                "(contraction bound)"
             )
         values = ", ".join(f"{m['abs']:.4g} exp({m['arg']:+.3g}i)" for m in cert["multipliers"][:4])
         lines.append(

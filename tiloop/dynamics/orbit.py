@@ -2,16 +2,12 @@
 multipliers.
 
 A periodic orbit returns to its shape after a period ``T`` up to a rigid motion the dynamics is
-invariant under: ``phi_T(x0) = R_z(theta) (x0 - c0) + c0 + d + sigma s(x0)``, with ``phi_T`` the
-flow map over ``T``, ``c0`` the centre of mass of ``x0``, ``d`` the drift per period [d],
-``theta`` the turn about the vertical per period [rad] and, on a closed loop, ``sigma`` the
-beads' slide along the loop per period (:func:`slide_generator` ``s``; a symmetry of a
-continuous loop that the beads break only weakly: left free, the quasi-neutral direction no
-longer makes the closure equations singular). Unknowns ``(x0, T, d, theta, sigma)``, 3N + 6;
-equations: the closure (3N), the centre of mass of ``x0`` at the origin (3), no turn and no
-slide of ``x0`` against the start (2), and a Poincare section through the start,
-``<f, x0 - x_start> = 0`` with ``f`` the start's shape velocity (its rigid part removed) (1); an
-open fibre has ``sigma = 0``. Newton's method with GMRES on finite differences of
+invariant under: ``phi_T(x0) = R_z(theta) (x0 - c0) + c0 + d``, with ``phi_T`` the flow map over
+``T``, ``c0`` the centre of mass of ``x0``, ``d`` the drift per period [d] and ``theta`` the turn
+about the vertical per period [rad]. Unknowns ``(x0, T, d, theta)``, 3N + 5; equations: the
+closure (3N), the centre of mass of ``x0`` at the origin (3), no turn of ``x0`` against the start
+(1), and a Poincare section through the start, ``<f, x0 - x_start> = 0`` with ``f`` the start's
+shape velocity (its rigid part removed) (1). Newton's method with GMRES on finite differences of
 the flow map (matrix free, one integration per product; the fast modes contract strongly over a
 period, so few products are needed).
 
@@ -73,10 +69,6 @@ class PeriodicOrbit:
     flows : int
         Flow-map integrations spent.
     cpu_seconds : float
-    slide : float [d]
-        Largest bead displacement per period along the loop (:func:`slide_generator`) beyond
-        the rigid motions: the beads' quasi-neutral drift, which the closure leaves free on a
-        closed loop; 0 on an open fibre.
     """
 
     positions: np.ndarray
@@ -87,7 +79,6 @@ class PeriodicOrbit:
     iterations: int
     flows: int
     cpu_seconds: float
-    slide: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -177,18 +168,6 @@ def scipy_flow(system: System, rtol: float = 1e-9, atol: float = 1e-11) -> Flow:
         return sol.y[:, -1].reshape(-1, 3) + c
 
     return flow
-
-
-def slide_generator(x: np.ndarray) -> np.ndarray:
-    """The beads' slide along a closed loop: each bead moved along the chord between its
-    neighbours, ``(x_{i+1} - x_{i-1}) / 2`` [d per bead spacing], shape (N, 3).
-
-    On a continuous loop a slide of the material points along the curve leaves the shape and
-    the dynamics unchanged; the beads' discreteness breaks that symmetry only weakly (the
-    quasi-neutral drift multiplier, within 1e-3 of 1 on the flapping orbit), so a run carries
-    the slide that its integration errors excite, undamped over a run.
-    """
-    return 0.5 * (np.roll(x, -1, axis=0) - np.roll(x, 1, axis=0))
 
 
 def turn_matrix(theta: float) -> np.ndarray:
@@ -352,11 +331,8 @@ def shoot(
     f_ref /= max(np.linalg.norm(f_ref), 1e-300)
     count = [0]
 
-    s_ref = slide_generator(ref).ravel() if system.closed else np.zeros(n3)
-    s_norm = max(float(np.linalg.norm(s_ref)), 1e-300)
-
     def unpack(z):
-        return z[:n3].reshape(-1, 3), z[n3], z[n3 + 1 : n3 + 4], z[n3 + 4], z[n3 + 5]
+        return z[:n3].reshape(-1, 3), z[n3], z[n3 + 1 : n3 + 4], z[n3 + 4]
 
     def mapped(x: np.ndarray, t: float) -> np.ndarray:
         if budget is not None and count[0] >= budget:
@@ -366,13 +342,11 @@ def shoot(
 
     def residual(z, x1):
         """The equations at ``z`` given the flow map ``x1`` of its shape over its period."""
-        x, t, d, theta, sigma = unpack(z)
+        x, t, d, theta = unpack(z)
         c = x.mean(axis=0)
-        slid = sigma * slide_generator(x) if system.closed else 0.0
-        closure = x1 - ((x - c) @ turn_matrix(theta).T + c + d + slid)
+        closure = x1 - ((x - c) @ turn_matrix(theta).T + c + d)
         dx = (x - ref).ravel()
-        phases = [g_ref @ dx, f_ref @ dx, s_ref @ dx / s_norm if system.closed else sigma]
-        return np.concatenate([closure.ravel(), c, phases])
+        return np.concatenate([closure.ravel(), c, [g_ref @ dx, f_ref @ dx]])
 
     def equations(z):
         x, t = unpack(z)[:2]
@@ -400,7 +374,7 @@ def shoot(
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return None
         d1, theta1, _ = rigid_fit(ref, x1)
-        z1 = np.concatenate([ref.ravel(), [t], d1, [theta1, 0.0]])
+        z1 = np.concatenate([ref.ravel(), [t], d1, [theta1]])
         g1 = residual(z1, x1)
         return (z1, g1, x1) if np.all(np.isfinite(g1)) else None
 
@@ -458,7 +432,7 @@ def shoot(
             raise OrbitError(
                 f"shooting reached closure {norm:.3g} d > {accept:g} d after {its} iterations"
             )
-    x, t, d, theta, sigma = unpack(z)
+    x, t, d, theta = unpack(z)
     return PeriodicOrbit(
         positions=x - x.mean(axis=0),
         period=float(t),
@@ -468,7 +442,6 @@ def shoot(
         iterations=its,
         flows=count[0],
         cpu_seconds=time.process_time() - t0,
-        slide=float(np.abs(sigma * slide_generator(x)).max()) if system.closed else 0.0,
     )
 
 

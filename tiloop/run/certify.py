@@ -70,15 +70,14 @@ again after the wait its leading multiplier needs. An orbit with a multiplier at
 bound never ends a run, and is not solved again while the run stays within the tolerance of
 it. The shot point need not close exactly: where the return map contracts by ``q = |mu| +
 error`` of the leading multiplier, a point that returns to within ``epsilon`` of itself has the
-orbit within ``epsilon / (1 - q)`` (the contraction mapping bound; the beads' slide along the
-loop, left free by the shooting, is not a distance between shapes), and the run is certified
+orbit within ``epsilon / (1 - q)`` (the contraction mapping bound), and the run is certified
 when that bound plus the shot point's distance from the run's frame is within
 ``certify_tolerance``. Quasi-periodic motions (GRTT's two periods) and irregular ones do not
 return to their shape within the tolerance and so run to ``t_end`` without a shooting. The
-certificate gives the converged orbit's period, drift per period, turn, slide of the beads,
-the velocities and rotation rate they imply (drift / T, turn / T), the polar angle's mean and
-range over the orbit, the closure residual and the bound ``orbit_within``, the leading
-multipliers with their Arnoldi residuals, and the flow maps spent.
+certificate gives the converged orbit's period, drift per period, turn, the velocities and
+rotation rate they imply (drift / T, turn / T), the polar angle's mean and range over the
+orbit, the closure residual and the bound ``orbit_within``, the leading multipliers with
+their Arnoldi residuals, and the flow maps spent.
 
 **Cost while the run moves.** A Newton solve or a shooting that fails (or an orbit found
 unstable) closes a gate: the next attempt of that kind waits until the screen's residual has
@@ -967,7 +966,6 @@ def _orbit_outcome(
         "period": float(period),
         "drift_per_period": [float(x) for x in d],
         "turn": float(found.turn),
-        "slide": float(found.slide),
         "velocity": [float(x) / period for x in d],
         "v_z": float(-d[2] / period),
         "v_h": float(math.hypot(d[0], d[1]) / period),
