@@ -44,10 +44,11 @@ the orbit looked for, and first about a steady state:
    equilibrium found there is that equilibrium's linear dynamics: a weakly damped one is
    waited for (and certified as a steady state, by the tolerance or its linear decay), a
    weakly unstable one is left at its eigenvalue's rate; neither has a periodic orbit within
-   reach, and neither is shot (the frozen rotating approach at B = 20000 and the non-planar
-   approach through the frozen rotating state at 13012 .. 13169 spent 16 .. 91 flow maps on
-   shootings that found nothing before this step). An oscillation reaching farther, or no
-   equilibrium near its mean, is shot:
+   reach, and neither is shot. An oscillation reaching farther, or no equilibrium near its
+   mean, is shot. (Before the two successive checks and this step, the flat runs at 20000,
+   32733, 33746 and the non-planar ones at 13012 .. 13169 spent 16 .. 91 flow maps each on
+   shootings that found no orbit; with them they shoot nothing and end certified at the same
+   times, or one check later, for a fifth to a half of the CPU.)
 
 5. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`) from the last kept frame with the
    frames' period, on flow maps of the package's own integrator at :data:`ORBIT_RTOL` /
