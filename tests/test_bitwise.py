@@ -25,9 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from conftest import small_loop  # noqa: E402
+from conftest import small_loop
 
 CASES = {
     "rpy-auto": ({"model": "rpy"}, 50.0, "auto"),
