@@ -720,11 +720,11 @@ class Certifier:
         rate, and no periodic orbit lies there to shoot for. An oscillation that reaches
         farther, or no equilibrium near its mean, is shot."""
         last = frames[-1]
-        period = (times > rec.times[-1] - rec.period) & (times <= rec.times[-1])
-        mean = np.mean([aligned(f, last) for f in frames[period]], axis=0) + last.mean(axis=0)
+        last_period = (times > rec.times[-1] - rec.period) & (times <= rec.times[-1])
+        mean = np.mean([aligned(f, last) for f in frames[last_period]], axis=0) + last.mean(axis=0)
         known = None if self.known is None else np.array(self.known["positions"])
         if known is not None and shape_distance(mean, known) <= LINEAR_BOUND:
-            reach = max(shape_distance(f, known) for f in frames[period])
+            reach = max(shape_distance(f, known) for f in frames[last_period])
             if reach > LINEAR_BOUND:
                 return None
             if not self.known["stable"]:
@@ -745,7 +745,7 @@ class Certifier:
         if outcome is None:
             return None
         state = np.array(self.known["positions"])
-        reach = max(shape_distance(f, state) for f in frames[period])
+        reach = max(shape_distance(f, state) for f in frames[last_period])
         if reach > LINEAR_BOUND:
             return None
         if outcome.get("certified") or outcome["stable"]:
