@@ -16,6 +16,7 @@ from tiloop.analysis import report
 from tiloop.dynamics import equilibrium, orbit, spectrum
 from tiloop.model import scene as scenes
 from tiloop.model.system import build
+from tiloop.run import certify
 from tiloop.run.certify import (
     KEY,
     LINEAR_BOUND,
@@ -608,6 +609,44 @@ def test_shooting_corrects_the_period_along_the_flow():
     assert found.period == pytest.approx(7.0, rel=1e-6) and found.residual < 1e-6
     first = osc(start, 7.05) - (start + [0.0, 0.0, -1.5 * 7.05])
     assert np.abs(first).max() > 2e-2
+
+
+def test_an_orbit_found_unstable_is_not_shot_again_while_the_run_stays_near_it(monkeypatch):
+    """A shape on a 0.3 d oscillation of period 130 (no equilibrium near it): the check shoots
+    once, keeps a shot point that closes to no better than the tolerance, finds a multiplier
+    above 1 and does not end the run; at the later checks, each at another phase of the
+    orbit, the run is within the linear bound of the orbit's path and nothing is shot again."""
+    scene = _scene('stop = "attractor"\n')
+    certifier = Certifier.of_scene(scene, build(scene))
+    ring, mode, other = _ring(), np.zeros((6, 3)), np.zeros((6, 3))
+    mode[0, 2], mode[3, 2], other[1, 2], other[4, 2] = 1.0, -1.0, 1.0, -1.0
+    period = 130.0
+
+    def on_orbit(t):
+        phase = 2 * np.pi * t / period
+        return ring + 0.3 * (np.sin(phase) * mode + np.cos(phase) * other)
+
+    accepts = []
+
+    def shoot(system, start, guess, **kwargs):
+        accepts.append(kwargs["accept"])
+        return orbit.PeriodicOrbit(start, guess, np.zeros(3), 0.0, 5e-4, 0, 3, 0.0)
+
+    def path(self, x, times):
+        return np.array([on_orbit(s) for s in times])
+
+    def floquet(*args, **kwargs):
+        return orbit.Floquet(np.array([1.003, 0.5]), [None, None], 16)
+
+    monkeypatch.setattr(Certifier, "_solve", lambda self, t, guess, last: None)
+    monkeypatch.setattr(orbit, "shoot", shoot)
+    monkeypatch.setattr(orbit, "floquet", floquet)
+    monkeypatch.setattr(certify._Flow, "path", path)
+    for times, frames in _blocks([on_orbit] * 8, every=500.0, block=256):
+        certifier.after_block(times, frames)
+    assert accepts == [certifier.tolerance] and certifier.shootings == 1
+    assert not certifier.certified and certifier.last["kind"] == "periodic"
+    assert "not below" in certifier.last["reason"] and certifier.checks == 8
 
 
 @pytest.mark.parametrize(("rate", "expected"), [(0.0, 1.0), (4e-3, np.exp(-4e-3 * 125.0))])

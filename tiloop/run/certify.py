@@ -55,7 +55,13 @@ the orbit looked for, and first about a steady state:
    :data:`ORBIT_ATOL`: the period guess corrected along the flow
    (:data:`tiloop.dynamics.orbit.PERIOD_CORRECTIONS`), then :data:`ORBIT_ITERATIONS`
    Newton-Krylov iterations, at most :data:`ORBIT_BUDGET` flow maps; the point is kept when it
-   closes to within ten times :data:`ORBIT_CLOSURE` [d].
+   closes to within ``certify_tolerance``, so that its multipliers say whether the orbit
+   there can end the run at all (a point that closes worse cannot be certified by the bound
+   below, and an orbit near it would be shot again and again). Measured on the swinging run
+   at B = 37244 (L = 2 + lubrication, rtol 1e-5): its frames close to 3.2e-4 d after the
+   period's correction (in the mirror-symmetric subspace, multiplier 0.759), above the 1e-4 d
+   kept before, so eight shootings failed over 65536 tau_b; kept, the orbit shows a leading
+   multiplier 1.00265, antisymmetric about its mirror plane.
 6. **Floquet multipliers** (:func:`tiloop.dynamics.orbit.floquet`, :data:`ORBIT_KRYLOV`
    Arnoldi steps per parity block), the rigid and the phase multipliers (1) removed; the
    beads' drift along the loop is identified by its Ritz vector's overlap with the drift
@@ -68,9 +74,10 @@ the run ends when every other multiplier, its Arnoldi residual added, has
 the flapping period 160.93) and the converged orbit's point on the section through the run's
 frame is within ``certify_tolerance`` of that frame. A stable orbit not reached yet is checked
 again after the wait its leading multiplier needs. An orbit with a multiplier at or above the
-bound never ends a run, and is not solved again while the run stays within the tolerance of
-it. The shot point need not close exactly: where the return map contracts by ``q = |mu| +
-error`` of the leading multiplier, a point that returns to within ``epsilon`` of itself has the
+bound never ends a run, and is not solved again while the run stays within
+:data:`LINEAR_BOUND` of its path (:func:`path_distance`, at any phase). The shot point
+need not close exactly: where the return map contracts by ``q = |mu| + error`` of the
+leading multiplier, a point that returns to within ``epsilon`` of itself has the
 orbit within ``epsilon / (1 - q)`` (the contraction mapping bound), and the run is certified
 when that bound plus the shot point's distance from the run's frame is within
 ``certify_tolerance``. Quasi-periodic motions (GRTT's two periods) and irregular ones do not
@@ -183,9 +190,9 @@ ORBIT_BUDGET = 1 + orbit.PERIOD_CORRECTIONS + ORBIT_ITERATIONS * (ORBIT_KRYLOV +
 Newton iteration the Krylov vectors (and GMRES's first residual) and the backtracked trials."""
 
 ORBIT_CLOSURE = 1e-5
-"""Shooting's target closure [d] (for Newton iterations); a shot point closing to more than ten
-times this is not kept, and one kept is certified through the contraction bound on the
-closure it reached (module docstring). What Newton reaches is bounded by the flow maps'
+"""Shooting's target closure [d] (for Newton iterations); a shot point is kept up to
+``certify_tolerance`` and certified through the contraction bound on the closure it reached
+(module docstring). What Newton reaches is bounded by the flow maps'
 global error (~1e-6 d, :data:`ORBIT_STEP`) and by the quasi-neutral directions: on the
 flapping orbit at B = 40000 (L = 2 + lubrication, period 160.93) from a run at rtol 1e-7, the
 closure at the
@@ -230,6 +237,41 @@ def shape_distance(shape: np.ndarray, reference: np.ndarray) -> float:
     """
     b = np.asarray(reference, dtype=np.float64) - np.mean(reference, axis=0)
     return float(np.linalg.norm(aligned(shape, reference) - b, axis=1).max())
+
+
+def path_distance(shape: np.ndarray, path: np.ndarray) -> float:
+    """Largest bead distance [d] from ``shape`` to the nearest shape of a sampled path (a
+    periodic orbit's frames at equal steps of its phase), the path taken as straight between
+    its samples: :func:`shape_distance` to the nearest point of the two segments around the
+    nearest sample.
+
+    Parameters
+    ----------
+    shape : ndarray, shape (N, 3), float64 [d]
+    path : ndarray, shape (S, N, 3), float64 [d], S >= 1
+
+    Examples
+    --------
+    >>> ring = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 2.0, 0.0]])
+    >>> path = np.array([ring, ring + [[0.0, 0.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]])
+    >>> halfway = ring + [[0.0, 0.0, 0.5], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+    >>> round(path_distance(halfway, path), 12)
+    0.0
+    """
+    path = np.asarray(path, dtype=np.float64)
+    nearest = int(np.argmin([shape_distance(shape, p) for p in path]))
+    best = shape_distance(shape, path[nearest])
+    for other in (nearest - 1, nearest + 1):
+        if not 0 <= other < len(path):
+            continue
+        a = path[nearest] - path[nearest].mean(axis=0)
+        b = path[other] - path[other].mean(axis=0)
+        x = aligned(shape, path[nearest])
+        step = b - a
+        s = float(np.clip(np.sum((x - a) * step) / max(float(np.sum(step * step)), 1e-300), 0, 1))
+        point = a + s * step
+        best = min(best, float(np.linalg.norm(aligned(shape, point) - point, axis=1).max()))
+    return best
 
 
 def aligned(shape: np.ndarray, reference: np.ndarray) -> np.ndarray:
@@ -620,9 +662,8 @@ class Certifier:
             return moving
         last = frames[-1]
         if self.orbit_known is not None and not self.orbit_known["stable"]:
-            near = shape_distance(last, np.array(self.orbit_known["positions"]))
-            if near <= self.tolerance:
-                return None  # still at the orbit found unstable: the same answer
+            if path_distance(last, np.array(self.orbit_known["path"])) <= LINEAR_BOUND:
+                return None  # still in the linear reach of the orbit found unstable
         if not self._open("orbit", rec.residual):
             self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
             moving["reason"] += (
@@ -651,7 +692,7 @@ class Certifier:
                 tol=ORBIT_CLOSURE,
                 max_iterations=ORBIT_ITERATIONS,
                 krylov=ORBIT_KRYLOV,
-                accept=10 * ORBIT_CLOSURE,
+                accept=self.tolerance,
                 budget=ORBIT_BUDGET,
                 difference=ORBIT_STEP,
             )
@@ -683,7 +724,7 @@ class Certifier:
         outcome["recurrence"] = screen
         outcome["flow_maps"] = spent[0]
         stable = outcome["stable"]
-        self.orbit_known = {"positions": found.positions.tolist(), "stable": stable}
+        self.orbit_known = {"path": path.tolist(), "stable": stable}
         if not stable:
             outcome.update(certified=False, reason=f"{outcome['mode']}: {outcome['why']}")
             return outcome
