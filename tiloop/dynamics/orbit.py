@@ -254,6 +254,10 @@ maximum, where the flow map has no value."""
 HALVINGS = 4
 """Most halvings of a shooting step whose closure did not decrease (backtracking)."""
 
+TURN_FREE = 1e-9
+"""Largest turn per period [rad] of an orbit counted as not turning (a shot orbit's fitted
+turn is zero to rounding only): its multipliers are then split by mirror parity."""
+
 PERIOD_CORRECTIONS = 2
 """Most corrections of the period guess along the flow before Newton (one flow map each).
 Newton-Krylov resolves a closure along the flow direction poorly: from the B = 40000 run's
@@ -558,7 +562,8 @@ def floquet(
     if np.linalg.norm(phase) > 1e-12:
         cols.append((phase / np.linalg.norm(phase))[:, None])
     q = sla.null_space(np.concatenate(cols, axis=1).T)
-    mirrors = symmetry.commuting(symmetry.mirror_planes(x0))[:1] if orbit.turn == 0.0 else []
+    turning = abs(orbit.turn) > TURN_FREE  # a mirror plane commutes with no turn about z
+    mirrors = [] if turning else symmetry.commuting(symmetry.mirror_planes(x0))[:1]
     m = krylov or count + 8
     values, vectors, errors, parities = [], [], [], []
     for basis, signs in symmetry.symmetry_blocks(q, mirrors):

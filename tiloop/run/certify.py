@@ -676,7 +676,7 @@ class Certifier:
             focus["recurrence"] = screen
             return focus
         self.shootings += 1
-        flow = _Flow(self.system)
+        flow = OrbitFlow(self.system)
         spent = [0]
 
         def counted(x: np.ndarray, span: float) -> np.ndarray:
@@ -940,7 +940,7 @@ def _outcome(
     }
 
 
-class _Flow:
+class OrbitFlow:
     """Flow maps by the package's own integrator at :data:`ORBIT_RTOL`, :data:`ORBIT_ATOL`
     (its moving frame makes them cheaper than :func:`tiloop.dynamics.orbit.scipy_flow`)."""
 
