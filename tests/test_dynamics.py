@@ -334,11 +334,14 @@ def test_cli_missing_file_or_scene(tmp_path, capsys, vertical):
 # periodic orbits
 
 
-def test_floquet_multipliers_of_a_steady_state_are_exp_lambda_t(horizontal):
+@pytest.mark.parametrize("turn", [0.0, 1e-13])
+def test_floquet_multipliers_of_a_steady_state_are_exp_lambda_t(horizontal, turn):
+    """The steady state taken as an orbit of period 100 has multipliers exp(lambda T), split
+    by parity; also where its turn per period is zero to rounding only, as a shot orbit's."""
     system, state, spec = horizontal
     period = 100.0
     as_orbit = orbit.PeriodicOrbit(
-        state.positions, period, state.velocity * period, 0.0, 0.0, 0, 0, 0.0
+        state.positions, period, state.velocity * period, turn, 0.0, 0, 0, 0.0
     )
     res = orbit.floquet(system, as_orbit, count=4, krylov=5)
     expected = np.exp(spec.eigenvalues[:2].real * period)
