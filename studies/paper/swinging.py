@@ -1,0 +1,158 @@
+"""The mirror-symmetric swinging orbits of the study's model and their Floquet multipliers,
+split by parity about the mirror plane.
+
+    python studies/paper/swinging.py            # both rows (about 15 CPU-minutes)
+    python studies/paper/swinging.py 37244      # one row
+
+The paper's swinging at 35993 has no net drift per cycle and the one at 37244 about 2 d per
+cycle; tiloop's swinging runs keep their mirror plane (to 4e-4 d), so their half-cycles are
+mirror images and they drift 0.001 d per cycle. Whether the symmetric orbit is an attractor
+at all decides which of the two is the model's answer. For each row the last frame of its
+state file is made exactly mirror symmetric (the half sum of the frame and its reflection in
+the plane the run kept), the orbit through it is shot with the period of its run's analysis,
+and its multipliers are taken in the symmetric and the antisymmetric block, both as the
+certified stop takes them (:mod:`tiloop.run.certify`: flow maps at ``ORBIT_RTOL``, the period
+corrected along the flow, ``ORBIT_KRYLOV`` Arnoldi vectors per block, perturbations of
+``ORBIT_STEP``). A multiplier ``mu`` stands for the growth rate ``ln|mu| / T``.
+
+It writes ``swinging.csv`` beside this file and the table into ``README.md`` between its
+``swinging.py`` markers.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from tiloop.dynamics import orbit, symmetry
+from tiloop.model import scene as scenes
+from tiloop.model.system import build
+from tiloop.run import certify
+
+HERE = Path(__file__).resolve().parent
+ROWS = {
+    35993: ("state/symmetric/flat-p0_B035993.json", "flat-p0", "unseeded flat start"),
+    37244: ("state/flat_certified/flat_B037244.json", "flat", "seeded flat start"),
+}
+"""B: the state file, the results.csv start whose T_swing is the period guess, and the run
+the state comes from."""
+
+
+def symmetrized(positions: np.ndarray) -> tuple[np.ndarray, float]:
+    """The shape made exactly symmetric about its best vertical mirror plane, and the largest
+    bead distance [d] from its mirror image before (shape (N, 3) [d], centred)."""
+    r = positions - positions.mean(axis=0)
+    planes = symmetry.mirror_planes(r, tol=0.1)
+    if not planes:
+        raise ValueError("the frame has no mirror plane within 0.1 d")
+    reflect = planes[0].matrix()
+    return 0.5 * (r.ravel() + reflect @ r.ravel()).reshape(-1, 3), planes[0].error
+
+
+def period_guess(b: int, start: str) -> float:
+    with open(HERE / "results.csv") as f:
+        for row in csv.DictReader(f):
+            if row["start"] == start and row["model"] == "L2+lub" and float(row["B"]) == b:
+                return float(row["T_swing"])
+    raise KeyError(f"no {start} row at B = {b} in results.csv")
+
+
+def row(b: int) -> dict:
+    """The orbit and its leading multipliers of one row (one flow map about 25 CPU s)."""
+    path, start, origin = ROWS[b]
+    state = json.loads((HERE / path).read_text())
+    system = build(scenes.loads(state["scene"]))
+    shape, asymmetry = symmetrized(np.array(state["positions"]))
+    cpu = time.process_time()
+    flow = certify.OrbitFlow(system)
+    found = orbit.shoot(
+        system,
+        shape,
+        period_guess(b, start),
+        flow=flow,
+        max_iterations=0,
+        accept=1e-3,  # the certified stop's default certify_tolerance [d]
+        difference=certify.ORBIT_STEP,
+    )
+    multipliers = orbit.floquet(
+        system, found, count=6, flow=flow, krylov=certify.ORBIT_KRYLOV, step=certify.ORBIT_STEP
+    )
+    rows = multipliers.rows(6)
+    leading = {
+        parity: next(r for r in rows if r["parity"] == parity and not r["drift"])
+        for parity in ("symmetric", "antisymmetric")
+    }
+    anti = leading["antisymmetric"]["abs"]
+    return {
+        "B": b,
+        "frame": f"{origin}, t = {state['t']:g}",
+        "asymmetry": asymmetry,
+        "period": found.period,
+        "closure": found.residual,
+        "drift_per_period": float(math.hypot(*found.drift[:2])),
+        "mu_symmetric": leading["symmetric"]["abs"],
+        "mu_antisymmetric": anti,
+        "arg_antisymmetric": leading["antisymmetric"]["arg"],
+        "growth_antisymmetric": math.log(anti) / found.period,
+        "error_max": max(r["error"] for r in rows),
+        "flow_maps": found.flows + multipliers.flows,
+        "cpu_seconds": time.process_time() - cpu,
+    }
+
+
+def table(rows: list[dict]) -> str:
+    lines = [
+        "| B | frame | mirror asymmetry before [d] | period | closure [d] | drift per period [d] "
+        "| leading mu, symmetric | leading mu, antisymmetric (arg) | its growth [1/tau_b] "
+        "| flow maps | CPU s |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['B']} | {r['frame']} | {r['asymmetry']:.1e} | {r['period']:.6g} | "
+            f"{r['closure']:.1e} | {r['drift_per_period']:.2g} | {r['mu_symmetric']:.5f} | "
+            f"{r['mu_antisymmetric']:.5f} ({r['arg_antisymmetric']:+.3g}) | "
+            f"{r['growth_antisymmetric']:+.2e} | {r['flow_maps']} | {r['cpu_seconds']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def write(kept: dict[int, dict]) -> str:
+    """``swinging.csv`` and the README table from the rows computed so far; the table."""
+    rows = [dict(r) for _, r in sorted(kept.items())]
+    for r in rows:
+        for k, v in r.items():
+            r[k] = int(v) if k in ("B", "flow_maps") else v if k == "frame" else float(v)
+    with open(HERE / "swinging.csv", "w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    text = table(rows)
+    readme = HERE / "README.md"
+    begin, end = "<!-- begin: written by swinging.py -->", "<!-- end: written by swinging.py -->"
+    old = readme.read_text()
+    if begin in old and end in old:
+        head, rest = old.split(begin, 1)
+        readme.write_text(head + begin + "\n" + text + end + rest.split(end, 1)[1])
+    return text
+
+
+def main(argv: list[str]) -> None:
+    kept = {}
+    if (HERE / "swinging.csv").exists():
+        with open(HERE / "swinging.csv") as f:
+            kept = {int(r["B"]): r for r in csv.DictReader(f)}
+    for b in [int(a) for a in argv] or sorted(ROWS):
+        kept[b] = row(b)
+        text = write(kept)  # after each row: a killed run keeps the rows before
+    print(text)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
