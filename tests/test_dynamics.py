@@ -350,6 +350,23 @@ def test_floquet_multipliers_of_a_steady_state_are_exp_lambda_t(horizontal, turn
     assert res.table(4)[0].keys() == {"abs", "arg", "parity"}
 
 
+def test_cli_periodic_orbit_of_a_steady_state(tmp_path, capsys, horizontal):
+    """``--kind periodic`` on a steady state with a period guess of 100: the shot point closes
+    and its multipliers are exp(lambda T) of the state's leading eigenvalues, as the certified
+    stop would take them."""
+    system, state, spec = horizontal
+    path = state_file(tmp_path, state.positions, b=1000.0)
+    argv = ["stability", str(path), "--kind", "periodic", "--period", "100", "--json", "-q"]
+    assert main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["kind"] == "periodic" and out["residual"] < 1e-6
+    assert out["velocity"] == pytest.approx(state.velocity.tolist(), rel=1e-6)
+    leading = [row["abs"] for row in out["eigenvalues"][:2]]
+    expected = np.exp(spec.eigenvalues[:2].real * out["period"])
+    assert leading == pytest.approx(expected, rel=1e-3)
+    assert sorted(row["parity"] for row in out["eigenvalues"][:2]) == ["antisymmetric", "symmetric"]
+
+
 def test_period_guess_and_rigid_fit_of_a_wobbling_ring():
     base = equilibrium.ring(N, L0, "y")
     bump = np.zeros_like(base)

@@ -11,9 +11,9 @@ at all decides which of the two is the model's answer. For each row the last fra
 state file is made exactly mirror symmetric (the half sum of the frame and its reflection in
 the plane the run kept), the orbit through it is shot with the period of its run's analysis,
 and its multipliers are taken in the symmetric and the antisymmetric block, both as the
-certified stop takes them (:mod:`tiloop.run.certify`: flow maps at ``ORBIT_RTOL``, the period
-corrected along the flow, ``ORBIT_KRYLOV`` Arnoldi vectors per block, perturbations of
-``ORBIT_STEP``). A multiplier ``mu`` stands for the growth rate ``ln|mu| / T``.
+certified stop takes them (:func:`tiloop.run.certify.linearized_orbit`: flow maps at rtol
+1e-9, the period corrected along the flow, 8 Arnoldi vectors per block). A multiplier ``mu``
+stands for the growth rate ``ln|mu| / T``.
 
 It writes ``swinging.csv`` beside this file and the table into ``README.md`` between its
 ``swinging.py`` markers.
@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tiloop.dynamics import orbit, symmetry
+from tiloop.dynamics import symmetry
 from tiloop.model import scene as scenes
 from tiloop.model.system import build
 from tiloop.run import certify
@@ -70,19 +70,9 @@ def row(b: int) -> dict:
     system = build(scenes.loads(state["scene"]))
     shape, asymmetry = symmetrized(np.array(state["positions"]))
     cpu = time.process_time()
-    flow = certify.OrbitFlow(system)
-    found = orbit.shoot(
-        system,
-        shape,
-        period_guess(b, start),
-        flow=flow,
-        max_iterations=0,
-        accept=1e-3,  # the certified stop's default certify_tolerance [d]
-        difference=certify.ORBIT_STEP,
-    )
-    multipliers = orbit.floquet(
-        system, found, count=6, flow=flow, krylov=certify.ORBIT_KRYLOV, step=certify.ORBIT_STEP
-    )
+    # accept: the certified stop's default certify_tolerance [d]
+    shot = certify.linearized_orbit(system, shape, period_guess(b, start), 1e-3, count=6)
+    found, multipliers = shot.orbit, shot.multipliers
     rows = multipliers.rows(6)
     leading = {
         parity: next(r for r in rows if r["parity"] == parity and not r["drift"])
@@ -101,7 +91,7 @@ def row(b: int) -> dict:
         "arg_antisymmetric": leading["antisymmetric"]["arg"],
         "growth_antisymmetric": math.log(anti) / found.period,
         "error_max": max(r["error"] for r in rows),
-        "flow_maps": found.flows + multipliers.flows,
+        "flow_maps": found.flows + 1 + multipliers.flows,
         "cpu_seconds": time.process_time() - cpu,
     }
 

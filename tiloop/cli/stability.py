@@ -15,6 +15,11 @@ from tiloop.dynamics.critical import ContinuationError
 from tiloop.dynamics.equilibrium import NewtonError
 from tiloop.dynamics.orbit import OrbitError
 from tiloop.model.system import build
+from tiloop.run import certify
+
+CLOSURE = 1e-3
+"""Largest closure [d] of a shot periodic orbit that is reported (the certified stop's default
+``certify_tolerance``); the printed residual says how well it closes."""
 
 NEUTRAL = 1e-9
 """``|Re lambda|`` [1 / tau_b] below which the printed verdict is neutral (free-draining loops
@@ -239,10 +244,14 @@ def _orbit(args: argparse.Namespace, src, start: float) -> dict:
     if src.frames is None or len(src.frames) < 5:
         if args.period is None:
             raise ValueError(f"{args.state}: holds one frame; give a period guess with --period")
-        found = orbit.shoot(system, src.positions, args.period, log=_log(args))
+        start_shape, guess = src.positions, args.period
     else:
-        found = orbit.from_frames(system, src.frames, src.times, period=args.period, log=_log(args))
-    floquet = orbit.floquet(system, found, count=args.count)
+        start_shape = src.frames[0]
+        guess = orbit.period_guess(src.frames, src.times) if args.period is None else args.period
+    shot = certify.linearized_orbit(
+        system, start_shape, guess, CLOSURE, count=args.count, log=_log(args)
+    )
+    found, floquet = shot.orbit, shot.multipliers
     out = {
         "kind": "periodic",
         "residual": found.residual,

@@ -449,33 +449,6 @@ def shoot(
     )
 
 
-def from_frames(
-    system: System,
-    frames: np.ndarray,
-    times: np.ndarray,
-    period: float | None = None,
-    flow: Flow | None = None,
-    log: Callable[[str], None] | None = None,
-    **options,
-) -> PeriodicOrbit:
-    """Shooting from the first of a run's frames, the period guessed from the frames.
-
-    Parameters
-    ----------
-    system : System
-    frames : ndarray, shape (F, N, 3), float64 [d]
-    times : ndarray, shape (F,), float64 [tau_b]
-    period : float [tau_b], optional
-        Guess; default :func:`period_guess`.
-    flow : callable, optional
-    log : callable, optional
-    **options
-        For :func:`shoot`.
-    """
-    guess = period_guess(frames, times) if period is None else float(period)
-    return shoot(system, frames[0], guess, flow=flow, log=log, **options)
-
-
 def _arnoldi(apply: Callable[[np.ndarray], np.ndarray], basis: np.ndarray, m: int, seed: int):
     """Ritz pairs of ``basis^T A basis`` from ``m`` Arnoldi steps (``A`` maps the span of
     ``basis`` into itself up to rounding): values (m,), unit vectors in full coordinates

@@ -118,6 +118,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -677,39 +679,10 @@ class Certifier:
             return focus
         self.shootings += 1
         flow = OrbitFlow(self.system)
-        spent = [0]
-
-        def counted(x: np.ndarray, span: float) -> np.ndarray:
-            spent[0] += 1
-            return flow(x, span)
-
         try:
-            found = orbit.shoot(
-                self.system,
-                last,
-                rec.period,
-                flow=counted,
-                tol=ORBIT_CLOSURE,
-                max_iterations=ORBIT_ITERATIONS,
-                krylov=ORBIT_KRYLOV,
-                accept=self.tolerance,
-                budget=ORBIT_BUDGET,
-                difference=ORBIT_STEP,
-            )
-            samples = np.linspace(0.0, found.period, ORBIT_SAMPLES + 1)
-            path = flow.path(found.positions, samples)
-            spent[0] += 1
-            multipliers = orbit.floquet(
-                self.system,
-                found,
-                count=8,
-                flow=counted,
-                krylov=ORBIT_KRYLOV,
-                step=ORBIT_STEP,
-                base=path[-1],
-            )
+            shot = linearized_orbit(self.system, last, rec.period, self.tolerance, flow=flow)
         except (orbit.OrbitError, ValueError, FloatingPointError, np.linalg.LinAlgError) as exc:
-            self.flows += spent[0]
+            self.flows += flow.maps
             self._close("orbit", rec.residual, t)
             return {
                 "certified": False,
@@ -717,12 +690,13 @@ class Certifier:
                 "reason": f"no periodic orbit near the run ({exc})",
                 "recurrence": screen,
             }
-        self.flows += spent[0]
+        self.flows += flow.maps
         self.backoff = self.every
         self.gate.pop("orbit", None)
-        outcome = _orbit_outcome(t, found, multipliers, samples, path, last, self.margin)
+        found, path = shot.orbit, shot.path
+        outcome = _orbit_outcome(t, shot, last, self.margin)
         outcome["recurrence"] = screen
-        outcome["flow_maps"] = spent[0]
+        outcome["flow_maps"] = flow.maps
         stable = outcome["stable"]
         self.orbit_known = {"path": path.tolist(), "stable": stable}
         if not stable:
@@ -947,9 +921,12 @@ class OrbitFlow:
     def __init__(self, system: System) -> None:
         self.system = system
         self.integrator = Integrator("auto", ORBIT_RTOL, ORBIT_ATOL, 1 << 20)
+        self.maps = 0
+        """Integrations started so far (a flow map or a path each)."""
 
     def path(self, x: np.ndarray, times: np.ndarray) -> np.ndarray:
         """The state at ``times`` (shape (S,), from 0) started from ``x``, shape (S, N, 3) [d]."""
+        self.maps += 1
         frames: list[np.ndarray] = [np.asarray(x, dtype=np.float64).reshape(-1, 3)]
 
         def keep(block_times: np.ndarray, positions: np.ndarray, state: State | None) -> None:
@@ -965,17 +942,97 @@ class OrbitFlow:
         return self.path(x, np.array([0.0, float(span)]))[-1]
 
 
+@dataclass(frozen=True)
+class LinearizedOrbit:
+    """A periodic orbit found by shooting, its path over one period and its multipliers.
+
+    Attributes
+    ----------
+    orbit : PeriodicOrbit
+        The shot point (its ``residual`` the closure it reached [d]).
+    samples : ndarray, shape (S,), float64 [tau_b]
+        Times from the shot point, over one period.
+    path : ndarray, shape (S, N, 3), float64 [d]
+        The orbit's shapes at ``samples`` (lab frame from the shot point).
+    multipliers : Floquet
+        The leading Floquet multipliers, rigid and phase ones removed.
+    """
+
+    orbit: orbit.PeriodicOrbit
+    samples: np.ndarray
+    path: np.ndarray
+    multipliers: orbit.Floquet
+
+
+def linearized_orbit(
+    system: System,
+    start: np.ndarray,
+    period: float,
+    accept: float,
+    flow: OrbitFlow | None = None,
+    count: int = 8,
+    log: Callable[[str], None] | None = None,
+) -> LinearizedOrbit:
+    """The periodic orbit through (near) ``start`` and its Floquet multipliers, as the check
+    takes them (module docstring, steps 5 and 6): shooting on :class:`OrbitFlow` maps with
+    the period corrected along the flow and :data:`ORBIT_ITERATIONS` Newton iterations
+    (at most :data:`ORBIT_BUDGET` maps), the path sampled at :data:`ORBIT_SAMPLES` steps,
+    and :data:`ORBIT_KRYLOV` Arnoldi vectors per parity block.
+
+    Parameters
+    ----------
+    system : System
+    start : ndarray, shape (N, 3), float64 [d]
+    period : float [tau_b]
+        Period guess.
+    accept : float [d]
+        Largest closure of a shot point kept.
+    flow : OrbitFlow, optional
+        The flow maps (its ``maps`` count what was spent, also where this raises).
+    count : int
+        Multipliers wanted.
+    log : callable, optional
+        Shooting's progress lines.
+
+    Raises
+    ------
+    OrbitError
+        No point closing to within ``accept``, or a flow map that fails.
+    """
+    flow = flow or OrbitFlow(system)
+    found = orbit.shoot(
+        system,
+        start,
+        period,
+        flow=flow,
+        tol=ORBIT_CLOSURE,
+        max_iterations=ORBIT_ITERATIONS,
+        krylov=ORBIT_KRYLOV,
+        log=log,
+        accept=accept,
+        budget=ORBIT_BUDGET,
+        difference=ORBIT_STEP,
+    )
+    samples = np.linspace(0.0, found.period, ORBIT_SAMPLES + 1)
+    path = flow.path(found.positions, samples)
+    multipliers = orbit.floquet(
+        system,
+        found,
+        count=count,
+        flow=flow,
+        krylov=ORBIT_KRYLOV,
+        step=ORBIT_STEP,
+        base=path[-1],
+    )
+    return LinearizedOrbit(found, samples, path, multipliers)
+
+
 def _orbit_outcome(
-    t: float,
-    found: orbit.PeriodicOrbit,
-    multipliers: orbit.Floquet,
-    samples: np.ndarray,
-    path: np.ndarray,
-    last: np.ndarray,
-    margin: float,
+    t: float, shot: LinearizedOrbit, last: np.ndarray, margin: float
 ) -> dict[str, Any]:
     """The certificate's fields of a converged periodic orbit and its multipliers
     (JSON-ready), with ``stable`` and, if not, ``why``."""
+    found, multipliers, samples, path = shot.orbit, shot.multipliers, shot.samples, shot.path
     period = found.period
     bound = math.exp(-margin * period)
     flags = multipliers.quasi_neutral()
