@@ -52,6 +52,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from readme_table import into_readme
 
 from tiloop.dynamics import critical as crit
 from tiloop.dynamics import equilibrium, sources, spectrum
@@ -860,12 +861,6 @@ def _pairs(table: list[dict]) -> list[dict]:
     return [e for e in table if e["im"] >= -HOPF_IMAG]
 
 
-BEGIN = "<!-- begin: written by critical.py -->"
-END = "<!-- end: written by critical.py -->"
-BEGIN_ROWS = "<!-- begin: written by critical.py (rows) -->"
-END_ROWS = "<!-- end: written by critical.py (rows) -->"
-
-
 def render(cache: dict) -> None:
     table = rows(cache)
     with open(HERE / "critical.csv", "w", newline="") as fh:
@@ -932,22 +927,7 @@ def render(cache: dict) -> None:
         + "\n## Appendix checks\n\n"
         + appendix_markdown(cache)
     )
-    readme = HERE / "README.md"
-    if readme.is_file():
-        old = readme.read_text()
-        new = _between(old, BEGIN, END, text)
-        new = _between(new, BEGIN_ROWS, END_ROWS, disputed)
-        if new != old:
-            readme.write_text(new)
-
-
-def _between(text: str, begin: str, end: str, body: str) -> str:
-    """``text`` with what lies between the markers replaced by ``body`` (unchanged without)."""
-    if begin not in text or end not in text:
-        return text
-    head, rest = text.split(begin, 1)
-    _, tail = rest.split(end, 1)
-    return head + begin + "\n" + body + end + tail
+    into_readme({"critical.py": text, "critical.py (rows)": disputed})
 
 
 def main(argv: list[str] | None = None) -> int:

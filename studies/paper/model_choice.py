@@ -19,13 +19,13 @@ the same table into ``README.md`` between its ``model_choice.py`` markers; the t
 
 from __future__ import annotations
 
-import csv
 import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import tomllib
+from readme_table import into_readme, write_csv
 
 from tiloop.analysis import report
 from tiloop.campaign import chain
@@ -156,21 +156,10 @@ def main() -> None:
 
 def _write(records: list[dict[str, object]]) -> None:
     names = sorted({key for r in records for key in r}, key=lambda k: (k not in records[0], k))
-    with open(HERE / "model_choice.csv", "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=names)
-        writer.writeheader()
-        writer.writerows(records)
+    write_csv(HERE / "model_choice.csv", records, names)
     text = table(records)
     (HERE / "model_choice.md").write_text(text)
-    readme = HERE / "README.md"
-    begin, end = (
-        "<!-- begin: written by model_choice.py -->",
-        "<!-- end: written by model_choice.py -->",
-    )
-    old = readme.read_text()
-    if begin in old and end in old:
-        head, rest = old.split(begin, 1)
-        readme.write_text(head + begin + "\n" + text + end + rest.split(end, 1)[1])
+    into_readme({"model_choice.py": text})
 
 
 if __name__ == "__main__":

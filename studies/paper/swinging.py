@@ -29,6 +29,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from readme_table import into_readme, write_csv
 
 from tiloop.dynamics import symmetry
 from tiloop.model import scene as scenes
@@ -119,17 +120,9 @@ def write(kept: dict[int, dict]) -> str:
     for r in rows:
         for k, v in r.items():
             r[k] = int(v) if k in ("B", "flow_maps") else v if k == "frame" else float(v)
-    with open(HERE / "swinging.csv", "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(HERE / "swinging.csv", rows)
     text = table(rows)
-    readme = HERE / "README.md"
-    begin, end = "<!-- begin: written by swinging.py -->", "<!-- end: written by swinging.py -->"
-    old = readme.read_text()
-    if begin in old and end in old:
-        head, rest = old.split(begin, 1)
-        readme.write_text(head + begin + "\n" + text + end + rest.split(end, 1)[1])
+    into_readme({"swinging.py": text})
     return text
 
 

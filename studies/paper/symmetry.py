@@ -32,12 +32,12 @@ It writes ``symmetry.csv`` beside this file and the same table into ``README.md`
 
 from __future__ import annotations
 
-import csv
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from readme_table import into_readme, write_csv
 
 from tiloop.io.trajectory import read
 
@@ -147,17 +147,9 @@ def main() -> None:
         for path in sorted((HERE / "runs" / folder).glob("*_B??????.h5")):
             b = float(path.stem.split("_B")[1])
             rows.append({"run": f"{folder}/{path.stem}", "B": b, **breaking(path)})
-    with open(HERE / "symmetry.csv", "w", newline="") as stream:
-        writer = csv.DictWriter(stream, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(HERE / "symmetry.csv", rows)
     text = table(rows)
-    readme = HERE / "README.md"
-    begin, end = "<!-- begin: written by symmetry.py -->", "<!-- end: written by symmetry.py -->"
-    old = readme.read_text()
-    if begin in old and end in old:
-        head, rest = old.split(begin, 1)
-        readme.write_text(head + begin + "\n" + text + end + rest.split(end, 1)[1])
+    into_readme({"symmetry.py": text})
     print(text)
 
 
