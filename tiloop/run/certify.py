@@ -664,7 +664,9 @@ class Certifier:
             return moving
         last = frames[-1]
         if self.orbit_known is not None and not self.orbit_known["stable"]:
-            if path_distance(last, np.array(self.orbit_known["path"])) <= LINEAR_BOUND:
+            # a checkpoint of an earlier version kept the shot point only
+            path = self.orbit_known.get("path") or [self.orbit_known["positions"]]
+            if path_distance(last, np.array(path)) <= LINEAR_BOUND:
                 return None  # still in the linear reach of the orbit found unstable
         if not self._open("orbit", rec.residual):
             self.backoff = min(2.0 * self.backoff, BACKOFF_LIMIT * self.every)
