@@ -33,6 +33,7 @@ from readme_table import into_readme, write_csv
 
 from tiloop.dynamics import symmetry
 from tiloop.model import scene as scenes
+from tiloop.model.scene import SCHEMA
 from tiloop.model.system import build
 from tiloop.run import certify
 
@@ -71,8 +72,11 @@ def row(b: int) -> dict:
     system = build(scenes.loads(state["scene"]))
     shape, asymmetry = symmetrized(np.array(state["positions"]))
     cpu = time.process_time()
-    # accept: the certified stop's default certify_tolerance [d]
-    shot = certify.linearized_orbit(system, shape, period_guess(b, start), 1e-3, count=6)
+    flow = certify.OrbitFlow(system)
+    accept = SCHEMA["run"]["certify_tolerance"].default  # as the certified stop keeps it
+    shot = certify.linearized_orbit(
+        system, shape, period_guess(b, start), accept, flow=flow, count=6
+    )
     found, multipliers = shot.orbit, shot.multipliers
     rows = multipliers.rows(6)
     leading = {
@@ -92,7 +96,7 @@ def row(b: int) -> dict:
         "arg_antisymmetric": leading["antisymmetric"]["arg"],
         "growth_antisymmetric": math.log(anti) / found.period,
         "error_max": max(r["error"] for r in rows),
-        "flow_maps": found.flows + 1 + multipliers.flows,
+        "flow_maps": flow.maps,
         "cpu_seconds": time.process_time() - cpu,
     }
 

@@ -14,10 +14,11 @@ from tiloop.dynamics import critical, equilibrium, orbit, sources, spectrum
 from tiloop.dynamics.critical import ContinuationError
 from tiloop.dynamics.equilibrium import NewtonError
 from tiloop.dynamics.orbit import OrbitError
+from tiloop.model.scene import SCHEMA
 from tiloop.model.system import build
 from tiloop.run import certify
 
-CLOSURE = 1e-3
+CLOSURE = SCHEMA["run"]["certify_tolerance"].default
 """Largest closure [d] of a shot periodic orbit that is reported (the certified stop's default
 ``certify_tolerance``); the printed residual says how well it closes."""
 

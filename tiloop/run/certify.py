@@ -261,15 +261,15 @@ def path_distance(shape: np.ndarray, path: np.ndarray) -> float:
     0.0
     """
     path = np.asarray(path, dtype=np.float64)
-    nearest = int(np.argmin([shape_distance(shape, p) for p in path]))
-    best = shape_distance(shape, path[nearest])
+    distances = [shape_distance(shape, p) for p in path]
+    nearest = int(np.argmin(distances))
+    best = distances[nearest]
+    a = path[nearest] - path[nearest].mean(axis=0)
+    x = aligned(shape, path[nearest])
     for other in (nearest - 1, nearest + 1):
         if not 0 <= other < len(path):
             continue
-        a = path[nearest] - path[nearest].mean(axis=0)
-        b = path[other] - path[other].mean(axis=0)
-        x = aligned(shape, path[nearest])
-        step = b - a
+        step = path[other] - path[other].mean(axis=0) - a
         s = float(np.clip(np.sum((x - a) * step) / max(float(np.sum(step * step)), 1e-300), 0, 1))
         point = a + s * step
         best = min(best, float(np.linalg.norm(aligned(shape, point) - point, axis=1).max()))
