@@ -1,8 +1,10 @@
-"""The mirror-symmetric swinging orbits of the study's model and their Floquet multipliers,
-split by parity about the mirror plane.
+"""The mirror-symmetric swinging orbits of the study's model (L = 2 + lubrication) and of its
+closest variant (L = 2 without lubrication) and their Floquet multipliers, split by parity
+about the mirror plane.
 
-    python studies/paper/swinging.py            # both rows (about 15 CPU-minutes)
-    python studies/paper/swinging.py 37244      # one row
+    python studies/paper/swinging.py            # every row (about 8 CPU-minutes each)
+    python studies/paper/swinging.py 37244      # the rows at one B
+    python studies/paper/swinging.py 35993 L2   # the rows at one B of one model
 
 The paper's swinging at 35993 has no net drift per cycle and the one at 37244 about 2 d per
 cycle; tiloop's swinging runs keep their mirror plane (to 4e-4 d), so their half-cycles are
@@ -39,11 +41,12 @@ from tiloop.run import certify
 
 HERE = Path(__file__).resolve().parent
 ROWS = {
-    35993: ("state/symmetric/flat-p0_B035993.json", "flat-p0", "unseeded flat start"),
-    37244: ("state/flat_certified/flat_B037244.json", "flat", "seeded flat start"),
+    (35993, "L2+lub"): ("state/symmetric/flat-p0_B035993.json", "flat-p0", "unseeded flat start"),
+    (37244, "L2+lub"): ("state/flat_certified/flat_B037244.json", "flat", "seeded flat start"),
+    (35993, "L2"): ("state/nolub/flat_B035993.json", "flat", "seeded flat start"),
 }
-"""B: the state file, the results.csv start whose T_swing is the period guess, and the run
-the state comes from."""
+"""(B, model as results.csv names it): the state file, the results.csv start whose T_swing
+is the period guess, and the run the state comes from."""
 
 
 def symmetrized(positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -57,17 +60,17 @@ def symmetrized(positions: np.ndarray) -> tuple[np.ndarray, float]:
     return 0.5 * (r.ravel() + reflect @ r.ravel()).reshape(-1, 3), planes[0].error
 
 
-def period_guess(b: int, start: str) -> float:
+def period_guess(b: int, model: str, start: str) -> float:
     with open(HERE / "results.csv") as f:
         for row in csv.DictReader(f):
-            if row["start"] == start and row["model"] == "L2+lub" and float(row["B"]) == b:
+            if row["start"] == start and row["model"] == model and float(row["B"]) == b:
                 return float(row["T_swing"])
-    raise KeyError(f"no {start} row at B = {b} in results.csv")
+    raise KeyError(f"no {start} row of {model} at B = {b} in results.csv")
 
 
-def row(b: int) -> dict:
+def row(b: int, model: str) -> dict:
     """The orbit and its leading multipliers of one row (one flow map about 25 CPU s)."""
-    path, start, origin = ROWS[b]
+    path, start, origin = ROWS[b, model]
     state = json.loads((HERE / path).read_text())
     system = build(scenes.loads(state["scene"]))
     shape, asymmetry = symmetrized(np.array(state["positions"]))
@@ -75,7 +78,7 @@ def row(b: int) -> dict:
     flow = certify.OrbitFlow(system)
     accept = SCHEMA["run"]["certify_tolerance"].default  # as the certified stop keeps it
     shot = certify.linearized_orbit(
-        system, shape, period_guess(b, start), accept, flow=flow, count=6
+        system, shape, period_guess(b, model, start), accept, flow=flow, count=6
     )
     found, multipliers = shot.orbit, shot.multipliers
     rows = multipliers.rows(6)
@@ -86,6 +89,7 @@ def row(b: int) -> dict:
     anti = leading["antisymmetric"]["abs"]
     return {
         "B": b,
+        "model": model,
         "frame": f"{origin}, t = {state['t']:g}",
         "asymmetry": asymmetry,
         "period": found.period,
@@ -103,14 +107,16 @@ def row(b: int) -> dict:
 
 def table(rows: list[dict]) -> str:
     lines = [
-        "| B | frame | mirror asymmetry before [d] | period | closure [d] | drift per period [d] "
-        "| leading mu, symmetric | leading mu, antisymmetric (arg) | its growth [1/tau_b] "
+        "| B | model | frame | mirror asymmetry before [d] | period | closure [d] "
+        "| drift per period [d] | leading mu, symmetric | leading mu, antisymmetric (arg) "
+        "| its growth [1/tau_b] "
         "| flow maps | CPU s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['B']} | {r['frame']} | {r['asymmetry']:.1e} | {r['period']:.6g} | "
+            f"| {r['B']} | {r['model']} | {r['frame']} | {r['asymmetry']:.1e} | "
+            f"{r['period']:.6g} | "
             f"{r['closure']:.1e} | {r['drift_per_period']:.2g} | {r['mu_symmetric']:.5f} | "
             f"{r['mu_antisymmetric']:.5f} ({r['arg_antisymmetric']:+.3g}) | "
             f"{r['growth_antisymmetric']:+.2e} | {r['flow_maps']} | {r['cpu_seconds']:.0f} |"
@@ -118,12 +124,12 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write(kept: dict[int, dict]) -> str:
+def write(kept: dict[tuple[int, str], dict]) -> str:
     """``swinging.csv`` and the README table from the rows computed so far; the table."""
     rows = [dict(r) for _, r in sorted(kept.items())]
     for r in rows:
         for k, v in r.items():
-            r[k] = int(v) if k in ("B", "flow_maps") else v if k == "frame" else float(v)
+            r[k] = int(v) if k in ("B", "flow_maps") else v if k in ("model", "frame") else float(v)
     write_csv(HERE / "swinging.csv", rows)
     text = table(rows)
     into_readme({"swinging.py": text})
@@ -134,11 +140,13 @@ def main(argv: list[str]) -> None:
     kept = {}
     if (HERE / "swinging.csv").exists():
         with open(HERE / "swinging.csv") as f:
-            kept = {int(r["B"]): r for r in csv.DictReader(f)}
-    for b in [int(a) for a in argv] or sorted(ROWS):
-        kept[b] = row(b)
-        text = write(kept)  # after each row: a killed run keeps the rows before
-    print(text)
+            kept = {(int(r["B"]), r["model"]): r for r in csv.DictReader(f)}
+    chosen_b = {int(a) for a in argv if a.isdigit()}
+    chosen_model = {a for a in argv if not a.isdigit()}
+    for b, model in sorted(ROWS):
+        if (not chosen_b or b in chosen_b) and (not chosen_model or model in chosen_model):
+            kept[b, model] = row(b, model)
+            print(write(kept))  # after each row: a killed run keeps the rows before
 
 
 if __name__ == "__main__":
