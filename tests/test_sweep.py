@@ -104,9 +104,9 @@ def fake_run(scene_path, output_path, resume=False, arch=None, progress=False, s
     return SimpleNamespace(status=0, message="finished")
 
 
-def _write_sweep(tmp_path: Path, body: str) -> Path:
+def _write_sweep(tmp_path: Path, body: str, name: str = "sweep.toml") -> Path:
     (tmp_path / "base.toml").write_text(SCENE)
-    path = tmp_path / "sweep.toml"
+    path = tmp_path / name
     path.write_text('scene = "base.toml"\n' + body)
     return path
 
@@ -173,6 +173,23 @@ def test_scene_files_carry_b_initial_and_overrides(tmp_path):
     assert scenes.load(tasks[0].scene).initial.tilt_deg == 80
     manifest = json.loads((tmp_path / "out" / "sweep.json").read_text())
     assert [r["B"] for r in manifest["runs"]] == [5000, 13501.5, 5000, 13501.5]
+
+
+def test_a_second_sweep_into_the_folder_keeps_the_first_ones_runs_listed(tmp_path):
+    """A sweep over other values of B into the same folder adds its runs to the manifest; the
+    runs it shares are listed once, and a run whose scene file is gone is dropped."""
+    first = _write_sweep(tmp_path, "B = [5000, 7000]\n", name="first.toml")
+    second = _write_sweep(tmp_path, "B = [7000, 9000]\n", name="second.toml")
+    out = tmp_path / "out"
+    sweep.prepare(sweep.load(first), out)
+    sweep.prepare(sweep.load(second), out)
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert [r["name"] for r in manifest["runs"]] == ["B007000", "B009000", "B005000"]
+    assert manifest["sweep"] == str(second)
+    (out / "B005000.toml").unlink()
+    sweep.prepare(sweep.load(second), out)
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert [r["name"] for r in manifest["runs"]] == ["B007000", "B009000"]
 
 
 PACKAGED = sorted((Path(sweep.__file__).parents[1] / "scenes").glob("sweep_*.toml"))

@@ -385,7 +385,9 @@ def prepare(
     """Write the run scenes and the manifest into ``out``; return all tasks.
 
     A run's scene that differs from the sweep's only in ``t_end`` is kept: the run is continued
-    to the new ``t_end`` in segments (:mod:`tiloop.campaign.chain`).
+    to the new ``t_end`` in segments (:mod:`tiloop.campaign.chain`). Runs of an earlier sweep
+    into ``out`` that this one does not name (other values of B) stay in the manifest, so
+    that ``tiloop phase-diagram`` of the folder still finds them.
 
     Raises
     ------
@@ -405,23 +407,39 @@ def prepare(
                 f"{path}: holds a run made from a different scene; use another --out folder"
             )
         path.write_text(text)
+    runs = [
+        {
+            "name": t.name,
+            "B": t.b,
+            "initial": t.initial,
+            "scene": Path(t.scene).name,
+            "trajectory": Path(t.output).name,
+            "t_end": t.t_end,
+        }
+        for t in all_tasks
+    ]
     manifest = {
         "title": sweep.title,
         "sweep": str(sweep.source),
-        "runs": [
-            {
-                "name": t.name,
-                "B": t.b,
-                "initial": t.initial,
-                "scene": Path(t.scene).name,
-                "trajectory": Path(t.output).name,
-                "t_end": t.t_end,
-            }
-            for t in all_tasks
-        ],
+        "runs": runs + _earlier_runs(out, {run["name"] for run in runs}),
     }
     (out / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
     return all_tasks
+
+
+def _earlier_runs(out: Path, names: set[str]) -> list[dict]:
+    """The runs of ``out``'s present manifest not in ``names`` whose scene file is still there."""
+    try:
+        earlier = json.loads((out / MANIFEST).read_text())["runs"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [
+        run
+        for run in earlier
+        if isinstance(run, dict)
+        and run.get("name") not in names
+        and (out / str(run.get("scene", ""))).is_file()
+    ]
 
 
 # ---------------------------------------------------------------------------------------------
