@@ -7,15 +7,15 @@ about the mirror plane.
     python studies/paper/swinging.py 35993 L2   # the rows at one B of one model
 
 The paper's swinging at 35993 has no net drift per cycle and the one at 37244 about 2 d per
-cycle; tiloop's swinging runs keep their mirror plane (to 4e-4 d), so their half-cycles are
-mirror images and they drift 0.001 d per cycle. Whether the symmetric orbit is an attractor
-at all decides which of the two is the model's answer. For each row the last frame of its
-state file is made exactly mirror symmetric (the half sum of the frame and its reflection in
-the plane the run kept), the orbit through it is shot with the period of its run's analysis,
-and its multipliers are taken in the symmetric and the antisymmetric block, both as the
-certified stop takes them (:func:`tiloop.run.certify.linearized_orbit`: flow maps at rtol
-1e-9, the period corrected along the flow, 8 Arnoldi vectors per block). A multiplier ``mu``
-stands for the growth rate ``ln|mu| / T``.
+cycle; the study model's swinging runs keep their mirror plane (to 4e-4 d), so their
+half-cycles are mirror images and they drift 0.001 d per cycle. Whether the symmetric orbit
+is an attractor at all decides which of the two is the model's answer. For each row the last
+frame of its state file is made exactly mirror symmetric (the half sum of the frame and its
+reflection in the plane the run kept), the orbit through it is shot with the period of its
+run's analysis, and its multipliers are taken in the symmetric and the antisymmetric block,
+both as the certified stop takes them (:func:`tiloop.run.certify.linearized_orbit`: flow
+maps at rtol 1e-9, the period corrected along the flow, 8 Arnoldi vectors per block). A
+multiplier ``mu`` stands for the growth rate ``ln|mu| / T``.
 
 It writes ``swinging.csv`` beside this file and the table into ``README.md`` between its
 ``swinging.py`` markers.
@@ -143,6 +143,11 @@ def main(argv: list[str]) -> None:
             kept = {(int(r["B"]), r["model"]): r for r in csv.DictReader(f)}
     chosen_b = {int(a) for a in argv if a.isdigit()}
     chosen_model = {a for a in argv if not a.isdigit()}
+    unknown = sorted(chosen_model - {model for _, model in ROWS})
+    unknown += sorted(str(b) for b in chosen_b - {b for b, _ in ROWS})
+    if unknown:
+        known = ", ".join(f"{b} {model}" for b, model in sorted(ROWS))
+        sys.exit(f"swinging.py: no row for {', '.join(unknown)}; the rows: {known}")
     for b, model in sorted(ROWS):
         if (not chosen_b or b in chosen_b) and (not chosen_model or model in chosen_model):
             kept[b, model] = row(b, model)
