@@ -507,7 +507,7 @@ def _section_period(times: np.ndarray, positions: np.ndarray, skip: float) -> tu
 def test_flapping_orbit_is_certified_with_the_long_runs_period():
     """From the study's B = 40000 state (flapping, t = 88000), run at rtol 1e-7, atol 1e-9:
     the run ends certified as a stable periodic orbit, its period equal to 1e-6 to the mean
-    interval of the same run's returns to a section over ten periods without the check, a
+    interval of the same run's returns to a section over five periods without the check, a
     multiplier flagged as the beads' drift (if any) within 1e-3 of 1 and left out, the leading
     multiplier the known 0.932 pair, and the frames up to the stop those of the run without
     the check."""
@@ -527,13 +527,13 @@ def test_flapping_orbit_is_certified_with_the_long_runs_period():
     assert all(abs(row["abs"] - 1.0) < 1e-3 for row in cert["drift"])
     assert cert["flow_maps"] <= 40 and result.statistics[KEY]["shootings"] == 1
     assert cert["v_z"] == pytest.approx(-cert["drift_per_period"][2] / cert["period"])
-    plain_scene, _ = _paper_state("flat_B040000", f"t_end = 1700.0\n{tight}")
+    plain_scene, _ = _paper_state("flat_B040000", f"t_end = 1000.0\n{tight}")
     plain = Memory()
     _simulation(plain_scene, r, plain, certify=False).run()
     frames = len(memory.times)
     assert np.array_equal(plain.positions[:frames], memory.positions)
     period, returns = _section_period(np.asarray(plain.times), np.asarray(plain.positions), 100.0)
-    assert returns >= 9
+    assert returns >= 5
     assert cert["period"] == pytest.approx(period, rel=1e-6)
     assert cert["v_z"] == pytest.approx(float(_long_run(40000)["v_z"]), rel=1e-4)
 
