@@ -1,10 +1,10 @@
 """Periodic orbit and Floquet multipliers of a study state (default: flapping, B = 40000).
 
-Newton-Krylov shooting from the state file's frame with a period guess
-(:mod:`tiloop.dynamics.orbit`), then the leading Floquet multipliers from the monodromy matrix
-of the variational equations (:func:`tiloop.dynamics.floquet.monodromy`). The flow maps are the
-package's integrator at rtol 1e-7, atol 1e-9 [d]; each shooting product is one flow over a
-period (about 23 CPU s for the flapping period at N = 36, L = 2 + lubrication).
+Shooting from the state file's frame with a period guess (:func:`tiloop.dynamics.orbit.shoot`:
+the period corrected along the flow, then Newton's method with the flow map's exact Jacobian
+from the variational equations), then the leading Floquet multipliers from the converged
+orbit's monodromy matrix (:func:`tiloop.dynamics.floquet.monodromy`). The flow maps are the
+package's integrator at rtol 1e-7, atol 1e-9 [d].
 
 Usage (from the repository root)::
 
@@ -45,16 +45,7 @@ def main() -> None:
     flow = FlowMap(system, 1e-7, 1e-9)
     lines: list[str] = []
     cpu = time.process_time()
-    orb = orbit.shoot(
-        system,
-        src.positions,
-        args.period,
-        flow=flow,
-        tol=1e-5,
-        max_iterations=3,
-        krylov=20,
-        log=lines.append,
-    )
+    orb = orbit.shoot(system, src.positions, args.period, flow=flow, accept=1e-2, log=lines.append)
     fl = floquet(system, orb, count=8, flow=flow)  # the variational equations' monodromy
     cpu = time.process_time() - cpu
     rows = [

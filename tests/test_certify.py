@@ -555,7 +555,7 @@ class _Oscillator:
         self.modes[0, :, 2], self.modes[1, :, 2] = np.cos(2 * angle), np.sin(2 * angle)
         self.modes /= np.linalg.norm(self.modes[0])
         self.mobility = self
-        self.flows = 0
+        self.maps = 0
 
     def split(self, x):
         y = x - x.mean(axis=0)
@@ -572,7 +572,7 @@ class _Oscillator:
         return da * self.modes[0] + db * self.modes[1] - rest + [0.0, 0.0, -1.5]
 
     def __call__(self, x, t):
-        self.flows += 1
+        self.maps += 1
         c, a, b, rest = self.split(np.asarray(x, dtype=np.float64).reshape(-1, 3))
         r0, phase = np.hypot(a, b), np.arctan2(b, a) + self.omega * t
         if r0 > 1.3:
@@ -582,40 +582,23 @@ class _Oscillator:
         return shape + np.exp(-t) * rest + c + [0.0, 0.0, -1.5 * t]
 
 
-def test_shooting_limits_and_backtracks_its_steps():
-    """From radius 0.7, where a full Newton step jumps past radius 1.3 (no value there: the
-    unlimited step of earlier versions ended in NaN), shooting with limited, backtracked steps
-    converges to the cycle: period 7 and radius 1 to 1e-7, the drift per period that of the
-    sinking centre."""
-    osc, radius = _Oscillator(), 0.7
-    start = (
-        osc.ring + radius * osc.modes[0] + 0.02 * np.random.default_rng(2).standard_normal((6, 3))
-    )
-    found = orbit.shoot(osc, start, 7.4, flow=osc, tol=1e-10, max_iterations=30, krylov=20)
-    _, a, b, _ = osc.split(found.positions)
-    assert found.period == pytest.approx(7.0, rel=1e-7) and np.hypot(a, b) == pytest.approx(
-        1.0, abs=1e-7
-    )
-    assert found.residual < 1e-10 and found.drift[2] == pytest.approx(-1.5 * 7.0, rel=1e-7)
-    assert found.flows == osc.flows
-
-
 def test_shooting_corrects_the_period_along_the_flow():
     """On the cycle with a period guess 0.7 % long, the closure lies along the flow; the
     period's corrections alone (no Newton iteration) bring it from 2e-2 to below 1e-6 d, for
     three flow maps."""
     osc = _Oscillator()
     start = osc.ring + osc.modes[0]
-    found = orbit.shoot(osc, start, 7.05, flow=osc, max_iterations=0, accept=1e-6)
-    assert osc.flows == 1 + orbit.PERIOD_CORRECTIONS and found.iterations == 0
+    found = orbit.shoot(osc, start, 7.05, flow=osc, iterations=0, accept=1e-6)
+    assert osc.maps == 1 + orbit.PERIOD_CORRECTIONS and found.iterations == 0
+    assert found.flow_jacobian is None
     assert found.period == pytest.approx(7.0, rel=1e-6) and found.residual < 1e-6
     first = osc(start, 7.05) - (start + [0.0, 0.0, -1.5 * 7.05])
     assert np.abs(first).max() > 2e-2
     # a closure the period's corrections cannot reach says what would
-    with pytest.raises(orbit.OrbitError, match="after 0 Newton iterations .*later frame"):
+    with pytest.raises(orbit.OrbitError, match="too far for Newton's method: .*later frame"):
         again = _Oscillator()
         off = again.ring + 1.2 * again.modes[0]  # 0.2 off the cycle
-        orbit.shoot(again, off, 7.05, flow=again, max_iterations=0, accept=1e-6)
+        orbit.shoot(again, off, 7.05, flow=again, accept=1e-6)
 
 
 def test_an_orbit_found_unstable_is_not_shot_again_while_the_run_stays_near_it(monkeypatch):
@@ -648,11 +631,6 @@ def test_an_orbit_found_unstable_is_not_shot_again_while_the_run_stays_near_it(m
     monkeypatch.setattr(Certifier, "_solve", lambda self, t, guess, last: None)
     monkeypatch.setattr(orbit, "shoot", shoot)
     monkeypatch.setattr(floquet_module, "floquet", floquet)
-    monkeypatch.setattr(
-        shooting,
-        "newton",
-        lambda system, found, flow, log=None: (found, np.eye(found.positions.size)),
-    )
     monkeypatch.setattr(FlowMap, "path", path)
     for times, frames in _blocks([on_orbit] * 8, every=500.0, block=256):
         certifier.after_block(times, frames)

@@ -339,12 +339,12 @@ def rpy_flapping():
 def test_newton_shooting_closes_the_orbit_to_1e_9(rpy_flapping):
     """Newton on the shooting equations with the flow map's exact Jacobian (the variational
     equations) closes the flapping orbit to 1e-9 d from the run's frame."""
-    from tiloop.dynamics.shooting import ORBIT_NEWTON_ITERATIONS
+    from tiloop.dynamics.orbit import NEWTON_ITERATIONS
 
     _, shot, lines = rpy_flapping
     history = "\n".join(lines)
     assert shot.orbit.residual < 1e-9, history
-    assert 1 <= shot.orbit.iterations <= ORBIT_NEWTON_ITERATIONS, history
+    assert 1 <= shot.orbit.iterations <= NEWTON_ITERATIONS, history
 
 
 @pytest.mark.slow

@@ -28,7 +28,7 @@ CLOSURE = SCHEMA["run"]["certify_tolerance"].default
 
 START_CLOSURE = 10.0 * CLOSURE
 """Largest closure [d] of the period-corrected start from which Newton's method
-(:func:`tiloop.dynamics.shooting.newton`) is tried: a frame of a run near the orbit closes to
+(:func:`tiloop.dynamics.orbit.shoot`) is tried: a frame of a run near the orbit closes to
 a few 1e-3 d (a swing at B = 20000, RPY, at t = 2000: 4.5e-3 d)."""
 
 MARGIN = SCHEMA["run"]["certify_margin"].default

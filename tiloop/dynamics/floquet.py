@@ -12,7 +12,6 @@ bifurcation.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +22,7 @@ from tiloop.dynamics import symmetry
 from tiloop.dynamics.flow import FlowMap
 from tiloop.dynamics.orbit import TURN_FREE, PeriodicOrbit, shape_velocity, turn_matrix
 from tiloop.dynamics.spectrum import SLIDE_OVERLAP, rigid_basis
+from tiloop.dynamics.variational import variational
 from tiloop.model.system import System
 
 
@@ -92,101 +92,31 @@ class Floquet:
         ]
 
 
-VARIATIONAL_STEPS = 64
-"""Fewest steps of :func:`variational` over one period (three-stage Radau IIA, fifth order)."""
-
-VARIATIONAL_STEP = 2.0
-"""Longest step [tau_b] of :func:`variational`: fifth order in a step small against the
-orbit's own time scales (rotation and shape change at 0.02-0.04 / tau_b)."""
-
-
-def default_steps(period: float) -> int:
-    """Steps of :func:`variational` over ``period`` [tau_b]: at least
-    :data:`VARIATIONAL_STEPS`, none longer than :data:`VARIATIONAL_STEP`."""
-    return max(VARIATIONAL_STEPS, math.ceil(period / VARIATIONAL_STEP))
-
-
-_RADAU_C = np.array([(4.0 - np.sqrt(6.0)) / 10.0, (4.0 + np.sqrt(6.0)) / 10.0, 1.0])
-_RADAU_A = np.array(
-    [
-        [(88.0 - 7.0 * np.sqrt(6.0)) / 360.0, (296.0 - 169.0 * np.sqrt(6.0)) / 1800.0,
-         (-2.0 + 3.0 * np.sqrt(6.0)) / 225.0],
-        [(296.0 + 169.0 * np.sqrt(6.0)) / 1800.0, (88.0 + 7.0 * np.sqrt(6.0)) / 360.0,
-         (-2.0 - 3.0 * np.sqrt(6.0)) / 225.0],
-        [(16.0 - np.sqrt(6.0)) / 36.0, (16.0 + np.sqrt(6.0)) / 36.0, 1.0 / 9.0],
-    ]
-)  # fmt: skip
-"""Butcher tableau of the three-stage Radau IIA method (stiffly accurate: its last row is the
-weights)."""
-
-
-def variational(
-    system: System,
-    orbit: PeriodicOrbit,
-    flow: FlowMap | None = None,
-    steps: int | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """The flow map over the orbit's period and its exact Jacobian, by the variational
-    equations ``dPhi/dt = J(x(t)) Phi``, ``Phi(0) = I``.
-
-    ``J`` is the exact Jacobian of the motion (:func:`tiloop.dynamics.jacobian.jacobian`) at
-    the shapes of the path from ``orbit.positions`` at the stage times of ``steps`` equal steps
-    (by ``flow``, one map). The linear equations are integrated by the three-stage Radau IIA
-    method: L-stable, so the stiff bonds' modes are damped as they are (their multipliers near
-    0, not near 1), fifth order on the slow ones. No perturbed flow map is differenced: the
-    matrix is as smooth in the orbit as the path, whatever the integrator's steps.
-
-    Parameters
-    ----------
-    system : System
-    orbit : PeriodicOrbit
-        Its ``positions`` and ``period`` (a point and a time; it need not close).
-    flow : FlowMap, optional
-    steps : int, optional
-        Default :func:`default_steps` of the period.
-
-    Returns
-    -------
-    end : ndarray, shape (N, 3), float64 [d]
-        ``phi_T(x0)``, the state after the period (the last stage time is the step's end).
-    phi : ndarray, shape (3N, 3N), float64, dimensionless
-        ``d phi_T / d x0``.
-    """
-    from tiloop.dynamics import jacobian  # the exact Jacobian of the motion
-
-    flow = flow or FlowMap(system)
-    steps = default_steps(orbit.period) if steps is None else int(steps)
-    h = orbit.period / steps
-    times = ((np.arange(steps)[:, None] + _RADAU_C[None, :]) * h).ravel()
-    path = flow.path(orbit.positions, np.concatenate([[0.0], times]))[1:]
-    n3 = orbit.positions.size
-    phi = np.eye(n3)
-    for k in range(steps):
-        jac = [jacobian.jacobian(system, path[3 * k + i], check=False).matrix for i in range(3)]
-        # stages K_i = J_i (Phi + h sum_j a_ij K_j): (I - h [a_ij J_i]) K = [J_i Phi]
-        big = np.eye(3 * n3)
-        for a in range(3):
-            for b in range(3):
-                big[a * n3 : (a + 1) * n3, b * n3 : (b + 1) * n3] -= h * _RADAU_A[a, b] * jac[a]
-        stages = np.linalg.solve(big, np.concatenate([j @ phi for j in jac]))
-        phi = phi + h * sum(_RADAU_A[2, i] * stages[i * n3 : (i + 1) * n3] for i in range(3))
-    return path[-1], phi
-
-
 def monodromy(
     system: System,
     orbit: PeriodicOrbit,
     flow: FlowMap | None = None,
     steps: int | None = None,
 ) -> np.ndarray:
-    """The monodromy matrix of ``orbit``, the turn removed: ``M = R_z(-theta) Phi(T)`` with
-    ``Phi`` of :func:`variational`.
+    """The monodromy matrix of ``orbit``, the turn removed: ``M = R_z(-theta) Phi(T)``, with
+    ``Phi`` the orbit's own (``orbit.flow_jacobian``, from its Newton shooting) or of the
+    variational equations at its point (:func:`tiloop.dynamics.variational.variational`).
+
+    Parameters
+    ----------
+    system : System
+    orbit : PeriodicOrbit
+    flow : FlowMap, optional
+    steps : int, optional
+        Steps of the variational equations (their default where None).
 
     Returns
     -------
     ndarray, shape (3N, 3N), float64, dimensionless
     """
-    _, phi = variational(system, orbit, flow, steps)
+    phi = orbit.flow_jacobian
+    if phi is None or steps is not None:
+        _, phi = variational(system, orbit.positions, orbit.period, flow, steps)
     back = np.kron(np.eye(len(orbit.positions)), turn_matrix(-orbit.turn))
     return back @ phi
 

@@ -6,9 +6,12 @@ invariant under: ``phi_T(x0) = R_z(theta) (x0 - c0) + c0 + d``, with ``phi_T`` t
 about the vertical per period [rad]. Unknowns ``(x0, T, d, theta)``, 3N + 5; equations: the
 closure (3N), the centre of mass of ``x0`` at the origin (3), no turn of ``x0`` against the start
 (1), and a Poincare section through the start, ``<f, x0 - x_start> = 0`` with ``f`` the start's
-shape velocity (its rigid part removed) (1). Newton's method with GMRES on finite differences of
-the flow map (matrix free, one integration per product; the fast modes contract strongly over a
-period, so few products are needed).
+shape velocity (its rigid part removed) (1).
+
+:func:`shoot` first corrects the period guess along the flow (a closure that lies along the
+flow is a period error), then runs Newton's method on the equations with the flow map's exact
+Jacobian ``d phi_T / d x0`` (:func:`tiloop.dynamics.variational.variational`: no flow map is
+differenced), each step backtracked until the closure decreases.
 
 The flow map is :class:`tiloop.dynamics.flow.FlowMap` (the package's integrator at tight
 tolerances) unless the caller passes another. The orbit's Floquet multipliers are in
@@ -21,15 +24,15 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.sparse.linalg import LinearOperator, gmres
 
 from tiloop.analysis.modes.geometry import align_about_z
 from tiloop.dynamics.equilibrium import rotation_generator
-from tiloop.dynamics.flow import Flow, FlowError, FlowMap
+from tiloop.dynamics.flow import FlowError, FlowMap
 from tiloop.dynamics.spectrum import rigid_basis
+from tiloop.dynamics.variational import variational
 from tiloop.model.system import System
 
 
@@ -58,6 +61,8 @@ class PeriodicOrbit:
     flows : int
         Flow-map integrations spent.
     cpu_seconds : float
+    flow_jacobian : ndarray, shape (3N, 3N), float64, optional
+        ``d phi_T / d x0`` at ``positions`` (the turn not removed), where shooting computed it.
     """
 
     positions: np.ndarray
@@ -68,6 +73,7 @@ class PeriodicOrbit:
     iterations: int
     flows: int
     cpu_seconds: float
+    flow_jacobian: np.ndarray | None = field(default=None, repr=False)
 
 
 def turn_matrix(theta: float) -> np.ndarray:
@@ -103,46 +109,97 @@ def shape_velocity(system: System, x: np.ndarray) -> np.ndarray:
     return v - rb @ (rb.T @ v)
 
 
-MAX_STEP = 0.1
-"""Largest bead displacement [d] of one shooting step (longer steps are shortened along their
-direction): a full Newton step from a rough start can stretch a bond beyond the FENE
-maximum, where the flow map has no value."""
-
-HALVINGS = 4
-"""Most halvings of a shooting step whose closure did not decrease (backtracking)."""
-
 TURN_FREE = 1e-9
 """Largest turn per period [rad] of an orbit counted as not turning (a shot orbit's fitted
 turn is zero to rounding only): its multipliers are then split by mirror parity."""
 
 PERIOD_CORRECTIONS = 2
-"""Most corrections of the period guess along the flow before Newton (one flow map each).
-Newton-Krylov resolves a closure along the flow direction poorly: from the B = 40000 run's
-frames (rtol 1e-5) 99.4 % of the closure lay along the shape velocity, and three Newton
-iterations of eight Krylov vectors each took it only from 4.70e-4 to 4.61e-4 d."""
+"""Most corrections of the period guess along the flow before Newton (one flow map each). From
+a run's frame most of the closure is a period error: from the B = 40000 flapping run's frames
+(rtol 1e-5) 99.4 % of it lay along the shape velocity, which one map at ``T + dT`` removes."""
+
+NEWTON_TOL = 1e-9
+"""Closure [d] at which Newton's method on the shooting equations stops."""
+
+NEWTON_ITERATIONS = 4
+"""Most Newton iterations of a shooting, one integration of the variational equations each."""
+
+NEWTON_RCOND = 1e-9
+"""Relative singular value below which a direction is left out of a Newton step: the beads'
+slide along the loop, whose multiplier is 1 to about 1e-9."""
+
+MAX_STEP = 0.1
+"""Largest bead displacement [d] of one Newton step (longer steps are shortened along their
+direction, as is a period change above a tenth of the period): a full step from a rough start
+can stretch a bond beyond the FENE maximum, where the flow map has no value."""
+
+HALVINGS = 4
+"""Most halvings of a Newton step whose closure did not decrease (backtracking; one flow map
+each)."""
+
+
+def _closure(end: np.ndarray, x: np.ndarray, d: np.ndarray, theta: float) -> np.ndarray:
+    """``phi_T(x) - R_z(theta) (x - c) - c - d``, shape (3N,) [d], for ``end = phi_T(x)``."""
+    c = x.mean(axis=0)
+    return (end - ((x - c) @ turn_matrix(theta).T + c + d)).ravel()
+
+
+def _corrected(
+    system: System, ref: np.ndarray, period: float, flow: FlowMap
+) -> tuple[float, np.ndarray, float, np.ndarray]:
+    """The period guess corrected along the flow: ``(T, d, theta, phi_T(ref))``, drift and turn
+    fitted to the map, after at most :data:`PERIOD_CORRECTIONS` corrections that lower the
+    closure.
+
+    A period guess off by ``dT`` leaves a closure ``f dT`` along the flow at the return (``f``
+    the shape velocity there, rigid motions removed): removed by one map at ``T + dT``.
+    """
+
+    def started(t: float):
+        try:
+            x1 = flow(ref, t)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError, FlowError):
+            return None
+        d1, theta1, _ = rigid_fit(ref, x1)
+        g = _closure(x1, ref, d1, theta1)
+        return (t, d1, theta1, x1, g) if np.all(np.isfinite(g)) else None
+
+    best = started(period)
+    if best is None:
+        raise OrbitError("the flow map fails at the start")
+    for _ in range(PERIOD_CORRECTIONS):
+        t, _, _, x1, g = best
+        f1 = shape_velocity(system, x1)
+        dt = -float(f1 @ g) / max(float(f1 @ f1), 1e-300)
+        if not abs(dt) < 0.1 * t:
+            break
+        better = started(t + dt)
+        if better is None or not np.abs(better[4]).max() < np.abs(g).max():
+            break
+        best = better
+    return best[:4]
 
 
 def shoot(
     system: System,
     start: np.ndarray,
     period: float,
-    flow: Flow | None = None,
-    tol: float = 1e-8,
-    max_iterations: int = 8,
-    krylov: int = 30,
-    log: Callable[[str], None] | None = None,
+    flow: FlowMap | None = None,
     accept: float = 1e-4,
-    max_step: float = MAX_STEP,
-    budget: int | None = None,
-    gmres_tol: float = 1e-4,
-    difference: float | None = None,
+    iterations: int = NEWTON_ITERATIONS,
+    tol: float = NEWTON_TOL,
+    log: Callable[[str], None] | None = None,
 ) -> PeriodicOrbit:
-    """Newton-Krylov shooting for a periodic orbit through (near) ``start``.
+    """The periodic orbit through (near) ``start``: the period guess corrected along the flow,
+    then Newton's method with the flow map's exact Jacobian.
 
-    Each step is limited to ``max_step`` (largest bead displacement, and a tenth of the period)
-    and backtracked: halved (at most :data:`HALVINGS` times) until the largest residual of the
-    equations decreases; a trial whose flow map fails (a bond beyond its maximum extension,
-    a non-finite state) counts as no decrease.
+    Each Newton iteration solves the bordered system of the closure, the centre of mass, no
+    turn and the section (in ``(x0, T, d, theta)``) with ``Phi = d phi_T / d x0`` of the
+    variational equations (:func:`tiloop.dynamics.variational.variational`, one integration
+    that also gives the map); the beads' slide along the loop (a multiplier near 1) is left out
+    by the least-squares cutoff :data:`NEWTON_RCOND`. A step is limited to :data:`MAX_STEP`
+    and halved (at most :data:`HALVINGS` times, a flow map each) until the closure decreases;
+    where no halving does, the best point is kept.
 
     Parameters
     ----------
@@ -151,165 +208,108 @@ def shoot(
         A frame on (or near) the orbit.
     period : float [tau_b]
         Period guess.
-    flow : callable, optional
-        Flow map (default :class:`tiloop.dynamics.flow.FlowMap`).
-    tol : float [d]
-        Convergence: largest closure error.
-    max_iterations : int
-    krylov : int
-        GMRES vectors per Newton iteration (one flow map each).
-    log : callable, optional
+    flow : FlowMap, optional
+        Flow maps (default :class:`tiloop.dynamics.flow.FlowMap`); its ``maps`` count what
+        was spent, also where this raises.
     accept : float [d]
-        After ``max_iterations`` without reaching ``tol``, or where no step decreases the
-        residual, the orbit is still returned (its ``residual`` says how well it closes) when
-        the closure is below this.
-    max_step : float [d]
-        Longest bead displacement of one step.
-    budget : int, optional
-        Most flow maps to spend; reaching it raises :class:`OrbitError`.
-    gmres_tol : float
-        Relative residual at which GMRES stops early.
-    difference : float [d], optional
-        Norm of the differenced perturbation of the Jacobian-vector products; default 1e-7
-        of the unknowns' norm, right for a flow map smooth to rounding. An adaptive
-        integrator's map is smooth only for perturbations that keep its step sequence: give
-        it a step well above its global error (see :data:`tiloop.dynamics.shooting.ORBIT_STEP`).
+        Largest closure of the period-corrected start that Newton is started from.
+    iterations : int
+        Most Newton iterations (0: the period's corrections only, no Jacobian computed).
+    tol : float [d]
+        Closure at which Newton stops.
+    log : callable, optional
+        Called with a line per iteration.
+
+    Returns
+    -------
+    PeriodicOrbit
+        Its ``residual`` the closure reached [d], ``iterations`` the Newton iterations,
+        ``flow_jacobian`` ``Phi`` at its point (None with ``iterations = 0``).
 
     Raises
     ------
     OrbitError
-        When Newton does not bring the closure below ``accept``, no step decreases the
-        residual, or the budget is spent.
+        The flow map fails at the start, or the corrected start closes worse than ``accept``.
+    FlowError
+        A variational integration that fails.
     """
     t0 = time.process_time()
     flow = flow or FlowMap(system)
+    maps = flow.maps
     ref = np.asarray(start, dtype=np.float64).reshape(-1, 3)
     ref = ref - ref.mean(axis=0)
-    n3 = ref.size
+    t, d, theta, end = _corrected(system, ref, period, flow)
+    norm = float(np.abs(_closure(end, ref, d, theta)).max())
+    if log is not None:
+        log(f"shooting: closure {norm:.3g} d after the period's corrections, period {t:.9g}")
+    if not norm < accept:
+        raise OrbitError(
+            f"shooting: the period corrected along the flow closes to {norm:.3g} d > {accept:g}"
+            " d, too far for Newton's method: a start nearer the orbit, such as a later frame "
+            "of the run, closes better"
+        )
+    x, phi, done = ref, None, 0
+    if iterations > 0:
+        end, phi = variational(system, x, t, flow)
+    n, n3 = len(ref), ref.size
     g_ref = rotation_generator(ref).ravel()
     g_ref /= np.linalg.norm(g_ref)
     f_ref = shape_velocity(system, ref)
     f_ref /= max(np.linalg.norm(f_ref), 1e-300)
-    count = [0]
-
-    def unpack(z):
-        return z[:n3].reshape(-1, 3), z[n3], z[n3 + 1 : n3 + 4], z[n3 + 4]
-
-    def mapped(x: np.ndarray, t: float) -> np.ndarray:
-        if budget is not None and count[0] >= budget:
-            raise OrbitError(f"shooting spent its budget of {budget} flow maps")
-        count[0] += 1
-        return flow(x, t)
-
-    def residual(z, x1):
-        """The equations at ``z`` given the flow map ``x1`` of its shape over its period."""
-        x, t, d, theta = unpack(z)
-        c = x.mean(axis=0)
-        closure = x1 - ((x - c) @ turn_matrix(theta).T + c + d)
-        dx = (x - ref).ravel()
-        return np.concatenate([closure.ravel(), c, [g_ref @ dx, f_ref @ dx]])
-
-    def equations(z):
-        x, t = unpack(z)[:2]
-        return residual(z, mapped(x, t))
-
-    def trial(z):
-        """The equations at ``z``, None where the flow map fails there."""
-        if not (z[n3] > 0.0 and np.all(np.isfinite(z))):
-            return None
-        try:
-            g = equations(z)
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError):
-            return None
-        except FlowError:
-            return None
-        except OrbitError as exc:
-            if "budget" in str(exc):
-                raise
-            return None
-        return g if np.all(np.isfinite(g)) else None
-
-    def started(t):
-        """The unknowns with shape ``ref`` and period ``t``, drift and turn fitted to its flow
-        map, and their equations; None where the map fails."""
-        try:
-            x1 = mapped(ref, t)
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError, FlowError):
-            return None
-        d1, theta1, _ = rigid_fit(ref, x1)
-        z1 = np.concatenate([ref.ravel(), [t], d1, [theta1]])
-        g1 = residual(z1, x1)
-        return (z1, g1, x1) if np.all(np.isfinite(g1)) else None
-
-    first = started(period)
-    if first is None:
-        raise OrbitError("the flow map fails at the start")
-    z, g, x1 = first
-    for _ in range(PERIOD_CORRECTIONS):
-        # A period guess off by dT leaves a closure f dT along the flow at the return (the
-        # shape velocity f, rigid motions removed): removed by one map at T + dT.
-        f1 = shape_velocity(system, x1)
-        dt = -float(f1 @ g[:n3]) / max(float(f1 @ f1), 1e-300)
-        if not abs(dt) < 0.1 * z[n3]:
-            break
-        better = started(z[n3] + dt)
-        if better is None or not np.abs(better[1][:n3]).max() < np.abs(g[:n3]).max():
-            break
-        z, g, x1 = better
-    norm = float(np.abs(g[:n3]).max())
-    its = 0
-    for its in range(1, max_iterations + 1):
-        if log is not None:
-            log(f"shooting iteration {its - 1}: closure {norm:.3g} d, period {z[n3]:.6g}")
+    centring = np.kron(np.full((n, n), 1.0 / n), np.eye(3))
+    for iteration in range(1, iterations + 1):
         if norm < tol:
-            its -= 1
             break
-        scale = max(np.linalg.norm(z[:n3]), 1.0)
-        size = 1e-7 * scale if difference is None else difference
-
-        def product(v, z=z, g=g, size=size):
-            h = size / max(np.linalg.norm(v), 1e-300)
-            return (equations(z + h * v) - g) / h
-
-        op = LinearOperator((len(z), len(z)), matvec=product, dtype=np.float64)
-        step, _ = gmres(op, -g, rtol=gmres_tol, restart=krylov, maxiter=1)
-        longest = float(np.linalg.norm(step[:n3].reshape(-1, 3), axis=1).max())
-        shrink = min(1.0, max_step / max(longest, 1e-300), 0.1 * z[n3] / max(abs(step[n3]), 1e-300))
-        step = shrink * step
-        merit = float(np.abs(g).max())
-        for _ in range(HALVINGS + 1):
-            g_new = trial(z + step)
-            if g_new is not None and float(np.abs(g_new).max()) < merit:
+        rotate = np.kron(np.eye(n), turn_matrix(theta))
+        turned = (x - x.mean(axis=0)) @ turn_matrix(theta).T
+        m = np.zeros((n3 + 5, n3 + 5))
+        m[:n3, :n3] = phi - rotate @ (np.eye(n3) - centring) - centring
+        m[:n3, n3] = system.mobility.velocities(end, system.total_forces(end)).ravel()
+        m[:n3, n3 + 1 : n3 + 4] = -np.tile(np.eye(3), (n, 1))
+        m[:n3, n3 + 4] = -rotation_generator(turned).ravel()
+        m[n3 : n3 + 3, :n3] = np.tile(np.eye(3), n) / n
+        m[n3 + 3, :n3], m[n3 + 4, :n3] = g_ref, f_ref
+        dx = (x - ref).ravel()
+        rhs = -np.concatenate(
+            [_closure(end, x, d, theta), x.mean(axis=0), [g_ref @ dx, f_ref @ dx]]
+        )
+        delta = np.linalg.lstsq(m, rhs, rcond=NEWTON_RCOND)[0]
+        longest = float(np.linalg.norm(delta[:n3].reshape(-1, 3), axis=1).max())
+        delta *= min(1.0, MAX_STEP / max(longest, 1e-300), 0.1 * t / max(abs(delta[n3]), 1e-300))
+        trial = None
+        for halving in range(HALVINGS + 1):
+            xn = x + delta[:n3].reshape(-1, 3)
+            tn, dn, thn = t + delta[n3], d + delta[n3 + 1 : n3 + 4], theta + delta[n3 + 4]
+            try:
+                if halving == 0:
+                    endn, phin = variational(system, xn, tn, flow)
+                else:  # a flow map only, the Jacobian taken once a halving is kept
+                    endn, phin = flow(xn, tn), None
+                gn = float(np.abs(_closure(endn, xn, dn, thn)).max())
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError, FlowError):
+                gn = np.inf
+            if gn < norm:
+                trial = (xn, tn, dn, thn, endn, phin, gn)
                 break
-            step = 0.5 * step
-        else:
-            if norm < accept:
-                break
-            raise OrbitError(
-                f"no shooting step decreases the residual {merit:.3g} d (iteration {its})"
-            )
-        z, g = z + step, g_new
-        norm = float(np.abs(g[:n3]).max())
-    else:
-        if not norm < accept:
-            hint = (
-                " (the period corrected along the flow only: a start nearer the orbit, such as a "
-                "later frame of the run, closes better)"
-                if max_iterations == 0
-                else ""
-            )
-            raise OrbitError(
-                f"shooting reached closure {norm:.3g} d > {accept:g} d after {its} Newton "
-                f"iterations{hint}"
-            )
-    x, t, d, theta = unpack(z)
+            delta = 0.5 * delta
+        if trial is None:
+            if log is not None:
+                log(f"shooting Newton iteration {iteration}: no step lowers the closure")
+            break
+        x, t, d, theta, end, phi, norm = trial
+        if phi is None:
+            end, phi = variational(system, x, t, flow)
+        done = iteration
+        if log is not None:
+            log(f"shooting Newton iteration {iteration}: closure {norm:.3g} d, period {t:.9g}")
     return PeriodicOrbit(
         positions=x - x.mean(axis=0),
         period=float(t),
         drift=np.asarray(d, dtype=np.float64),
         turn=float(theta),
         residual=norm,
-        iterations=its,
-        flows=count[0],
+        iterations=done,
+        flows=flow.maps - maps,
         cpu_seconds=time.process_time() - t0,
+        flow_jacobian=phi,
     )

@@ -53,10 +53,9 @@ the orbit looked for, and first about a steady state:
 5. **Shooting** (:func:`tiloop.dynamics.orbit.shoot`) from the last kept frame with the
    frames' period (:func:`tiloop.dynamics.shooting.linearized_orbit`), on flow maps of the
    package's own integrator (:class:`tiloop.dynamics.flow.FlowMap`): the period guess
-   corrected along the flow (:data:`tiloop.dynamics.orbit.PERIOD_CORRECTIONS`), then
-   :data:`~tiloop.dynamics.shooting.ORBIT_ITERATIONS` Newton-Krylov iterations, at most
-   :data:`~tiloop.dynamics.shooting.ORBIT_BUDGET` flow maps, and Newton's method with the
-   flow map's exact Jacobian (:func:`tiloop.dynamics.shooting.newton`); the point is kept when it
+   corrected along the flow (:data:`tiloop.dynamics.orbit.PERIOD_CORRECTIONS`), then Newton's
+   method with the flow map's exact Jacobian (the variational equations); the corrected point
+   is kept when it
    closes to within ``certify_tolerance``, so that its multipliers say whether the orbit
    there can end the run at all (a point that closes worse cannot be certified by the bound
    below, and an orbit near it would be shot again and again). Measured on the swinging run

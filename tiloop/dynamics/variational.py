@@ -1,0 +1,114 @@
+"""The flow map over a time span and its exact Jacobian, by the variational equations.
+
+Along the path ``x(t)`` of the motion from ``x0``, the Jacobian of the flow map,
+``Phi(t) = d phi_t / d x0``, solves ``dPhi/dt = J(x(t)) Phi`` with ``Phi(0) = I``, ``J`` the
+exact Jacobian of the bead velocities (:func:`tiloop.dynamics.jacobian.jacobian`, the
+mobility's configuration derivative in closed form). Newton shooting for periodic orbits
+(:func:`tiloop.dynamics.orbit.shoot`) and the Floquet multipliers
+(:func:`tiloop.dynamics.floquet.monodromy`) take ``Phi`` from here: no flow map is
+differenced, so ``Phi`` is as smooth in ``x0`` as the path, whatever the integrator's steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from tiloop.dynamics import jacobian
+from tiloop.dynamics.flow import FlowMap
+from tiloop.model.system import System
+
+VARIATIONAL_STEPS = 64
+"""Fewest steps of :func:`variational` over a span (three-stage Radau IIA, fifth order)."""
+
+VARIATIONAL_STEP = 2.0
+"""Longest step [tau_b] of :func:`variational`: fifth order in a step small against the
+orbits' own time scales (rotation and shape change at 0.02-0.04 / tau_b)."""
+
+
+def default_steps(span: float) -> int:
+    """Steps of :func:`variational` over ``span`` [tau_b]: at least
+    :data:`VARIATIONAL_STEPS`, none longer than :data:`VARIATIONAL_STEP`.
+
+    Examples
+    --------
+    >>> default_steps(100.0), default_steps(315.0)
+    (64, 158)
+    """
+    return max(VARIATIONAL_STEPS, math.ceil(span / VARIATIONAL_STEP))
+
+
+_RADAU_C = np.array([(4.0 - np.sqrt(6.0)) / 10.0, (4.0 + np.sqrt(6.0)) / 10.0, 1.0])
+_RADAU_A = np.array(
+    [
+        [(88.0 - 7.0 * np.sqrt(6.0)) / 360.0, (296.0 - 169.0 * np.sqrt(6.0)) / 1800.0,
+         (-2.0 + 3.0 * np.sqrt(6.0)) / 225.0],
+        [(296.0 + 169.0 * np.sqrt(6.0)) / 1800.0, (88.0 + 7.0 * np.sqrt(6.0)) / 360.0,
+         (-2.0 - 3.0 * np.sqrt(6.0)) / 225.0],
+        [(16.0 - np.sqrt(6.0)) / 36.0, (16.0 + np.sqrt(6.0)) / 36.0, 1.0 / 9.0],
+    ]
+)  # fmt: skip
+"""Butcher tableau of the three-stage Radau IIA method (stiffly accurate: its last row is the
+weights)."""
+
+
+def variational(
+    system: System,
+    x0: np.ndarray,
+    span: float,
+    flow: FlowMap | None = None,
+    steps: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The flow map ``phi_span(x0)`` and its exact Jacobian ``d phi_span / d x0``.
+
+    ``J`` is evaluated at the shapes of the path from ``x0`` (by ``flow``, one integration) at
+    the stage times of ``steps`` equal steps, and the linear equations are integrated by the
+    three-stage Radau IIA method: L-stable, so the stiff bonds' modes are damped as they are
+    (their multipliers near 0, not near 1), fifth order on the slow ones.
+
+    Parameters
+    ----------
+    system : System
+    x0 : ndarray, shape (N, 3), float64 [d]
+    span : float [tau_b]
+        Positive.
+    flow : FlowMap, optional
+        The path's integrator (default :class:`tiloop.dynamics.flow.FlowMap` of ``system``).
+    steps : int, optional
+        Default :func:`default_steps` of ``span``.
+
+    Returns
+    -------
+    end : ndarray, shape (N, 3), float64 [d]
+        ``phi_span(x0)`` (the last stage time is the last step's end).
+    phi : ndarray, shape (3N, 3N), float64, dimensionless
+        ``d phi_span / d x0``.
+
+    Raises
+    ------
+    ValueError
+        For a span that is not positive.
+    FlowError
+        Where the path's integration fails.
+    """
+    if not span > 0:
+        raise ValueError(f"the span must be a positive time [tau_b], got {span}")
+    x0 = np.asarray(x0, dtype=np.float64).reshape(-1, 3)
+    flow = flow or FlowMap(system)
+    steps = default_steps(span) if steps is None else int(steps)
+    h = span / steps
+    times = ((np.arange(steps)[:, None] + _RADAU_C[None, :]) * h).ravel()
+    path = flow.path(x0, np.concatenate([[0.0], times]))[1:]
+    n3 = x0.size
+    phi = np.eye(n3)
+    for k in range(steps):
+        jac = [jacobian.jacobian(system, path[3 * k + i], check=False).matrix for i in range(3)]
+        # stages K_i = J_i (Phi + h sum_j a_ij K_j): (I - h [a_ij J_i]) K = [J_i Phi]
+        big = np.eye(3 * n3)
+        for a in range(3):
+            for b in range(3):
+                big[a * n3 : (a + 1) * n3, b * n3 : (b + 1) * n3] -= h * _RADAU_A[a, b] * jac[a]
+        stages = np.linalg.solve(big, np.concatenate([j @ phi for j in jac]))
+        phi = phi + h * sum(_RADAU_A[2, i] * stages[i * n3 : (i + 1) * n3] for i in range(3))
+    return path[-1], phi
