@@ -517,7 +517,7 @@ class Guess:
     u : ndarray, shape (n,), float64
     p : float
     tangent : ndarray, shape (n + 1,), float64
-        Unit direction of the new branch in ``(u, p)``.
+        Unit direction of the new branch in ``(u, p)``, away from the branch point.
 
     Examples
     --------
@@ -543,8 +543,8 @@ def branch_point_guess(problem: Problem, special: SpecialPoint, amplitude: float
     problem : Problem
     special : SpecialPoint
     amplitude : float
-        ``eps``: the start is ``(u_c, p_c) + eps w``; its sign picks the side (``w``'s
-        largest component is positive).
+        ``eps``: the start is ``(u_c, p_c) + eps w``, its tangent ``sign(eps) w``; the sign
+        picks the side (``w``'s largest component is positive).
 
     Returns
     -------
@@ -563,7 +563,9 @@ def branch_point_guess(problem: Problem, special: SpecialPoint, amplitude: float
     w = kernel @ np.array([-along[1], along[0]])
     w = w / np.linalg.norm(w)
     w = w * np.sign(w[np.argmax(np.abs(w))])
-    return Guess(u + amplitude * w[:-1], float(p + amplitude * w[-1]), w)
+    return Guess(
+        u + amplitude * w[:-1], float(p + amplitude * w[-1]), math.copysign(1.0, amplitude) * w
+    )
 
 
 def switch_branch(

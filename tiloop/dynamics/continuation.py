@@ -754,8 +754,8 @@ def _locate(
             return None
         x, iterations = corrected
         t = _tangent(calls.augmented(x), t0)
-        if t is None:
-            return None
+        if t is None:  # on the branch point itself: no tangent of its own
+            t = t0
         point, readings = _point(calls, x, t, iterations, (detector,))
         return _Trial(sigma, point, readings[detector.label])
 
