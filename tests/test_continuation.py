@@ -159,6 +159,7 @@ def test_folds_of_the_s_curve_are_passed_and_located():
     assert branch.points[-1].u[0] < -1.0 and branch.points[-1].p > 0.8
     residuals = [np.abs(s_curve().residual(pt.u, pt.p)).max() for pt in branch.points]
     assert max(residuals) <= options.tol
+    assert branch.counters["residual"] < 200 and branch.counters["stability"] < 60
 
 
 # (b) Hopf normal form, super- and subcritical
@@ -309,9 +310,11 @@ def orbit_branch(field, detectors, p_range=(-0.3, 0.3), blocks=None):
 
 
 def test_period_doubling():
-    """v turned by half a turn per period (v' = (D + J/2 + (a - b)/2 (S(theta) - I)...) in
-    the frame of theta/2): the multipliers are 1, exp(-4 pi), -exp(2 pi p), -exp(-2 pi): one
-    period doubling at p = 0 (to LOCATE), multiplier -1 (to LOCATE), nothing else."""
+    """The plane v = R(theta/2) w with w' = diag(p, -1) w, theta the cycle's phase: it turns
+    by half a turn per period, v' = (R(theta/2) diag(p, -1) R(-theta/2) + J/2) v (single-valued
+    in theta), so the multipliers are 1, exp(-4 pi), -exp(2 pi p), -exp(-2 pi): one period
+    doubling at p = 0 (to LOCATE), multiplier -1 (to LOCATE), nothing else, in under 40
+    integrations."""
     b = -1.0
     half = np.array([[0.0, -0.5], [0.5, 0.0]])
 
