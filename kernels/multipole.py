@@ -48,6 +48,40 @@ def _place(out: ti.template(), row: ti.i32, col: ti.i32, value: ti.f64, both: ti
         out[ti.min(row, col), ti.max(row, col)] = value
 
 
+@ti.func
+def _harmonics(x: ti.f64, y: ti.f64, z: ti.f64, rr: ti.f64, nmax: ti.template()):
+    """``(Re, Im) H_n^nu`` of ``d = (x, y, z)``, ``rr = |d|^2``, for ``0 <= nu <= n <= nmax``
+    at ``_slot(n, nu)``: ``Rb_n^nu = |d|^n P_n^nu e^(i nu phi)`` from ``Rb_nu^nu = -(2 nu - 1)
+    (x + i y) Rb_{nu-1}^{nu-1}`` upward in n, then ``H = Rb / |d|^(2n+1)``."""
+    harm = ti.Vector.zero(ti.f64, (nmax + 1) * (nmax + 2))  # (Re, Im) per slot
+    re = 1.0
+    im = 0.0
+    for nu in ti.static(range(nmax + 1)):
+        if ti.static(nu > 0):
+            f = -(2.0 * nu - 1.0)
+            re_new = f * (x * re - y * im)
+            im = f * (x * im + y * re)
+            re = re_new
+        harm[ti.static(_slot(nu, nu))] = re
+        harm[ti.static(_slot(nu, nu) + 1)] = im
+        if ti.static(nu + 1 <= nmax):
+            harm[ti.static(_slot(nu + 1, nu))] = (2.0 * nu + 1.0) * z * re
+            harm[ti.static(_slot(nu + 1, nu) + 1)] = (2.0 * nu + 1.0) * z * im
+        for deg in ti.static(range(nu + 2, nmax + 1)):
+            for c in ti.static(range(2)):
+                harm[ti.static(_slot(deg, nu) + c)] = (
+                    (2.0 * deg - 1.0) * z * harm[ti.static(_slot(deg - 1, nu) + c)]
+                    - (deg + nu - 1.0) * rr * harm[ti.static(_slot(deg - 2, nu) + c)]
+                ) / (deg - nu)
+    scale = 1.0 / ti.sqrt(rr)  # |d|^-(2 deg + 1)
+    for deg in ti.static(range(nmax + 1)):
+        for nu in ti.static(range(deg + 1)):
+            for c in ti.static(range(2)):
+                harm[ti.static(_slot(deg, nu) + c)] *= scale
+        scale /= rr
+    return harm
+
+
 @ti.kernel
 def _fill(
     r: arr2,
@@ -88,32 +122,7 @@ def _fill(
         y = r[i, 1] - r[j, 1]
         z = r[i, 2] - r[j, 2]
         rr = x * x + y * y + z * z
-        harm = ti.Vector.zero(ti.f64, (nmax + 1) * (nmax + 2))  # (Re, Im) per slot
-        re = 1.0
-        im = 0.0
-        for nu in ti.static(range(nmax + 1)):
-            if ti.static(nu > 0):
-                f = -(2.0 * nu - 1.0)
-                re_new = f * (x * re - y * im)
-                im = f * (x * im + y * re)
-                re = re_new
-            harm[ti.static(_slot(nu, nu))] = re
-            harm[ti.static(_slot(nu, nu) + 1)] = im
-            if ti.static(nu + 1 <= nmax):
-                harm[ti.static(_slot(nu + 1, nu))] = (2.0 * nu + 1.0) * z * re
-                harm[ti.static(_slot(nu + 1, nu) + 1)] = (2.0 * nu + 1.0) * z * im
-            for deg in ti.static(range(nu + 2, nmax + 1)):
-                for c in ti.static(range(2)):
-                    harm[ti.static(_slot(deg, nu) + c)] = (
-                        (2.0 * deg - 1.0) * z * harm[ti.static(_slot(deg - 1, nu) + c)]
-                        - (deg + nu - 1.0) * rr * harm[ti.static(_slot(deg - 2, nu) + c)]
-                    ) / (deg - nu)
-        scale = 1.0 / ti.sqrt(rr)  # |d|^-(2 deg + 1)
-        for deg in ti.static(range(nmax + 1)):
-            for nu in ti.static(range(deg + 1)):
-                for c in ti.static(range(2)):
-                    harm[ti.static(_slot(deg, nu) + c)] *= scale
-            scale /= rr
+        harm = _harmonics(x, y, z, rr, nmax)
         for f in range(nfunc):
             h = harm[2 * ints[slot0 + f] + ints[part0 + f]]
             if ints[power0 + f] == 1:
@@ -156,6 +165,85 @@ def _fill(
                 _place(out, row_a[s], col_b[s], even[s] + odd[s], both)
                 if a != b:
                     _place(out, row_b[s], col_a[s], even[s] - odd[s], both)
+
+
+@ti.kernel
+def _gradients(
+    r: arr2,
+    ints: iarr1,
+    floats: arr1,
+    out: ti.types.ndarray(dtype=ti.f64, ndim=3),
+    nmax: ti.template(),
+):
+    # ints = [func_slot, func_part, func_power, up, same, down, conjugate (each F), pairs (P, 2)];
+    # floats = [z_factor, down_factor (each F)] (tiloop.model.hydro.derivative._ladder)
+    nfunc = out.shape[2]
+    for p in range(out.shape[1]):
+        i = ints[7 * nfunc + 2 * p]
+        j = ints[7 * nfunc + 2 * p + 1]
+        d = ti.Vector([r[i, 0] - r[j, 0], r[i, 1] - r[j, 1], r[i, 2] - r[j, 2]])
+        rr = d.dot(d)
+        harm = _harmonics(d[0], d[1], d[2], rr, nmax + 1)
+        for f in range(nfunc):
+            part = ints[nfunc + f]
+            up = 2 * ints[3 * nfunc + f]
+            down = 2 * ints[5 * nfunc + f]
+            lower = floats[nfunc + f]
+            # (d_x + i d_y) H and (d_x - i d_y) H, the latter conjugated for nu = 0
+            plus_re = harm[up]
+            plus_im = harm[up + 1]
+            minus_re = lower * harm[down]
+            minus_im = lower * harm[down + 1]
+            if ints[6 * nfunc + f] == 1:
+                minus_im = -minus_im
+            grad = ti.Vector([0.0, 0.0, floats[f] * harm[2 * ints[4 * nfunc + f] + part]])
+            if part == 0:
+                grad[0] = 0.5 * (plus_re + minus_re)
+                grad[1] = 0.5 * (plus_im - minus_im)
+            else:
+                grad[0] = 0.5 * (plus_im + minus_im)
+                grad[1] = -0.5 * (plus_re - minus_re)
+            if ints[2 * nfunc + f] == 1:  # |d|^2 H
+                grad = rr * grad + 2.0 * harm[2 * ints[f] + part] * d
+            for c in ti.static(range(3)):
+                out[c, p, f] = grad[c]
+
+
+def table_gradients(
+    r: np.ndarray, ladder_ints: np.ndarray, ladder_floats: np.ndarray, nmax: int
+) -> np.ndarray:
+    """Gradients of the table functions ``g_f(r_i - r_j)`` of every pair ``i < j``.
+
+    The numpy reference is :func:`tiloop.model.hydro.derivative.table_functions`.
+
+    Parameters
+    ----------
+    r : ndarray, shape (N, 3), float64 [d]
+        Sphere centres, no two at the same place.
+    ladder_ints : ndarray, shape (7 F,), int32
+        Per function ``f``: the slot of its harmonic ``H_n^nu``, its part (0: Re, 1: Im), its
+        power of ``|d|^2``, the slots of ``H_(n+1)^(nu+1)``, ``H_(n+1)^nu``,
+        ``H_(n+1)^|nu-1|`` and 1 where ``nu = 0`` (the last one is then conjugated), one block
+        of F after the other (:func:`tiloop.model.hydro.derivative._packed_ladder`).
+    ladder_floats : ndarray, shape (2 F,), float64
+        The factors ``-(n - nu + 1)`` of ``d_z H`` and ``-(n - nu + 1) (n - nu + 2)`` of
+        ``(d_x - i d_y) H`` (1 where ``nu = 0``).
+    nmax : int
+        Largest degree ``n`` of the functions (``Tables.nmax``).
+
+    Returns
+    -------
+    ndarray, shape (3, P, F), float64 [1 / d]
+        ``d g_f / d d_c`` at ``[c, p, f]`` for the pairs ``(i, j)`` of ``np.triu_indices(N,
+        1)``, ``P = N (N - 1) / 2``.
+    """
+    r = np.ascontiguousarray(r, dtype=np.float64)
+    n = len(r)
+    out = np.empty((3, n * (n - 1) // 2, len(ladder_floats) // 2))
+    if out.size:
+        pairs = np.stack(np.triu_indices(n, 1), axis=1).astype(np.int32).ravel()
+        _gradients(r, np.concatenate([ladder_ints, pairs]), ladder_floats, out, nmax)
+    return out
 
 
 def galerkin_matrix(

@@ -63,6 +63,7 @@ def _derivative(
     # only: each row block is summed by one thread, so the result does not depend on threads.
     n = r.shape[0]
     for i in range(n):
+        diagonal = ti.Matrix.zero(ti.f64, 3, 3)  # the column block i, summed over j
         for j in range(n):
             if j != i:
                 dx = ti.Vector([r[j, 0] - r[i, 0], r[j, 1] - r[i, 1], r[j, 2] - r[i, 2]])
@@ -73,9 +74,10 @@ def _derivative(
                 db = 0.0
                 b_over_s = 0.0
                 if s >= 1.0:
-                    da = -1.0 / (8.0 * s * s) - 1.0 / (16.0 * s**4)
-                    db = -1.0 / (8.0 * s * s) + 3.0 / (16.0 * s**4)
-                    b_over_s = (1.0 - 1.0 / (2.0 * s * s)) / (8.0 * s * s)
+                    s2 = s * s
+                    da = -1.0 / (8.0 * s2) - 1.0 / (16.0 * s2 * s2)
+                    db = -1.0 / (8.0 * s2) + 3.0 / (16.0 * s2 * s2)
+                    b_over_s = (1.0 - 1.0 / (2.0 * s2)) / (8.0 * s2)
                 else:
                     da = -3.0 / 16.0
                     db = 1.0 / 16.0
@@ -83,13 +85,13 @@ def _derivative(
                 uf = u.dot(fj)
                 for p, q in ti.static(ti.ndrange(3, 3)):
                     transverse = (1.0 if p == q else 0.0) - u[p] * u[q]
-                    fu = 0.0  # (f^T (I - u u^T))_q
-                    for m in ti.static(range(3)):
-                        fu += fj[m] * ((1.0 if m == q else 0.0) - u[m] * u[q])
+                    fu = fj[q] - uf * u[q]  # (f^T (I - u u^T))_q
                     g = da * fj[p] * u[q] + db * uf * u[p] * u[q]
                     g += b_over_s * (uf * transverse + u[p] * fu)
                     c[3 * i + p, 3 * j + q] = g
-                    c[3 * i + p, 3 * i + q] -= g
+                    diagonal[p, q] -= g
+        for p, q in ti.static(ti.ndrange(3, 3)):
+            c[3 * i + p, 3 * i + q] = diagonal[p, q]
 
 
 def derivative(r: np.ndarray, f: np.ndarray) -> np.ndarray:
@@ -105,7 +107,7 @@ def derivative(r: np.ndarray, f: np.ndarray) -> np.ndarray:
     ndarray, shape (3N, 3N), float64 [1 / tau_b]
         ``C[3 i + a, 3 k + b] = sum_j,c d mu_ij,ac / d r_kb f_jc``.
     """
-    c = np.zeros((3 * len(r), 3 * len(r)))
+    c = np.empty((3 * len(r), 3 * len(r)))  # the kernel writes every entry
     _derivative(
         np.ascontiguousarray(r, dtype=np.float64), np.ascontiguousarray(f, dtype=np.float64), c
     )

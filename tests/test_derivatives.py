@@ -122,7 +122,10 @@ def test_directional_derivative_is_c_times_the_displacement():
     model = mobility("rpy")
     c = model.configuration_derivative(r, f)
     np.testing.assert_allclose(
-        model.derivative_product(r, f, dr).ravel(), c @ dr.ravel(), rtol=0, atol=1e-14
+        model.linearization(r, f).jvp(dr, np.zeros_like(f)).ravel(),
+        c @ dr.ravel(),
+        rtol=0,
+        atol=1e-14,
     )
     # and the velocity's own change along dr, to second order in the step
     h = 1e-5

@@ -1,10 +1,11 @@
 """The Jacobian of the full dynamics ``v(r) = mu(r) F(r)``, the mobility's own derivative included.
 
 ``J = mu dF/dr + C`` with ``C[3 i + a, 3 k + b] = sum_j,c (d mu_ij,ac / d r_kb) F_jc``. The forces'
-Jacobian is analytic (:meth:`tiloop.model.system.System.total_jacobian`). ``C`` is exact
-(:meth:`tiloop.model.hydro.Mobility.configuration_derivative`: free-draining, RPY in closed form,
-the multipole model by :mod:`tiloop.model.hydro.derivative`) at the cost of a few mobility
-evaluations. A model without it would be differenced, and :func:`mobility_derivative` is how
+Jacobian is analytic (:meth:`tiloop.model.system.System.total_jacobian`). ``mu`` and ``C`` come
+from one linearization of the mobility (:meth:`tiloop.model.hydro.Mobility.linearization`:
+free-draining, RPY in closed form, the multipole model by :mod:`tiloop.model.hydro.derivative`),
+one mobility evaluation whose factorization the derivative reuses. A model without it would
+be differenced, and :func:`mobility_derivative` is how
 the exact one is checked and the baseline it is measured against: ``C`` taken by
 differences of ``mu(r) . F`` at fixed forces along each of the 3N coordinates, for every pair
 (far field and lubrication alike): central differences with steps ``h`` and ``2 h``, combined
@@ -52,8 +53,8 @@ class Jacobian:
         Estimated error of ``C`` (largest change of the closest bead's columns when the step
         is halved), NaN where unchecked, 0 where ``C`` is exact.
     mobility_evaluations : int
-        Mobility evaluations spent (differences: ``12 N + 1``, plus 12 for the check; exact: 1
-        for RPY, 2 for the multipole model, whose derivative factors the Galerkin matrix once).
+        Mobility evaluations spent (differences: ``12 N + 1``, plus 12 for the check; exact:
+        1, the linearization's, which ``mu`` and ``C`` share).
     cpu_seconds : float
         Process CPU time spent [s].
     method : str
@@ -113,6 +114,9 @@ def exact_derivative(
     system: System, positions: np.ndarray, forces: np.ndarray | None = None
 ) -> np.ndarray | None:
     """``C = (d mu / d r) . F`` in the mobility's closed form, or None where it has none.
+
+    The mobility at ``positions`` is evaluated on the way and cached, so that
+    :func:`force_part` at the same positions takes it from the cache.
 
     Parameters
     ----------
@@ -211,8 +215,9 @@ def jacobian(
     check : bool
         Estimate the step's truncation error.
     exact : bool
-        Take ``C`` in the mobility's closed form where it has one (:func:`exact_derivative`);
-        False takes differences whatever the model (the baseline it is checked against).
+        Take ``mu`` and ``C`` from the mobility's linearization where it has one (its closed
+        form, :func:`exact_derivative`); False takes differences whatever the model (the
+        baseline it is checked against).
 
     Returns
     -------
@@ -231,14 +236,15 @@ def jacobian(
     """
     start, counted = time.process_time(), system.mobility.evaluations
     r = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
-    derivative = exact_derivative(system, r) if exact else None
-    if derivative is not None:
+    linear = system.mobility.linearization(r, system.total_forces(r)) if exact else None
+    if linear is not None:
+        derivative, mu = linear.derivative(), linear.matrix
         h, error, method = 0.0, 0.0, "exact"
     else:
         h = default_step(r) if step is None else float(step)
         derivative, error, _ = mobility_derivative(system, r, step=h, check=check)
-        method = "differences"
-    matrix = system.mobility.matrix(r) @ system.total_jacobian(r) + derivative
+        mu, method = system.mobility.matrix(r), "differences"
+    matrix = mu @ system.total_jacobian(r) + derivative
     return Jacobian(
         matrix=matrix,
         derivative=derivative,

@@ -27,7 +27,7 @@ By default (``lubrication_pairs = "all"``) every pair is corrected. ``"non-bonde
 the bonded neighbours of a closed loop, (i, i + 1) and (N - 1, 0) (:func:`loop_bonds`), whose
 gaps (0.003 .. 0.018 d in the paper's FENE range) are where the correction is largest: a reading
 of how a code might have applied it, offered as a model choice. The pairs left out get no
-correction in the friction and none in any of its derivatives (:func:`correction_derivative`,
+correction in the friction and none in any of its derivatives (:func:`correction_slopes`,
 :func:`close_pair_derivative`); the kernel skips them (a pair mask), so the friction is the
 multipole friction plus exactly the other pairs' corrections.
 
@@ -49,13 +49,16 @@ import tempfile
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tiloop.model.hydro import resistance
 from tiloop.model.hydro.models import as_positions
 from tiloop.model.hydro.multipole import Multipole, check_order, check_separated
+
+if TYPE_CHECKING:
+    from tiloop.model.hydro.derivative import PairSlopes
 
 PIECES = 16
 """Number of equal intervals of t = 1/r in [0, 1] of the multipole table."""
@@ -156,11 +159,10 @@ class LubricatedMultipole(Multipole):
         # r is validated and checked by Multipole
         return _correction(r, self.order, self.lubrication_range, self._excluded(len(r)))
 
-    def _correction_derivative(self, r: np.ndarray, w: np.ndarray) -> np.ndarray | None:
-        """``(d Delta / d r_k) W`` of every corrected pair within the correction's reach
-        (:func:`correction_derivative`)."""
+    def _correction_slopes(self, r: np.ndarray, w: np.ndarray) -> PairSlopes | None:
+        """Every corrected pair within the correction's reach (:func:`correction_slopes`)."""
         excluded = self._excluded(len(r))
-        return correction_derivative(r, w, self.order, self.lubrication_range, excluded)
+        return correction_slopes(r, w, self.order, self.lubrication_range, excluded)
 
     def _close_pair_derivative(
         self, r: np.ndarray, f: np.ndarray, pairs: np.ndarray | None
@@ -659,17 +661,22 @@ def close_pair_derivative(
     return out.reshape(3 * n, 3 * n)
 
 
-def correction_derivative(
+def correction_slopes(
     positions: Any,
     velocities: Any,
     order: int,
     reach: float = math.inf,
     excluded: Any = None,
-) -> np.ndarray | None:
-    """How the friction correction's forces and torques change with the positions at fixed
-    velocities: ``(d Delta / d r_k) W`` for all 3N coordinates, every pair within
-    ``min(cutoff(order), reach)`` included but the ``excluded`` ones (:func:`pair_correction`,
-    analytic).
+) -> PairSlopes | None:
+    """How each pair's friction correction changes its forces and torques with the pair
+    vector at fixed velocities: ``d (Delta_p W_p) / d (r_j - r_i)`` for every pair within
+    ``min(cutoff(order), reach)`` but the ``excluded`` ones (analytic, as
+    :func:`pair_correction`, without forming the blocks' derivatives).
+
+    A block is ``sum X(s) T(u) w`` over the ten scalars of :func:`correction_scalars`, with
+    ``T`` one of ``u u``, ``I - u u`` and ``eps . u`` (``s = |r_j - r_i|``, ``u`` its
+    direction), so its change is ``X' (T w) u^T + X (dT w)`` with ``d(u u w) = ((u . w) P + u
+    (P w)^T) / s``, ``d(eps . u w) = [w]_x P / s``, ``P = I - u u``.
 
     Parameters
     ----------
@@ -685,30 +692,57 @@ def correction_derivative(
 
     Returns
     -------
-    ndarray, shape (6N, 3N), float64, or None
-        Column ``3 k + b``: ``d (F, T) / d r_kb``; None when no pair is within reach.
+    (ndarray, ndarray, ndarray) or None
+        The pairs ``(i, j)``, ``i < j``, shape (M, 2), int; their rows ``(U_i, U_j, Omega_i,
+        Omega_j)`` in ``W``, shape (M, 12), int; and ``d (F, T)_p / d (r_j - r_i)_c`` at
+        ``[p, :, c]``, shape (M, 12, 3), float64; None when no pair is within reach.
     """
     r = as_positions(positions)
     w = np.asarray(velocities, dtype=np.float64).reshape(-1)
     n = len(r)
     i, j = np.triu_indices(n, k=1)
-    dist = np.linalg.norm(r[j] - r[i], axis=1)
+    vec = r[j] - r[i]
+    dist = np.linalg.norm(vec, axis=1)
     keep = dist < min(cutoff(order), reach)
     mask = _pair_mask(n, excluded)
     if mask is not None:
         keep &= mask[i, j] != 0
     if not keep.any():
         return None
-    i, j = i[keep], j[keep]
-    _, slope = pair_correction(r[j] - r[i], order)
+    i, j, vec, dist = i[keep], j[keep], vec[keep], dist[keep]
+    values = correction_scalars(dist, order)
+    slopes = correction_derivatives(dist, order)
     beads = np.stack([i, j, i + n, j + n], axis=1)  # U_i, U_j, W_i, W_j
-    idx = (3 * beads[:, :, None] + np.arange(3)).reshape(len(i), 12)
-    change = np.einsum("pcab,pb->pac", slope, w[idx])  # (M, 12, 3): d block / d r_vec_c . W
-    out = np.zeros((6 * n, n, 3))
-    # r_vec = r_j - r_i: the derivative by r_j is + the slope, by r_i minus it
-    np.add.at(out, (idx[:, :, None], j[:, None, None], np.arange(3)), change)
-    np.add.at(out, (idx[:, :, None], i[:, None, None], np.arange(3)), -change)
-    return out.reshape(6 * n, 3 * n)
+    rows = (3 * beads[:, :, None] + np.arange(3)).reshape(len(i), 12)
+    u = vec / dist[:, None]
+    perp = np.eye(3) - u[:, :, None] * u[:, None, :]
+    blocks = w[rows].reshape(-1, 4, 3)  # the four velocity blocks of each pair
+    along = np.einsum("pc,pkc->pk", u, blocks)
+    across = blocks - along[:, :, None] * u[:, None, :]  # P w
+    scale = 1.0 / dist[:, None, None, None]
+    d_dd = along[:, :, None, None] * perp[:, None] + u[:, None, :, None] * across[:, :, None, :]
+    d_eps = np.cross(blocks[:, :, None, :], perp[:, None, :, :]).swapaxes(2, 3)  # [w]_x P
+    moved = {"dd": along[:, :, None] * u[:, None, :], "P": across}
+    moved["E"] = np.cross(blocks, u[:, None, :])
+    actions = {  # (T w) u^T and d(T w) / d r_vec, both (M, 4, 3, 3)
+        kind: (value[:, :, :, None] * u[:, None, None, :], slope)
+        for kind, value, slope in (
+            ("dd", moved["dd"], scale * d_dd),
+            ("P", moved["P"], -scale * d_dd),
+            ("E", moved["E"], scale * d_eps),
+        )
+    }
+    change = np.zeros((len(i), 4, 3, 3))
+    for name in resistance.NAMES:
+        kind, places = _PLACES[name]
+        outer, d_moved = actions[kind]
+        x, dx = values[name][:, None, None, None], slopes[name][:, None, None, None]
+        term = dx * outer + x * d_moved  # (M, 4, 3, 3): d (X T w_block) / d r_vec per block
+        for row, col, sign in places:
+            change[:, row] += sign * term[:, col]
+            if kind == "E":  # the forces from rotation: E^T w = -(E w)
+                change[:, col] -= sign * term[:, row]
+    return np.stack([i, j], axis=1), rows, change.reshape(len(i), 12, 3)
 
 
 @cache

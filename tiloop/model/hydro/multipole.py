@@ -53,12 +53,15 @@ import functools
 from dataclasses import dataclass
 from fractions import Fraction
 from math import comb, factorial, inf, isqrt, sqrt
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from tiloop.model.hydro.models import RADIUS, Mobility, as_positions
+from tiloop.model.hydro.models import RADIUS, Linearization, Mobility, as_positions
 from tiloop.model.schema import Key
+
+if TYPE_CHECKING:
+    from tiloop.model.hydro.derivative import PairSlopes
 
 MAX_ORDER = 6
 """Largest multipole order ``L`` accepted (scenes validate against this value)."""
@@ -614,16 +617,8 @@ class Multipole(Mobility):
             Maps ``(U_1 .. U_N, W_1 .. W_N)`` to ``(F_1 .. F_N, T_1 .. T_N)``; a lone sphere has
             3 (translation) and 1 (rotation).
         """
-        import scipy.linalg as sla
-
         r = as_positions(positions)
-        l_pp = self._schur_factor(r)
-        l_inv = sla.solve_triangular(l_pp, np.eye(len(l_pp)), lower=True, check_finite=False)
-        zeta = l_inv.T @ l_inv  # = (M^-1)_PP, the inverse of the Schur complement
-        correction = self._friction_correction(r)
-        if correction is not None:
-            zeta += correction
-        return zeta
+        return _friction(self._schur_factor(r), self._friction_correction(r))
 
     def mobility_6n(self, positions: Any) -> np.ndarray:
         """Full translation-rotation mobility, translations of all beads first, then rotations.
@@ -655,13 +650,7 @@ class Multipole(Mobility):
     def _held_mobility(self, r: np.ndarray) -> np.ndarray:
         """Translational mobility of beads held from rotating: ``(zeta_tt)^-1``, the inverse of
         the translational block of the friction (:meth:`friction`, correction included)."""
-        import scipy.linalg as sla
-
-        n = len(r)
-        zeta = self.friction(r)[: 3 * n, : 3 * n]
-        factor = sla.cho_factor(zeta, lower=True, check_finite=False)
-        mu = sla.cho_solve(factor, np.eye(3 * n), check_finite=False)
-        return 0.5 * (mu + mu.T)
+        return _held(self.friction(r), len(r))
 
     def _friction_correction(self, r: np.ndarray) -> np.ndarray | None:
         """Correction added to the multipole friction, or None (this class: none).
@@ -688,23 +677,7 @@ class Multipole(Mobility):
         ``C C^T = I + L_PP^T dzeta L_PP``: no friction matrix is ever inverted explicitly, and
         only the ``rows`` columns of ``X`` are solved for.
         """
-        from scipy.linalg import blas, lapack
-
-        l_pp = self._schur_factor(r)  # Fortran-ordered lower triangle
-        dzeta = self._friction_correction(r)
-        p = len(l_pp)
-        x = np.zeros((p, p if rows is None else rows), order="F")  # as LAPACK takes it
-        upper = _upper_triangle(*x.shape)
-        np.copyto(x, l_pp.T[:, : x.shape[1]], where=upper)  # the needed columns of L_PP^T
-        if dzeta is not None:
-            # dzeta is symmetric: its C-ordered buffer read as Fortran-ordered is dzeta too
-            b = blas.dtrmm(1.0, l_pp, dzeta.T, side=1, lower=1, overwrite_b=1)
-            b = blas.dtrmm(1.0, l_pp, b, lower=1, trans_a=1, overwrite_b=1)
-            diagonal = np.einsum("ii->i", b)  # a view
-            diagonal += 1.0
-            c, info = lapack.dpotrf(b, lower=1, overwrite_a=1, clean=0)
-            _check_factor(info, "I + L^T dzeta L")
-            x = blas.dtrsm(1.0, c, x, lower=1, overwrite_b=1)
+        x, _ = _rows_factor(self._schur_factor(r), self._friction_correction(r), rows)
         return x.T @ x
 
     def _schur_factor(self, r: np.ndarray) -> np.ndarray:
@@ -749,45 +722,94 @@ class Multipole(Mobility):
         _check_factor(info, "the Galerkin matrix")
         return factor
 
-    def _configuration_derivative(self, r: np.ndarray, f: np.ndarray) -> np.ndarray:
-        """The exact ``(d mu / d r) . f`` (:mod:`tiloop.model.hydro.derivative`): one fill and
-        factor of the Galerkin matrix, counted as one evaluation, and the pair blocks'
-        gradients."""
-        import scipy.linalg as sla
-
+    def _linearization(self, r: np.ndarray, f: np.ndarray) -> Linearization:
+        """The exact linearization (:mod:`tiloop.model.hydro.derivative`) from one fill and
+        factor of the Galerkin matrix, counted as one evaluation: the mobility is computed
+        from that factor as :meth:`matrix` computes it, and the factor is kept."""
         from tiloop.model.hydro import derivative  # scipy: only when a derivative is asked for
 
         n = len(r)
         tab = tables(self.order)
-        factor = np.tril(self._galerkin_factor(r))
-        self.evaluations += 1
-        p = 6 * n
-        l_inv = sla.solve_triangular(factor[-p:, -p:], np.eye(p), lower=True, check_finite=False)
-        zeta_m = l_inv.T @ l_inv  # S^-1 = (M^-1)_PP
+        factor = self._galerkin_factor(r)
+        self._buffer = None  # the linearization keeps the factor: the next fill takes a new one
+        schur = np.asfortranarray(factor[-6 * n :, -6 * n :])
         correction = self._friction_correction(r)
-        zeta = zeta_m if correction is None else zeta_m + correction
-        load = np.zeros(p)
-        load[: 3 * n] = f.ravel()
+        inner = None
         if self.rotation:
-            mu_6 = sla.cho_solve(sla.cho_factor(zeta, lower=True), np.eye(p))
-            rows, w = mu_6[: 3 * n], mu_6 @ load
-        else:  # held beads: U = zeta_tt^-1 F, no rotation
-            held = sla.cho_solve(sla.cho_factor(zeta[: 3 * n, : 3 * n], lower=True), np.eye(3 * n))
-            rows = np.zeros((3 * n, p))
-            rows[:, : 3 * n] = held
-            w = np.zeros(p)
-            w[: 3 * n] = held @ f.ravel()
-        d_schur = derivative.schur_derivative(r, tab, factor, zeta_m @ w, _rigid_last(n, tab.size))
-        d_zeta_w = -zeta_m @ d_schur  # d(S^-1) W = -S^-1 dS S^-1 W
-        lubricated = self._correction_derivative(r, w)
-        if lubricated is not None:
-            d_zeta_w += lubricated
-        return -rows @ d_zeta_w
+            x, inner = _rows_factor(schur, correction, 3 * n)
+            mu = x.T @ x
+        else:
+            mu = _held(_friction(schur, correction), n)
+        self._remember(r, mu)
+        return derivative.MultipoleLinearization(
+            r,
+            f,
+            mu,
+            tab,
+            _rigid_last(n, tab.size),
+            factor,
+            schur,
+            inner,
+            self.rotation,
+            lambda w: self._correction_slopes(r, w),
+        )
 
-    def _correction_derivative(self, r: np.ndarray, w: np.ndarray) -> np.ndarray | None:
-        """``(d Delta / d r_k) W`` of the friction correction for all 3N coordinates, shape
-        (6N, 3N), or None (this class: no correction)."""
+    def _correction_slopes(self, r: np.ndarray, w: np.ndarray) -> PairSlopes | None:
+        """The friction correction's pairs and ``d (Delta_p W_p) / d (r_j - r_i)`` at fixed
+        velocities ``W`` (6N,) (:data:`tiloop.model.hydro.derivative.PairSlopes`), or None
+        (this class: no correction)."""
         return None
+
+
+def _friction(schur: np.ndarray, correction: np.ndarray | None) -> np.ndarray:
+    """The friction ``L_PP^-T L_PP^-1 + correction`` (6N, 6N) from ``L_PP`` (lower triangle)."""
+    import scipy.linalg as sla
+
+    l_inv = sla.solve_triangular(schur, np.eye(len(schur)), lower=True, check_finite=False)
+    zeta = l_inv.T @ l_inv  # = (M^-1)_PP, the inverse of the Schur complement
+    if correction is not None:
+        zeta += correction
+    return zeta
+
+
+def _held(zeta: np.ndarray, n: int) -> np.ndarray:
+    """``(zeta_tt)^-1`` (3N, 3N), symmetrized, from the friction ``zeta`` (6N, 6N)."""
+    import scipy.linalg as sla
+
+    factor = sla.cho_factor(zeta[: 3 * n, : 3 * n], lower=True, check_finite=False)
+    mu = sla.cho_solve(factor, np.eye(3 * n), check_finite=False)
+    return 0.5 * (mu + mu.T)
+
+
+def _rows_factor(
+    schur: np.ndarray, dzeta: np.ndarray | None, rows: int | None
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """``X`` with ``mu_6 = X^T X`` restricted to its leading ``rows`` columns (all for None),
+    and the lower Cholesky factor ``C`` of ``I + L_PP^T dzeta L_PP`` (None without a
+    correction), from ``L_PP`` (Fortran-ordered lower triangle): ``X = C^-1 L_PP^T``
+    (:meth:`Multipole._mobility_rows`).
+
+    Returns
+    -------
+    x : ndarray, shape (6N, rows), float64, Fortran-ordered
+    c : ndarray, shape (6N, 6N), float64, Fortran-ordered (lower triangle), or None
+    """
+    from scipy.linalg import blas, lapack
+
+    p = len(schur)
+    x = np.zeros((p, p if rows is None else rows), order="F")  # as LAPACK takes it
+    upper = _upper_triangle(*x.shape)
+    np.copyto(x, schur.T[:, : x.shape[1]], where=upper)  # the needed columns of L_PP^T
+    if dzeta is None:
+        return x, None
+    # dzeta is symmetric: its C-ordered buffer read as Fortran-ordered is dzeta too
+    b = blas.dtrmm(1.0, schur, dzeta.T, side=1, lower=1, overwrite_b=1)
+    b = blas.dtrmm(1.0, schur, b, lower=1, trans_a=1, overwrite_b=1)
+    diagonal = np.einsum("ii->i", b)  # a view
+    diagonal += 1.0
+    c, info = lapack.dpotrf(b, lower=1, overwrite_a=1, clean=0)
+    _check_factor(info, "I + L^T dzeta L")
+    return blas.dtrsm(1.0, c, x, lower=1, overwrite_b=1), c
 
 
 @functools.cache
