@@ -25,7 +25,15 @@ from typing import Any
 import numpy as np
 import scipy.integrate
 from scipy.integrate import BDF
-from scipy.integrate._ivp.bdf import change_D
+from scipy.integrate._ivp.bdf import (
+    MAX_FACTOR,
+    MAX_ORDER,
+    MIN_FACTOR,
+    NEWTON_MAXITER,
+    change_D,
+    solve_bdf_system,
+)
+from scipy.integrate._ivp.common import norm
 
 from tiloop.analysis.observables import rotate_about_z
 from tiloop.model.hydro import RADIUS
@@ -386,6 +394,8 @@ class _Stepwise:
     def count(self, counters: dict[str, Any]) -> None:
         solver = self.solver
         counters["gap_rejections"] = int(solver.gap_rejections)
+        counters["newton_failures"] = int(solver.newton_failures)
+        counters["error_rejections"] = int(solver.error_rejections)
         counters["rhs_evaluations"] = int(solver.nfev)
         counters["jacobian_evaluations"] = int(solver.njev)
         counters["lu_decompositions"] = int(solver.nlu)
@@ -461,8 +471,8 @@ def _binomial_transform(order: int) -> np.ndarray:
 class StepwiseBDF(BDF):
     """scipy's BDF with the mobility evaluated once per step, in a moving frame, resumable.
 
-    Each step attempt at a new time ``t_new`` evaluates the mobility at the step's predictor
-    ``y_p`` (the first point scipy's Newton iteration visits) and keeps it, linearized
+    Each step attempt at a new time ``t_new`` evaluates the mobility at the first point its
+    Newton iteration visits (the step's predictor ``y_p``) and keeps it, linearized
     (:class:`tiloop.model.system.FrozenMobility`), for all the Newton iterations of that attempt and
     for the Jacobian. The Newton iteration then solves its own equations exactly with that
     Jacobian, the step's error estimate still measures the BDF truncation error, and the
@@ -470,6 +480,11 @@ class StepwiseBDF(BDF):
     evaluates again at its new predictor. The solver lives for the whole run: its history
     moves with the frame (:meth:`move_frame`) instead of being restarted, and
     :meth:`export` / :meth:`restore` carry it through checkpoints bit for bit.
+
+    The step is scipy's (``scipy.integrate.BDF``, 1.17), with counters of what limits it, and,
+    in contact (a force holds non-bonded gaps apart, :attr:`System.contact_range`, and some
+    pair is within :data:`GAP_WATCH`), a Newton iteration that stays inside the forces'
+    domains (:meth:`_contact_step`).
 
     Parameters
     ----------
@@ -481,6 +496,15 @@ class StepwiseBDF(BDF):
     t_bound : float [tau_b]
     rtol, atol : float
     first_step : float, optional [tau_b]
+
+    Attributes
+    ----------
+    gap_rejections : int
+        Steps rejected by the gap control (:meth:`_step_impl`).
+    newton_failures : int
+        Step attempts whose Newton iteration did not converge (each halves the step).
+    error_rejections : int
+        Step attempts rejected by the error estimate.
     """
 
     def __init__(
@@ -500,13 +524,15 @@ class StepwiseBDF(BDF):
         self._frozen: FrozenMobility | None = None
         self._pairs = system.non_bonded
         self.gap_rejections = 0
+        self.newton_failures = 0
+        self.error_rejections = 0
         super().__init__(
             self._rhs, t0, z0, t_bound, rtol=rtol, atol=atol, jac=self._jac, first_step=first_step
         )
 
     def _freeze(self, t: float, z: np.ndarray) -> FrozenMobility | None:
-        """The step attempt's mobility: every attempt is at a new time ``t_new``, and scipy's
-        first call there (right-hand side or Jacobian) is at the attempt's predictor."""
+        """The step attempt's mobility: every attempt is at a new time ``t_new``, and the first
+        call there (right-hand side or Jacobian) is at the attempt's first Newton iterate."""
         if t != self._frozen_t:
             self._frozen_t, self._frozen = t, self.system.freeze(t, z)
         return self._frozen
@@ -532,7 +558,7 @@ class StepwiseBDF(BDF):
         return np.linalg.norm(r[self._pairs[:, 1]] - r[self._pairs[:, 0]], axis=1) - 2 * RADIUS
 
     def _step_impl(self) -> tuple[bool, str | None]:
-        """scipy's step, rejected and retried with a smaller step while it would close a
+        """One BDF step, rejected and retried with a smaller step while it would close a
         non-bonded gap by more than :data:`GAP_SHRINK`; a failure once a gap is below
         :data:`GAP_FLOOR`.
 
@@ -541,19 +567,27 @@ class StepwiseBDF(BDF):
         ``atol``, where the error estimate cannot see them: the relative change of each close
         gap per step is what is controlled here. Below :data:`GAP_FLOOR` the positions no
         longer resolve the gap and the model has no floor of its own: the run stops and says
-        so (a contact model, ``[effects] contact``, sets a physical floor).
+        so. A contact model (``[effects] contact``) sets a physical floor: inside its range the
+        gap is held by the contact force, whose stiffness is in the Jacobian, and only the
+        approach down to that range is controlled (the shrink of ``max(gap, contact_range)``).
         """
         gaps = self._gaps(self.y)
         close = gaps < GAP_WATCH
         if not np.any(close):
-            return super()._step_impl()
+            return self._bdf_step(contact=False)
+        floor = self.system.contact_range
+        contact = floor > 0.0
+        held = np.maximum(gaps[close], floor) if contact else gaps[close]
         saved = self._save()
         while True:
-            success, message = super()._step_impl()
+            success, message = self._bdf_step(contact)
             if not success:
                 return success, message
             new = self._gaps(self.y)
-            shrink = np.min(new[close] / gaps[close])
+            if contact:
+                shrink = np.min(np.maximum(new[close], floor) / held)
+            else:
+                shrink = np.min(new[close] / held)
             if shrink >= GAP_SHRINK and np.min(new) >= GAP_FLOOR:
                 return success, message
             if shrink >= GAP_SHRINK:
@@ -575,6 +609,252 @@ class StepwiseBDF(BDF):
             self.n_equal_steps = 0
             self.LU = None
             saved = self._save()
+
+    def _bdf_step(self, contact: bool) -> tuple[bool, str | None]:
+        """scipy's BDF step (``BDF._step_impl``: the same operations in the same order),
+        counting Newton failures and error rejections; in ``contact``, the Newton iteration of
+        :meth:`_contact_newton` instead of a fresh Jacobian and another simplified one."""
+        t = self.t
+        D = self.D
+
+        max_step = self.max_step
+        min_step = 10 * np.abs(np.nextafter(t, self.direction * np.inf) - t)
+        if self.h_abs > max_step:
+            h_abs = max_step
+            change_D(D, self.order, max_step / self.h_abs)
+            self.n_equal_steps = 0
+        elif self.h_abs < min_step:
+            h_abs = min_step
+            change_D(D, self.order, min_step / self.h_abs)
+            self.n_equal_steps = 0
+        else:
+            h_abs = self.h_abs
+
+        atol, rtol, order = self.atol, self.rtol, self.order
+        alpha, gamma, error_const = self.alpha, self.gamma, self.error_const
+
+        J = self.J
+        LU = self.LU
+        current_jac = self.jac is None
+
+        step_accepted = False
+        while not step_accepted:
+            if h_abs < min_step:
+                return False, self.TOO_SMALL_STEP
+
+            h = h_abs * self.direction
+            t_new = t + h
+
+            if self.direction * (t_new - self.t_bound) > 0:
+                t_new = self.t_bound
+                change_D(D, order, np.abs(t_new - t) / h_abs)
+                self.n_equal_steps = 0
+                LU = None
+
+            h = t_new - t
+            h_abs = np.abs(h)
+
+            y_predict = np.sum(D[: order + 1], axis=0)
+
+            scale = atol + rtol * np.abs(y_predict)
+            psi = np.dot(D[1 : order + 1].T, gamma[1 : order + 1]) / alpha[order]
+
+            converged = False
+            c = h / alpha[order]
+            start = self._contact_start(y_predict) if contact else y_predict
+            while not converged:
+                if LU is None:
+                    LU = self.lu(self.I - c * J)
+
+                if start is y_predict:
+                    converged, n_iter, y_new, d = solve_bdf_system(
+                        self.fun,
+                        t_new,
+                        y_predict,
+                        c,
+                        psi,
+                        LU,
+                        self.solve_lu,
+                        scale,
+                        self.newton_tol,
+                    )
+                else:  # the same iteration from another start: d counts from the predictor
+                    shift = start - y_predict
+                    converged, n_iter, y_new, d = solve_bdf_system(
+                        self.fun,
+                        t_new,
+                        start,
+                        c,
+                        psi + shift,
+                        LU,
+                        self.solve_lu,
+                        scale,
+                        self.newton_tol,
+                    )
+                    d = d + shift
+
+                if not converged and contact:
+                    converged, n_iter, y_new, d, J, LU = self._contact_newton(
+                        t_new, y_predict, start, c, psi, scale
+                    )
+                    n_iter = min(n_iter, NEWTON_MAXITER)  # the safety factor's range
+                    current_jac = True
+                    break
+
+                if not converged:
+                    if current_jac:
+                        break
+                    J = self.jac(t_new, y_predict)
+                    LU = None
+                    current_jac = True
+
+            if not converged:
+                self.newton_failures += 1
+                factor = 0.5
+                h_abs *= factor
+                change_D(D, order, factor)
+                self.n_equal_steps = 0
+                LU = None
+                continue
+
+            safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+
+            scale = atol + rtol * np.abs(y_new)
+            error = error_const[order] * d
+            error_norm = norm(error / scale)
+
+            if error_norm > 1:
+                self.error_rejections += 1
+                factor = max(MIN_FACTOR, safety * error_norm ** (-1 / (order + 1)))
+                h_abs *= factor
+                change_D(D, order, factor)
+                self.n_equal_steps = 0
+            else:
+                step_accepted = True
+
+        self.n_equal_steps += 1
+
+        self.t = t_new
+        self.y = y_new
+
+        self.h_abs = h_abs
+        self.J = J
+        self.LU = LU
+
+        # the backward differences of the new interpolating polynomial (d = D^{k+1} y_n)
+        D[order + 2] = d - D[order + 1]
+        D[order + 1] = d
+        for i in reversed(range(order + 1)):
+            D[i] += D[i + 1]
+
+        if self.n_equal_steps < order + 1:
+            return True, None
+
+        if order > 1:
+            error_m = error_const[order - 1] * D[order]
+            error_m_norm = norm(error_m / scale)
+        else:
+            error_m_norm = np.inf
+
+        if order < MAX_ORDER:
+            error_p = error_const[order + 1] * D[order + 2]
+            error_p_norm = norm(error_p / scale)
+        else:
+            error_p_norm = np.inf
+
+        error_norms = np.array([error_m_norm, error_norm, error_p_norm])
+        with np.errstate(divide="ignore"):
+            factors = error_norms ** (-1 / np.arange(order, order + 3))
+
+        delta_order = np.argmax(factors) - 1
+        order += delta_order
+        self.order = order
+
+        factor = min(MAX_FACTOR, safety * np.max(factors))
+        self.h_abs *= factor
+        change_D(D, order, factor)
+        self.n_equal_steps = 0
+        self.LU = None
+
+        return True, None
+
+    def _inside(self, z: np.ndarray, dz: np.ndarray) -> float:
+        """The largest of 1, 1/2, 1/4, ... for which no element of the forces moves from ``z``
+        toward ``z + dz`` (3N,) [d] by more than :data:`MARGIN_SHRINK` of its distance to the
+        edge of its domain (:meth:`System.margins`); 0 if none of :data:`DAMPING_HALVINGS` does."""
+        floor = MARGIN_SHRINK * self.system.margins(z)
+        fraction = 1.0
+        for _ in range(DAMPING_HALVINGS):
+            if np.all(self.system.margins(z + fraction * dz) >= floor):
+                return fraction
+            fraction *= 0.5
+        return 0.0
+
+    def _contact_start(self, y_predict: np.ndarray) -> np.ndarray:
+        """Where a contact step's Newton iteration starts: the predictor, or, where it would
+        press a pair (or stretch a bond) past the edge of its force's domain, the point toward
+        it from the last state that keeps every margin (:meth:`_inside`).
+
+        A pair that has just come into contact arrived at the speed of its approach, which the
+        history still holds: the predictor carries it on into overlap, where nothing is defined.
+        """
+        fraction = self._inside(self.y, y_predict - self.y)
+        if fraction == 1.0:
+            return y_predict
+        return self.y + fraction * (y_predict - self.y)
+
+    def _contact_newton(
+        self,
+        t_new: float,
+        y_predict: np.ndarray,
+        start: np.ndarray,
+        c: float,
+        psi: np.ndarray,
+        scale: np.ndarray,
+    ) -> tuple[bool, int, np.ndarray, np.ndarray, np.ndarray, Any]:
+        """Newton's method on the step's BDF equations with the Jacobian at every iterate,
+        each increment shortened to stay inside the forces' domains (:meth:`_inside`), at most
+        :data:`CONTACT_NEWTON_MAXITER` iterations.
+
+        The contact force's stiffness changes on the scale of the gap itself, as does FENE's
+        near full extension or compression, while the tolerances let a step's predictor miss
+        by about ``rtol * |z|``: the gaps of 5e-5 d that a contact range of 1e-4 d holds.
+        From such a start the simplified iteration (one Jacobian for the attempt) converges
+        slowly or not at all, and an undamped increment overshoots into overlap.
+
+        Returns
+        -------
+        converged, iterations, y_new, d, J, LU
+            ``d = y_new - y_predict``; ``J`` and ``LU`` those of the last iterate.
+        """
+        y = start.copy()
+        d = y - y_predict
+        J, LU = self.J, None
+        previous = None
+        for k in range(CONTACT_NEWTON_MAXITER):
+            f = self.fun(t_new, y)
+            if not np.all(np.isfinite(f)):
+                return False, k + 1, y, d, J, LU
+            J = self.jac(t_new, y)
+            LU = self.lu(self.I - c * J)
+            dy = self.solve_lu(LU, c * f - psi - d)
+            dy_norm = norm(dy / scale)
+            fraction = self._inside(y, dy)
+            y += fraction * dy
+            d += fraction * dy
+            if fraction < 1.0:
+                previous = None
+                continue
+            if dy_norm == 0:
+                return True, k + 1, y, d, J, LU
+            if previous is not None:
+                rate = dy_norm / previous
+                if rate >= 1:
+                    return False, k + 1, y, d, J, LU
+                if rate / (1 - rate) * dy_norm < self.newton_tol:
+                    return True, k + 1, y, d, J, LU
+            previous = dy_norm
+        return False, CONTACT_NEWTON_MAXITER, y, d, J, LU
 
     def _save(self) -> tuple:
         return (
@@ -634,6 +914,8 @@ class StepwiseBDF(BDF):
         "njev",
         "nlu",
         "gap_rejections",
+        "newton_failures",
+        "error_rejections",
     )
 
     def export(self) -> dict[str, np.ndarray]:
@@ -668,7 +950,8 @@ class StepwiseBDF(BDF):
         solver.t_old = float(state["t_old"])
         for name in ("nfev", "njev", "nlu"):
             setattr(solver, name, int(state[name]))
-        solver.gap_rejections = int(state.get("gap_rejections", 0))
+        for name in ("gap_rejections", "newton_failures", "error_rejections"):
+            setattr(solver, name, int(state.get(name, 0)))
         solver.D = np.array(state["D"], dtype=np.float64)
         solver.J = np.array(state["J"], dtype=np.float64)
         solver.LU = (np.array(state["lu"]), np.array(state["piv"])) if "lu" in state else None
@@ -684,6 +967,18 @@ GAP_SHRINK = 0.5
 GAP_FLOOR = 1e-10
 """Smallest surface gap [d] a run goes through: about 1e5 times the resolution of positions
 of the size of the loop in float64."""
+
+MARGIN_SHRINK = 0.5
+"""In contact, the fraction of its distance to the edge of its force's domain (a gap, a bond's
+distance to FENE's ends) that one Newton increment, or a step's start, keeps (dimensionless)."""
+
+DAMPING_HALVINGS = 30
+"""Most halvings of a Newton increment that :meth:`StepwiseBDF._inside` tries."""
+
+CONTACT_NEWTON_MAXITER = 10
+"""Most iterations of the Newton iteration of a step in contact
+(:meth:`StepwiseBDF._contact_newton`); each costs a force Jacobian and an LU factorization,
+a small part of the step's mobility evaluation."""
 
 
 def _add_turning(jac: np.ndarray, omega: float) -> None:

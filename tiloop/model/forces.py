@@ -53,6 +53,10 @@ class Force(abc.ABC):
        selected when a scene leaves the key out; ``options``, the further ``[effects]`` keys
        it takes (allowed only when it is selected); ``from_scene(fibre, effects)``, the
        force a scene asks for.
+    5. Where its law has a domain (diverges at its edge): ``_margins(r)``, each element's
+       distance to that edge, shape (E,) [d] (the default, None, says it has none); and, where
+       it keeps non-bonded beads from touching, ``contact_range``, the surface gap below which
+       it does.
 
     The public methods validate positions, cast to float64, count evaluations and scatter the
     per-element terms onto beads in a fixed order (deterministic sums).
@@ -61,6 +65,9 @@ class Force(abc.ABC):
     ----------
     evaluations : dict
         Counts of ``energy``, ``forces`` and ``jacobian`` calls.
+    contact_range : float [d]
+        The surface gap below which the force holds non-bonded beads apart, with a force that
+        diverges at contact: the floor of their gaps. 0 for a force that sets none.
     """
 
     name: ClassVar[str] = ""
@@ -70,6 +77,7 @@ class Force(abc.ABC):
     options: ClassVar[dict[str, Key]] = {}
     elements: np.ndarray
     local: ClassVar[np.ndarray] = np.zeros((0, 0))
+    contact_range: float = 0.0
 
     def __init__(self, n_beads: int) -> None:
         self.n_beads = n_beads
@@ -127,6 +135,23 @@ class Force(abc.ABC):
         """
         self.evaluations["jacobian"] += 1
         return self._jacobian(self._check(positions))
+
+    def margins(self, positions: Any) -> np.ndarray | None:
+        """Distance of each element to the edge of the law's domain, where the law diverges.
+
+        Parameters
+        ----------
+        positions : array_like, shape (N, 3), float64 [d]
+
+        Returns
+        -------
+        ndarray, shape (E,), float64 [d], or None
+            Positive inside the domain; None for a force defined everywhere.
+        """
+        return self._margins(self._check(positions))
+
+    def _margins(self, r: np.ndarray) -> np.ndarray | None:
+        return None
 
     def settings(self) -> dict[str, Any]:
         return {"name": self.name}
@@ -484,6 +509,11 @@ class FENE(_Stretching):
         except FENERangeError:
             return float("inf")
 
+    def _margins(self, r: np.ndarray) -> np.ndarray:
+        """Distance of each bond length to the nearer end of (d, 2 l0 - d), shape (E,) [d]."""
+        length = np.linalg.norm(r[self.elements[:, 1]] - r[self.elements[:, 0]], axis=1)
+        return np.minimum(length - 1.0, 2.0 * self.l0 - 1.0 - length)
+
 
 class HarmonicStretching(_Stretching):
     """Harmonic bonds ``U = k/2 sum_i (l_i - l0)^2`` (the small-strain limit of FENE)."""
@@ -711,8 +741,16 @@ class Contact(_NonBondedPair):
         ),
     }
 
+    def __init__(self, n_beads: int, closed: bool, strength: float, reach: float) -> None:
+        super().__init__(n_beads, closed, strength, reach)
+        self.contact_range = self.reach
+
     def _law(self) -> tuple[int, float, float, float]:
         return laws.CONTACT, self.strength, self.reach, 1.0
+
+    def _margins(self, r: np.ndarray) -> np.ndarray:
+        """Surface gap of each non-bonded pair, shape (E,) [d]."""
+        return np.linalg.norm(r[self.elements[:, 1]] - r[self.elements[:, 0]], axis=1) - 1.0
 
     def _outside(self, r: np.ndarray, pair: int) -> Exception:
         i, j = self.elements[pair]

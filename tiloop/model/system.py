@@ -88,6 +88,10 @@ class System:
         integrator then rejects the step, and reports this if it has to give up.
     non_bonded : ndarray, shape (M, 2), int32
         The bead pairs not joined by a bond.
+    contact_range : float [d]
+        The largest surface gap below which a force holds non-bonded beads apart (the
+        forces' ``contact_range``); 0 when none does, and lubrication alone lets pressed pairs
+        close without limit.
     """
 
     n_beads: int
@@ -98,9 +102,11 @@ class System:
     rhs_evaluations: int = 0
     jacobian_evaluations: int = 0
     non_bonded: np.ndarray = field(init=False, repr=False)
+    contact_range: float = field(init=False)
 
     def __post_init__(self) -> None:
         self.non_bonded = F.non_bonded(self.n_beads, self.closed)
+        self.contact_range = max((f.contact_range for f in self.forces), default=0.0)
 
     def total_forces(self, r: np.ndarray) -> np.ndarray:
         """Sum of all forces, shape (N, 3), float64 [G/N] (:func:`tiloop.model.forces.total`)."""
@@ -114,6 +120,14 @@ class System:
     def energy(self, r: np.ndarray) -> float:
         """Total potential energy [(G/N) d]."""
         return float(sum(f.energy(r) for f in self.forces))
+
+    def margins(self, y: np.ndarray) -> np.ndarray:
+        """Distances to the edges of the forces' domains (:meth:`tiloop.model.forces.Force.margins`)
+        at state ``y`` (3N,) [d], all forces' elements in one array, shape (K,) [d]; empty when
+        no force has a domain."""
+        r = y.reshape(self.n_beads, 3)
+        parts = [m for m in (f.margins(r) for f in self.forces) if m is not None]
+        return np.concatenate(parts) if parts else np.zeros(0)
 
     def _guarded(self, t: float, y: np.ndarray, evaluate: Callable, failed: Callable) -> Any:
         """``evaluate(r)`` for the beads of state ``y``, or ``failed()`` where the model is
