@@ -33,6 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "tiloop.cli.stability",
         "steady state or periodic orbit of a state, its spectrum, and its critical B",
     ),
+    "bifurcation": (
+        "tiloop.cli.bifurcation",
+        "branches of steady states in B, their folds, Hopf points and pitchforks (resumable)",
+    ),
 }
 
 

@@ -73,12 +73,21 @@ AT_BOUND = 1
 AT_MAX_POINTS = 2
 """Status of a branch that holds ``max_points`` points."""
 
+JOINED = 3
+"""Status of a branch its caller ended where it met another branch (a branch point beyond
+which it repeats what is known, such as its own mirror image)."""
+
 STEP_TOO_SMALL = -1
 """Status of a branch whose step fell below ``min_step`` (Newton failed, or the tangent turned
 too fast: a singular point, or no branch)."""
 
 NOT_STARTED = -2
 """Status of a branch whose first point did not converge (it has no point)."""
+
+JUMP = 1e-3
+"""Where the bracket of a location closes with the test function still above this fraction
+of its values at the bracket's ends, the value jumped there (another eigenvalue became the
+nearest candidate) and no special point is kept."""
 
 FORMAT = "tiloop.continuation/1"
 """Format tag of a saved branch."""
@@ -793,11 +802,18 @@ def _locate(
             lo = mid
     if not changes_sign(lo, hi):
         return None
+    scale = max(abs(lo.reading.value), abs(hi.reading.value))
     a, b = lo, hi  # regula falsi, Illinois: f(a) f(b) <= 0
     fa, fb = a.reading.value, b.reading.value
     for _ in range(options.max_locate):
         best = min(a, b, key=lambda e: abs(e.reading.value))
-        if abs(best.reading.value) <= options.locate_tol or abs(b.sigma - a.sigma) <= width:
+        if abs(best.reading.value) <= options.locate_tol:
+            return found(best, located=True)
+        if abs(b.sigma - a.sigma) <= width:
+            # a bracket closed on a jump of the value, not on a zero: the nearest candidate
+            # changed (a complex pair turned into two real eigenvalues), nothing crossed
+            if abs(best.reading.value) > JUMP * scale:
+                return None
             return found(best, located=True)
         sigma = (a.sigma * fb - b.sigma * fa) / (fb - fa)
         c = trial(sigma)

@@ -1,0 +1,160 @@
+"""The loop's branches in B (tiloop.dynamics.branches, tiloop.dynamics.bifurcation_diagram) and
+``tiloop bifurcation``: the continuation problem's derivatives against central differences,
+the Hopf point of a branch against the independent regula falsi of tiloop.dynamics.critical, a
+fold passed, and a resumed diagram equal to an uninterrupted one."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from conftest import DATA
+
+from tiloop.dynamics import branches as br
+from tiloop.dynamics import continuation as ct
+from tiloop.dynamics import equilibrium
+from tiloop.dynamics.bifurcation import Fold
+from tiloop.dynamics.bifurcation_diagram import Diagram
+from tiloop.io import sources
+
+TILTED = DATA / "paper_states" / "flat_B013501.json"
+
+RPY = ("hydrodynamics.model=rpy", "hydrodynamics.order=", "hydrodynamics.lubrication=")
+"""The changes that make the study's scene RPY's (as studies/paper/critical.py's variant)."""
+
+
+def _states(*changes: str) -> tuple[br.SteadyStates, np.ndarray, float]:
+    src = sources.load(TILTED, assignments=list(changes))
+    states = br.SteadyStates(src.scene, src.positions)
+    p = br.parameter(src.scene.fibre.B)
+    found = equilibrium.solve(states.system(p), src.positions)
+    return states, states.pack(found.positions, found.velocity, found.omega), p
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [RPY, ()],
+    ids=["rpy", "L2+lub"],
+)
+def test_derivatives_are_the_central_differences(changes):
+    """G_u and G_p = B dG/dB (the elastic forces scale with 1/B) against central differences
+    of the residual (their error falls as h^2; the stiff bonds' third derivatives need the
+    smaller step in u): to 1e-7 and 1e-6 of the largest entry."""
+    states, u, p = _states(*changes)
+    h = 1e-5
+    g_p = (states.residual(u, p + h) - states.residual(u, p - h)) / (2 * h)
+    exact_p = states.parameter_derivative(u, p)
+    assert np.abs(g_p - exact_p).max() < 1e-7 * np.abs(exact_p).max()
+    direction = np.random.default_rng(1).standard_normal(u.size)
+    h = 1e-6
+    g_u = (states.residual(u + h * direction, p) - states.residual(u - h * direction, p)) / (2 * h)
+    exact_u = states.jacobian(u, p) @ direction
+    assert np.abs(g_u - exact_u).max() < 1e-6 * np.abs(exact_u).max()
+
+
+def test_residual_is_nan_where_the_model_is_undefined():
+    """A shape with a bond beyond the FENE range gives NaN, the continuation's failed step."""
+    states, u, p = _states(*RPY)
+    stretched = u.copy()
+    stretched[:3] += [0.5, 0.0, 0.0]
+    assert np.all(np.isnan(states.residual(stretched, p)))
+
+
+def _diagram(folder, points=None) -> Diagram:
+    src = sources.load(TILTED, assignments=list(RPY))
+    diagram = Diagram(src.scene, folder, (13000.0, 15000.0))
+    diagram.add_start("s0", src.positions, src.scene.fibre.B)
+    diagram.run(points)
+    return diagram
+
+
+def test_hopf_point_is_located_where_regula_falsi_finds_it(tmp_path):
+    """RPY's tilted branch loses stability to an antisymmetric complex pair at B = 14336.14
+    (studies/paper/critical.csv, regula falsi on Re lambda(B) along Newton's natural
+    continuation): pseudo-arclength with the Hopf test function locates it to 1e-6, with its
+    frequency 0.0209195."""
+    diagram = _diagram(tmp_path / "d")
+    hopf = [p for p in diagram.points() if p["kind"] == "hopf" and "antisym" in p["block"]]
+    assert len(hopf) == 1, diagram.points()
+    assert hopf[0]["B"] == pytest.approx(14336.14, rel=1e-6)
+    assert hopf[0]["frequency"] == pytest.approx(0.0209195, rel=1e-5)
+    rows = diagram.rows()
+    below = [r for r in rows if r["B"] < 14300.0]
+    above = [r for r in rows if r["B"] > 14400.0]
+    assert below and above and all(r["stable"] for r in below)
+    assert not any(r["stable"] for r in above)
+
+
+def test_a_resumed_diagram_has_the_points_of_an_uninterrupted_one(tmp_path):
+    """Stopped after 5 points and continued from its folder by a new Diagram, the diagram has
+    the same points and special points, bit for bit."""
+    whole = _diagram(tmp_path / "whole")
+    _diagram(tmp_path / "part", points=5)
+    resumed = _diagram(tmp_path / "part")
+    np.testing.assert_equal(resumed.rows(), whole.rows())  # NaN periods equal too
+    np.testing.assert_equal(resumed.points(), whole.points())
+
+
+def test_a_fold_is_passed_and_located():
+    """RPY's vertical branch from B = 5000 turns back in B near 35360 (and again near 15367:
+    an S): pseudo-arclength follows it through the fold (B rises, then falls) and locates the
+    fold between the two points around the turn, where the tangent's B component vanishes,
+    beyond every point of the branch."""
+    src = sources.load(DATA / "paper_states" / "flat_B005000.json", assignments=list(RPY))
+    states = br.SteadyStates(src.scene, src.positions)
+    problem = states.problem()
+    p0 = br.parameter(src.scene.fibre.B)
+    found = equilibrium.solve(states.system(p0), src.positions)
+    u = states.pack(found.positions, found.velocity, found.omega)
+    options = ct.Options(step=0.05, max_step=1.0, max_points=55, tol=1e-9, locate_tol=1e-10)
+    branch = ct.start(problem, u, p0, options, detectors=(Fold(),), direction=1)
+    ct.extend(problem, branch)
+    folds = [s for s in branch.specials if s.kind == "fold"]
+    assert len(folds) == 1, [math.exp(s.p) for s in folds]
+    fold, k = math.exp(folds[0].p), folds[0].index
+    assert folds[0].located and b_of(branch)[k] < fold and b_of(branch)[k + 1] < fold
+    assert b_of(branch).max() <= fold * (1 + 1e-12)  # no point of the branch beyond it
+    assert b_of(branch)[-1] < b_of(branch)[k + 1]  # and it goes on, back down in B
+    assert abs(folds[0].tangent[-1]) < 1e-9
+    assert fold == pytest.approx(35360.49, rel=1e-6)
+
+
+def b_of(branch: ct.Branch) -> np.ndarray:
+    """B at the branch's points."""
+    return np.exp(branch.parameters())
+
+
+@pytest.mark.slow
+def test_command_writes_the_tables_and_the_figure(tmp_path):
+    """``tiloop bifurcation START --B B_LO B_HI -o DIR --json``: branches.csv, points.csv, the
+    figure, and the points as JSON; a second call on DIR computes nothing new."""
+    out = tmp_path / "bif"
+    cmd = [
+        sys.executable,
+        "-m",
+        "tiloop",
+        "bifurcation",
+        str(TILTED),
+        *[item for change in RPY for item in ("--set", change)],
+        "--B",
+        "13000",
+        "15000",
+        "-o",
+        str(out),
+        "--json",
+    ]
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert first.returncode == 0, first.stderr
+    points = json.loads(first.stdout)["points"]
+    assert any(p["kind"] == "hopf" for p in points)
+    with open(out / "branches.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {"B", "branch", "kind", "stable", "theta", "v_z"} <= set(rows[0])
+    assert (out / "bifurcation.png").stat().st_size > 10_000
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0 and json.loads(again.stdout)["points"] == points

@@ -1,0 +1,137 @@
+"""``tiloop bifurcation START... --B B_LO B_HI [-o DIR]``: the bifurcation diagram in B.
+
+Each START (a trajectory, its last frame or ``--frame K``, or a sweep state file, as for
+``tiloop stability``) is refined to the relative equilibrium nearest it at its own B, and the
+branch through it is continued both ways in B by pseudo-arclength (folds are passed) within
+``[B_LO, B_HI]``, with the exact Jacobian; folds, Hopf points and pitchforks are located on the
+way (per parity block about the state's mirror plane) and the new branch at every pitchfork is
+continued in turn (:mod:`tiloop.dynamics.bifurcation_diagram`). Every START must share one
+scene apart from B.
+
+DIR (default ``bifurcation``) receives ``branches.csv`` (one row a point: B, branch, kind
+``translating|rotating``, stable, theta [degrees], v_z, v_h [d / tau_b], omega [1 / tau_b],
+period [tau_b], the leading eigenvalue [1 / tau_b]), ``points.csv`` (B, kind, branch, parity
+block, frequency [1 / tau_b], multiplier, Lyapunov coefficient, located) and
+``bifurcation.png`` (theta and v_z against B, stable solid, unstable dashed, every point
+labelled), and the branches themselves (``branches/*.npz``, ``diagram.json``): a second call
+on the same DIR goes on from where the first stopped. ``--json`` prints the special points.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+from tiloop.dynamics.bifurcation_diagram import Diagram
+from tiloop.dynamics.equilibrium import NewtonError
+from tiloop.io import sources
+from tiloop.model.scene import Scene
+
+BRANCH_COLUMNS = (
+    "B",
+    "branch",
+    "kind",
+    "stable",
+    "theta",
+    "v_z",
+    "v_h",
+    "omega",
+    "period",
+    "leading_re",
+    "leading_im",
+)
+POINT_COLUMNS = ("B", "kind", "branch", "block", "frequency", "multiplier", "lyapunov", "located")
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "starts", nargs="+", metavar="START", help="trajectories (.h5) or sweep state files (.json)"
+    )
+    parser.add_argument(
+        "--B",
+        dest="b_range",
+        nargs=2,
+        type=float,
+        required=True,
+        metavar=("B_LO", "B_HI"),
+        help="the range of B to continue over",
+    )
+    parser.add_argument(
+        "--frame", type=int, default=-1, help="trajectory frame to start from (default: last)"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="change the recorded scene (repeatable), e.g. hydrodynamics.lubrication=false",
+    )
+    parser.add_argument("-o", "--out", default="bifurcation", help="output folder (resumable)")
+    parser.add_argument("--json", action="store_true", help="print the special points as JSON")
+
+
+def _log(args: argparse.Namespace):
+    if getattr(args, "verbosity", 0) < 0 or args.json:
+        return None
+    return lambda line: print(f"tiloop bifurcation: {line}", file=sys.stderr)
+
+
+def _write_csv(path: Path, columns: tuple[str, ...], rows: list[dict]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: ("" if _missing(row[k]) else row[k]) for k in columns})
+    tmp.replace(path)
+
+
+def _physics(scene: Scene, b: float) -> Scene:
+    """``scene`` at ``B = b``, without its title, text and source: what the starts share."""
+    at_b = dataclasses.replace(scene, fibre=dataclasses.replace(scene.fibre, B=b))
+    return dataclasses.replace(at_b, title="", text="", source=None)
+
+
+def _missing(value: object) -> bool:
+    return isinstance(value, float) and math.isnan(value)
+
+
+def execute(args: argparse.Namespace) -> int:
+    start = time.process_time()
+    loaded = [
+        sources.load(path, frame=args.frame, assignments=args.set) for path in args.starts
+    ]
+    scene = loaded[0].scene
+    for path, src in zip(args.starts[1:], loaded[1:], strict=True):
+        if _physics(src.scene, scene.fibre.B) != _physics(scene, scene.fibre.B):
+            raise ValueError(f"{path}: its scene differs from {args.starts[0]}'s other than in B")
+    out = Path(args.out)
+    diagram = Diagram(scene, out, tuple(args.b_range), log=_log(args))
+    for k, src in enumerate(loaded):
+        try:
+            diagram.add_start(f"s{k}", src.positions, src.scene.fibre.B)
+        except NewtonError as exc:
+            print(f"tiloop bifurcation: {args.starts[k]}: {exc}", file=sys.stderr)
+            return 1
+    diagram.run()
+    rows, points = diagram.rows(), diagram.points()
+    _write_csv(out / "branches.csv", BRANCH_COLUMNS, rows)
+    _write_csv(out / "points.csv", POINT_COLUMNS, points)
+    from tiloop.viz.bifurcation import figure  # matplotlib, only now
+
+    figure(rows, points, out / "bifurcation.png", title=scene.title)
+    if args.json:
+        cleaned = [{k: (None if _missing(v) else v) for k, v in p.items()} for p in points]
+        print(json.dumps({"points": cleaned, "cpu_seconds": time.process_time() - start}))
+    elif getattr(args, "verbosity", 0) >= 0:
+        for p in points:
+            extra = f", frequency {p['frequency']:.6g}" if not _missing(p["frequency"]) else ""
+            print(f"{p['kind']:>10} at B = {p['B']:.6g} on {p['branch']} ({p['block']}){extra}")
+        print(f"{len(rows)} points on {len(diagram.branches)} branches in {out}")
+    return 0
