@@ -1,15 +1,27 @@
-"""What a Jacobian of the motion costs: the exact configuration derivative against differences.
+"""What a Jacobian of the motion and a directional derivative cost, against differences.
 
 At the tilted state of the paper study at B = 13501 (N = 36), for multipole L = 2, 3, 4 with and
-without lubrication and for RPY, on one core, in one run: the CPU time of one mobility
-evaluation (the unit), of the full Jacobian ``J = mu dF/dr + C`` with ``C`` exact
-(:func:`tiloop.dynamics.jacobian.jacobian`), of the directional derivative ``C dr``
-(:meth:`tiloop.model.hydro.Mobility.derivative_product`) and, as the baseline row of each model,
-of the Jacobian with ``C`` by Richardson differences (``exact=False``, the code before), with the
-largest difference of the two relative to the largest entry of ``J``. At L = 4 (about a second
-an evaluation) the differenced Jacobian is computed once for the comparison and its time given
-as its evaluations times one evaluation. Each time is the median of
-``--repeat`` calls. It prints the table and writes ``bench/results/jacobian_cost.md``.
+without lubrication and for RPY, on one core, in one run, each model's rows:
+
+- the Jacobian with ``C = (d mu / d r) . F`` by Richardson differences (``exact=False``, the
+  baseline: the code before); at L = 4 (about a second an evaluation) it is computed once for
+  the comparison and its time given as its evaluations times one evaluation;
+- the full Jacobian ``J = mu dF/dr + C`` with ``mu`` and ``C`` from one linearization of the
+  mobility (:func:`tiloop.dynamics.jacobian.jacobian`), with the largest difference from the
+  differenced one relative to the largest entry of ``J``, and the share of the forces' ``F``
+  and ``dF/dr`` (:mod:`tiloop.model.forces`) in its time;
+- the linearization alone (:meth:`tiloop.model.hydro.Mobility.linearization`: one evaluation,
+  what it computed kept);
+- the directional derivative ``dv = mu dF + C dr`` along one random direction, matrix-free
+  (:meth:`tiloop.model.hydro.Linearization.jvp`, the linearization given), with the largest
+  difference of its part ``C dr`` from ``C`` formed times ``dr``, relative to the largest
+  entry of the latter.
+
+The unit is the CPU time of one mobility evaluation (``Mobility.matrix``) of the same model in
+the same run. Every timed call but the JVP's is made at a configuration of its own (the
+positions moved by 1e-12 d), so that no mobility comes from the cache. Each time is the median
+of ``--repeat`` calls (the JVP: of ``20 x --repeat``). It prints the table and writes
+``bench/results/jacobian_cost.md`` and ``.json``.
 
     python bench/jacobian_cost.py [--quick] [--repeat 5]
 """
@@ -61,8 +73,8 @@ def median_cpu(call, repeat: int) -> float:
 
 
 def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]:
-    """The rows of one model: exact Jacobian, directional derivative, differenced Jacobian (its
-    time measured, or estimated as its evaluations times one evaluation)."""
+    """The rows of one model: differenced Jacobian (its time measured, or estimated as its
+    evaluations times one evaluation), exact Jacobian, linearization, directional derivative."""
     src = sources.load(STATE)
     system = build(src.scene)
     model, options = MODELS[name]
@@ -71,17 +83,30 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
     f = system.total_forces(r)
     rng = np.random.default_rng(0)
     dr = rng.standard_normal(r.shape)
+    df = (system.total_jacobian(r) @ dr.ravel()).reshape(r.shape)
     shift = [0]
 
-    def evaluate() -> None:  # a new configuration each time: no cache hit
+    def moved() -> np.ndarray:  # a new configuration each time: no cache hit
         shift[0] += 1
-        system.mobility.matrix(r + 1e-12 * shift[0])
+        return r + 1e-12 * shift[0]
 
-    evaluate()
-    unit = median_cpu(evaluate, repeat)
+    system.mobility.matrix(moved())
+    unit = median_cpu(lambda: system.mobility.matrix(moved()), repeat)
     exact = jacobian.jacobian(system, r)
-    t_exact = median_cpu(lambda: jacobian.jacobian(system, r), repeat)
-    t_jvp = median_cpu(lambda: system.mobility.derivative_product(r, f, dr), repeat)
+    t_exact = median_cpu(lambda: jacobian.jacobian(system, moved()), repeat)
+
+    def forces() -> None:  # what the Jacobian asks of the forces
+        x = moved()
+        system.total_forces(x)
+        system.total_jacobian(x)
+
+    t_forces = median_cpu(forces, repeat)
+    t_linear = median_cpu(lambda: system.mobility.linearization(moved(), f), repeat)
+    linear = system.mobility.linearization(r, f)
+    t_jvp = median_cpu(lambda: linear.jvp(dr, df), 20 * repeat)
+    want = linear.derivative() @ dr.ravel()  # the mobility's part, C dr, with C formed
+    got = linear.jvp(dr, np.zeros_like(df)).ravel()
+    jvp_gap = np.abs(got - want).max() / np.abs(want).max()
     before, start = system.mobility.evaluations, time.process_time()
     differenced = jacobian.jacobian(system, r, exact=False)
     spent = system.mobility.evaluations - before
@@ -98,23 +123,35 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
             "ms": 1e3 * t_diff,
             "evaluations": spent,
             "equivalents": t_diff / unit,
-            "difference": "",
+            "forces": "",
+            "check": "",
         },
         {
             **row,
-            "what": "Jacobian, C exact",
+            "what": "Jacobian mu dF/dr + C, one linearization",
             "ms": 1e3 * t_exact,
             "evaluations": exact.mobility_evaluations,
             "equivalents": t_exact / unit,
-            "difference": f"{gap:.1e}",
+            "forces": f"{t_forces / unit:.2f}",
+            "check": f"{gap:.1e} (vs differences)",
         },
         {
             **row,
-            "what": "directional derivative C dr",
+            "what": "linearization (one evaluation, kept)",
+            "ms": 1e3 * t_linear,
+            "evaluations": 1,
+            "equivalents": t_linear / unit,
+            "forces": "",
+            "check": "",
+        },
+        {
+            **row,
+            "what": "JVP mu dF + C dr, one direction, matrix-free",
             "ms": 1e3 * t_jvp,
-            "evaluations": "",
+            "evaluations": 0,
             "equivalents": t_jvp / unit,
-            "difference": "",
+            "forces": "",
+            "check": f"{jvp_gap:.1e} (C dr vs C formed)",
         },
     ]
 
@@ -122,13 +159,13 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
 def table(rows: list[dict]) -> str:
     lines = [
         "| model | one evaluation [ms] | what | CPU [ms] | mobility evaluations "
-        "| evaluation-equivalents | exact vs differences |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| evaluation-equivalents | of which the forces | check |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
-            f"| {r['model']} | {r['evaluation_ms']:.1f} | {r['what']} | {r['ms']:.1f} "
-            f"| {r['evaluations']} | {r['equivalents']:.2f} | {r['difference']} |"
+            f"| {r['model']} | {r['evaluation_ms']:.2f} | {r['what']} | {r['ms']:.2f} "
+            f"| {r['evaluations']} | {r['equivalents']:.3f} | {r['forces']} | {r['check']} |"
         )
     return "\n".join(lines)
 
@@ -153,10 +190,11 @@ def main() -> None:
         f"{platform.processor() or platform.machine()}, one core, N = 36, the tilted state at "
         "B = 13501 (tests/data/paper_states/flat_B013501.json). Evaluation-equivalents: CPU time "
         "over that of one mobility evaluation of the same model in the same run; medians of "
-        f"{args.repeat} calls (the differenced Jacobian: one call). The last column: largest "
-        "entry of the difference of the two Jacobians over the largest entry of J.\n\n"
-        + table(rows)
-        + "\n"
+        f"{args.repeat} calls (the JVP: {20 * args.repeat}; the differenced Jacobian: one call), "
+        "each timed call but the JVP's at positions of its own (no cached mobility). 'Of which "
+        "the forces': the forces' F and dF/dr in the Jacobian, in evaluation-equivalents. "
+        "'Check': largest entry of the difference over the largest entry of the reference "
+        "(the differenced Jacobian; C formed, times dr).\n\n" + table(rows) + "\n"
     )
     print(text)
     out = ROOT / "bench" / "results" / "jacobian_cost.md"

@@ -166,6 +166,144 @@ def _fill(
             out[ui + b, wi + a] = b11[a, b]
 
 
+@ti.kernel
+def _slopes(
+    pos: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    pairs: ti.types.ndarray(dtype=ti.i32, ndim=2),
+    consts: ti.types.ndarray(dtype=ti.f64, ndim=1),
+    out: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    top: ti.template(),
+    pieces: ti.template(),
+    degree: ti.template(),
+):
+    # consts = [h (10, 5), series (10, top + 1), cheb (10, pieces, degree + 1), its derivative
+    # in x (10, pieces, degree)]
+    series0 = 10 * 5
+    cheb0 = series0 + 10 * (top + 1)
+    slope0 = cheb0 + 10 * pieces * (degree + 1)
+    for p in range(pairs.shape[0]):
+        i = pairs[p, 0]
+        j = pairs[p, 1]
+        dv = ti.Vector([pos[j, 0] - pos[i, 0], pos[j, 1] - pos[i, 1], pos[j, 2] - pos[i, 2]])
+        r = dv.norm()
+        t = 1.0 / r
+        eps = (r - 1.0) / r  # 1 - t without cancellation
+        log_eps = ti.log(eps)
+        log_1pt = ti.log(1.0 + t)
+        # the singular functions S1..S5 (resistance.singular_basis) and their t-derivatives
+        # (resistance.singular_basis_derivative), even and odd
+        pp1 = -eps * log_eps
+        pm1 = -(1.0 + t) * log_1pt
+        pp2 = -eps * eps * log_eps
+        pm2 = -(1.0 + t) * (1.0 + t) * log_1pt
+        pp3 = -eps * eps * eps * log_eps
+        pm3 = -(1.0 + t) * (1.0 + t) * (1.0 + t) * log_1pt
+        s1 = 1.0 / (eps * (1.0 + t))
+        even = ti.Vector(
+            [s1, -log_eps - log_1pt, 2.0 * (pp1 + pm1), 0.5 * (pp2 + pm2), 0.5 * (pp3 + pm3)]
+        )
+        odd = ti.Vector(
+            [t * s1, log_1pt - log_eps, 2.0 * (pp1 - pm1), 0.5 * (pp2 - pm2), 0.5 * (pp3 - pm3)]
+        )
+        dpp1 = log_eps + 1.0
+        dpm1 = -(log_1pt + 1.0)
+        dpp2 = eps * (2.0 * log_eps + 1.0)
+        dpm2 = -(1.0 + t) * (2.0 * log_1pt + 1.0)
+        dpp3 = eps * eps * (3.0 * log_eps + 1.0)
+        dpm3 = -(1.0 + t) * (1.0 + t) * (3.0 * log_1pt + 1.0)
+        square = s1 * s1
+        d_even = ti.Vector(
+            [
+                2.0 * t * square,
+                1.0 / eps - 1.0 / (1.0 + t),
+                2.0 * (dpp1 + dpm1),
+                0.5 * (dpp2 + dpm2),
+                0.5 * (dpp3 + dpm3),
+            ]
+        )
+        d_odd = ti.Vector(
+            [
+                (1.0 + t * t) * square,
+                1.0 / eps + 1.0 / (1.0 + t),
+                2.0 * (dpp1 - dpm1),
+                0.5 * (dpp2 - dpm2),
+                0.5 * (dpp3 - dpm3),
+            ]
+        )
+        # sum_m series[f, m] t^m and sum_m m series[f, m] t^(m-1), stopped once t^m < 1e-19
+        poly = ti.Vector.zero(ti.f64, 10)
+        d_poly = ti.Vector.zero(ti.f64, 10)
+        power = 1.0
+        lower = 0.0  # t^(m-1)
+        for m in range(top + 1):
+            for f in ti.static(range(10)):
+                coefficient = consts[series0 + f * (top + 1) + m]
+                poly[f] += coefficient * power
+                d_poly[f] += m * coefficient * lower
+            lower = power
+            power *= t
+            if power < 1e-19:
+                break
+        piece = ti.min(ti.cast(t * pieces, ti.i32), pieces - 1)
+        x = 2.0 * (t * pieces - piece) - 1.0
+        for f in ti.static(range(10)):
+            singular = 0.0
+            d_singular = 0.0
+            for k in ti.static(range(5)):
+                if ti.static(_PARITY[f] == 0):
+                    singular += consts[5 * f + k] * even[k]
+                    d_singular += consts[5 * f + k] * d_even[k]
+                else:
+                    singular += consts[5 * f + k] * odd[k]
+                    d_singular += consts[5 * f + k] * d_odd[k]
+            start = cheb0 + (f * pieces + piece) * (degree + 1)
+            d_start = slope0 + (f * pieces + piece) * degree
+            multipole = _clenshaw(consts, start, degree, x)
+            d_multipole = 2.0 * pieces * _clenshaw(consts, d_start, degree - 1, x)
+            out[p, f] = singular + poly[f] - multipole
+            out[p, 10 + f] = -t * t * (d_singular + d_poly[f] - d_multipole)
+
+
+def slopes(
+    r: np.ndarray,
+    pairs: np.ndarray,
+    h: np.ndarray,
+    series: np.ndarray,
+    cheb: np.ndarray,
+    cheb_slope: np.ndarray,
+) -> np.ndarray:
+    """The ten correction scalars of the given pairs and their derivatives by the distance.
+
+    The numpy references are :func:`tiloop.model.hydro.lubrication.correction_scalars` and
+    :func:`tiloop.model.hydro.lubrication.correction_derivatives`.
+
+    Parameters
+    ----------
+    r : ndarray, shape (N, 3), float64 [d]
+        Sphere centres.
+    pairs : ndarray, shape (M, 2), int
+        Pairs ``(i, j)``, each at a distance > 1 within the table's cutoff (chosen by the
+        caller).
+    h, series, cheb : ndarray
+        As in :func:`fill`.
+    cheb_slope : ndarray, shape (10, P, D), float64
+        The Chebyshev coefficients of ``d/dx`` of ``cheb`` on each interval.
+
+    Returns
+    -------
+    ndarray, shape (M, 20), float64
+        The scalars (dimensionless) in the order of
+        :data:`tiloop.kernels.laws.TWO_SPHERE_FUNCTIONS`, then their derivatives [1/d].
+    """
+    consts = _packed_slopes(_Same(h), _Same(series), _Same(cheb), _Same(cheb_slope))
+    pairs = np.ascontiguousarray(pairs, dtype=np.int32)
+    out = np.empty((len(pairs), 20))
+    if len(pairs):
+        top, pieces, degree = series.shape[1] - 1, cheb.shape[1], cheb.shape[2] - 1
+        _slopes(np.ascontiguousarray(r, dtype=np.float64), pairs, consts, out, top, pieces, degree)
+    return out
+
+
 def fill(
     r: np.ndarray,
     h: np.ndarray,
@@ -232,6 +370,13 @@ class _Same:
 def _packed(h: _Same, series: _Same, cheb: _Same, r_cut: float) -> np.ndarray:
     """The constants of the kernel as one array (fewer kernel arguments, cheaper launch)."""
     parts = [np.array([r_cut]), h.array, series.array, cheb.array]
+    return np.concatenate([np.ravel(np.asarray(p, dtype=np.float64)) for p in parts])
+
+
+@functools.lru_cache(maxsize=8)
+def _packed_slopes(h: _Same, series: _Same, cheb: _Same, cheb_slope: _Same) -> np.ndarray:
+    """The constants of :func:`slopes` as one array."""
+    parts = [h.array, series.array, cheb.array, cheb_slope.array]
     return np.concatenate([np.ravel(np.asarray(p, dtype=np.float64)) for p in parts])
 
 

@@ -177,8 +177,8 @@ def _gradients(
 ):
     # ints = [func_slot, func_part, func_power, up, same, down, conjugate (each F), pairs (P, 2)];
     # floats = [z_factor, down_factor (each F)] (tiloop.model.hydro.derivative._ladder)
-    nfunc = out.shape[2]
-    for p in range(out.shape[1]):
+    nfunc = out.shape[1]
+    for p in range(out.shape[0]):
         i = ints[7 * nfunc + 2 * p]
         j = ints[7 * nfunc + 2 * p + 1]
         d = ti.Vector([r[i, 0] - r[j, 0], r[i, 1] - r[j, 1], r[i, 2] - r[j, 2]])
@@ -206,7 +206,7 @@ def _gradients(
             if ints[2 * nfunc + f] == 1:  # |d|^2 H
                 grad = rr * grad + 2.0 * harm[2 * ints[f] + part] * d
             for c in ti.static(range(3)):
-                out[c, p, f] = grad[c]
+                out[p, f, c] = grad[c]
 
 
 def table_gradients(
@@ -233,13 +233,13 @@ def table_gradients(
 
     Returns
     -------
-    ndarray, shape (3, P, F), float64 [1 / d]
-        ``d g_f / d d_c`` at ``[c, p, f]`` for the pairs ``(i, j)`` of ``np.triu_indices(N,
+    ndarray, shape (P, F, 3), float64 [1 / d]
+        ``d g_f / d d_c`` at ``[p, f, c]`` for the pairs ``(i, j)`` of ``np.triu_indices(N,
         1)``, ``P = N (N - 1) / 2``.
     """
     r = np.ascontiguousarray(r, dtype=np.float64)
     n = len(r)
-    out = np.empty((3, n * (n - 1) // 2, len(ladder_floats) // 2))
+    out = np.empty((n * (n - 1) // 2, len(ladder_floats) // 2, 3))
     if out.size:
         pairs = np.stack(np.triu_indices(n, 1), axis=1).astype(np.int32).ravel()
         _gradients(r, np.concatenate([ladder_ints, pairs]), ladder_floats, out, nmax)

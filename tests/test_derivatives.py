@@ -238,6 +238,153 @@ def test_multipole_pair_block_gradients_are_the_kernels_blocks_differenced():
             assert np.abs(differenced - grads[p, c]).max() < 1e-7 * scale
 
 
+# --- the linearization and its directional derivative -------------------------------------
+
+JVP_MODELS = {
+    "rpy": ("rpy", {}),
+    "L2": ("multipole", {"order": 2, "lubrication": False}),
+    "L2+lub": ("multipole", {"order": 2}),
+    "L3": ("multipole", {"order": 3, "lubrication": False}),
+}
+"""The models whose JVP is checked at the paper's tilted state and at a near-contact pair."""
+
+
+def _jvp_gap(model, r: np.ndarray, seed: int = 11) -> float:
+    """Largest difference of ``jvp(dr, dF)`` from ``C dr + mu dF`` with ``C`` formed, over the
+    largest entry of either term, for random forces, ``dr`` and ``dF``."""
+    rng = np.random.default_rng(seed)
+    f, dr, df = (rng.standard_normal(r.shape) for _ in range(3))
+    linear = model.linearization(r, f)
+    moved = linear.derivative() @ dr.ravel()
+    pushed = linear.matrix @ df.ravel()
+    got = linear.jvp(dr, df).ravel()
+    scale = max(np.abs(moved).max(), np.abs(pushed).max())
+    return float(np.abs(got - moved - pushed).max() / scale)
+
+
+@pytest.mark.parametrize("where", ["tilted", "gap_1e-4"])
+@pytest.mark.parametrize("name", sorted(JVP_MODELS))
+def test_jvp_is_c_times_the_displacement_plus_mu_times_the_force_change(name, where):
+    """The matrix-free JVP equals ``C dr + mu dF`` to rounding at the tilted state (N = 36) and
+    at a pair 1e-4 d from contact."""
+    model, options = JVP_MODELS[name]
+    assert _jvp_gap(mobility(model, **options), CONFIGURATIONS[where]) <= 1e-12
+
+
+@pytest.mark.parametrize("name", sorted(MULTIPOLE))
+def test_multipole_jvp_of_every_variant(name):
+    """Every multipole variant (held beads, a lubrication range) on the bent ring with a pair
+    1e-4 d from contact."""
+    assert _jvp_gap(mobility("multipole", **MULTIPOLE[name]), _wavy()) <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["rpy", "L2", "L2+lub", "L2+lub-held"])
+def test_linearization_is_one_evaluation_and_its_matrix_is_the_mobility(name):
+    """The linearization evaluates the mobility once, its matrix is that of ``matrix()`` bit for
+    bit, and ``matrix()`` at the same positions is then a cache hit."""
+    model, options = ("rpy", {}) if name == "rpy" else ("multipole", MULTIPOLE[name])
+    r = _wavy()
+    f = np.random.default_rng(2).standard_normal(r.shape)
+    fresh = mobility(model, **options)
+    linear = fresh.linearization(r, f)
+    assert fresh.evaluations == 1
+    assert fresh.matrix(r) is linear.matrix and fresh.evaluations == 1
+    assert np.array_equal(linear.matrix, mobility(model, **options).matrix(r))
+    assert np.array_equal(linear.derivative(), fresh.configuration_derivative(r, f))
+
+
+def test_jvp_rejects_a_displacement_of_another_shape():
+    r = ring(3, 1.01)
+    linear = mobility("rpy").linearization(r, -np.ones_like(r))
+    with pytest.raises(ValueError, match="displacement"):
+        linear.jvp(np.ones(9), np.zeros_like(r))
+    with pytest.raises(ValueError, match="force_change"):
+        linear.jvp(np.zeros_like(r), np.ones((2, 3)))
+
+
+def test_models_without_a_closed_form_have_no_linearization():
+    from tiloop.model.hydro import Mobility
+
+    class Plain(Mobility):
+        def _matrix(self, r):
+            return np.eye(r.size) / 3.0
+
+    assert Plain().linearization(ring(3, 1.01), -np.ones((3, 3))) is None
+
+
+@pytest.mark.parametrize("order", [1, 2, 3, 4])
+def test_table_gradient_kernel_matches_the_numpy_ladder(order, arch):
+    """The Taichi kernel of the table functions' gradients against the numpy reference."""
+    from tiloop.kernels import multipole as kernel
+    from tiloop.model.hydro import derivative
+    from tiloop.model.hydro.multipole import tables
+
+    tab = tables(order)
+    r = _wavy(10)
+    i, j = np.triu_indices(len(r), 1)
+    got = kernel.table_gradients(r, *derivative._packed_ladder(tab), tab.nmax)
+    _, want = derivative.table_functions(r[i] - r[j], tab)
+    assert got.dtype == np.float64 and got.shape == (len(i), len(tab.func_slot), 3)
+    scale = np.abs(want).max()
+    np.testing.assert_allclose(got, want.transpose(0, 2, 1), rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("order", [1, 2, 4])
+def test_lubrication_slope_kernel_matches_the_numpy_scalars(order, arch):
+    """The correction's ten scalars and their derivatives from the Taichi kernel against
+    :func:`correction_scalars` and :func:`correction_derivatives`, from 1e-6 d to the cutoff."""
+    from tiloop.kernels import lubrication as kernel
+    from tiloop.model.hydro import lubrication, resistance
+
+    dist = np.concatenate(
+        [1.0 + np.logspace(-6, 0, 13), np.linspace(2.0, 0.999 * lubrication.cutoff(order), 9)]
+    )
+    r = np.zeros((len(dist) + 1, 3))
+    r[1:, 2] = dist
+    pairs = np.stack([np.zeros(len(dist), dtype=int), np.arange(1, len(dist) + 1)], axis=1)
+    series = resistance.table()
+    got = kernel.slopes(
+        r,
+        pairs,
+        series["h"],
+        series["d"],
+        lubrication.multipole_table(order)["coeffs"],
+        lubrication._chebyshev_derivative(order),
+    )
+    assert got.dtype == np.float64 and got.shape == (len(dist), 20)
+    values = lubrication.correction_scalars(dist, order)
+    slopes = lubrication.correction_derivatives(dist, order)
+    for k, name in enumerate(resistance.NAMES):
+        for column, want in ((k, values[name]), (10 + k, slopes[name])):
+            scale = np.abs(want).max()
+            assert np.abs(got[:, column] - want).max() <= 1e-12 * scale, (name, column)
+
+
+def test_correction_slopes_are_the_pair_blocks_derivatives_times_the_velocities():
+    """:func:`correction_slopes` against :func:`pair_correction`'s derivative blocks contracted
+    with the velocities, on the bent ring with a pair 1e-4 d from contact."""
+    from tiloop.model.hydro import lubrication
+
+    r = _wavy()
+    n = len(r)
+    w = np.random.default_rng(9).standard_normal(6 * n)
+    pairs, rows, change = lubrication.correction_slopes(r, w, 2)
+    assert len(pairs) == n * (n - 1) // 2  # every pair is within the cutoff here
+    _, derivative = lubrication.pair_correction(r[pairs[:, 1]] - r[pairs[:, 0]], 2)
+    want = np.einsum("pcab,pb->pac", derivative, w[rows])
+    assert np.abs(change - want).max() <= 1e-12 * np.abs(want).max()
+
+
+def test_multipole_jacobian_costs_one_evaluation():
+    """The Jacobian of the motion takes the mobility and ``C`` from one fill and factor."""
+    r = ring(8, 1.01)
+    system = _system("multipole", b=5000.0, n=len(r), order=2)
+    before = system.mobility.evaluations
+    exact = jacobian.jacobian(system, r)
+    assert exact.method == "exact" and system.mobility.evaluations - before == 1
+    assert exact.mobility_evaluations == 1
+
+
 def test_exact_jacobian_costs_one_evaluation_and_equals_the_differenced_one():
     r = CONFIGURATIONS["tilted"]
     system = _system(b=13501.0)

@@ -300,14 +300,20 @@ class MultipoleLinearization(Linearization):
 
     @cached_property
     def _gradients(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The pairs ``i < j`` (P,) twice, the gradients ``grad g_f(r_i - r_j)`` as planes
-        (3, P, F) and the parities ``(-1)^n`` of the functions (F,)."""
+        """The pairs ``i < j`` (P,) twice, the gradients ``grad g_f(r_i - r_j)`` (P, F, 3)
+        and the parities ``(-1)^n`` of the functions (F,)."""
         from tiloop.kernels import multipole as kernel  # Taichi: compiled on first use
 
         i, j = np.triu_indices(self._n, 1)
         tab = self._tables
         grad = kernel.table_gradients(self.positions, *_packed_ladder(tab), tab.nmax)
         return i, j, grad, np.where(_ladder(tab)[-1], -1.0, 1.0)
+
+    @cached_property
+    def _along(self) -> np.ndarray:
+        """Scratch of the products ``grad g_f(r_i - r_j) . (dr_i - dr_j)``, shape (N, N, F),
+        zero for ``i = j``."""
+        return np.zeros((self._n, self._n, len(self._tables.func_slot)))
 
     def _inner_solve(self, x: np.ndarray) -> np.ndarray:
         """``(C C^T)^-1 x`` for a vector (6N,) or the columns of a Fortran-ordered matrix."""
@@ -336,11 +342,11 @@ class MultipoleLinearization(Linearization):
     def _derivative(self) -> np.ndarray:
         n, size, n3 = self._n, self._size, 3 * self._n
         i, j, grad, parity = self._gradients
-        nfunc = grad.shape[2]
+        nfunc = grad.shape[1]
         # G[source j, target i, c, f] = d g_f(r_i - r_j) / d d_c; g_f(-d) = (-1)^n g_f(d)
         by_source = np.zeros((n, n, 3, nfunc))
-        by_source[j, i] = grad.transpose(1, 0, 2)
-        by_source[i, j] = -parity * grad.transpose(1, 0, 2)
+        by_source[j, i] = grad.transpose(0, 2, 1)
+        by_source[i, j] = -parity * grad.transpose(0, 2, 1)
         contracted = self._contracted.reshape(n, nfunc, size)
         moved = np.matmul(by_source.reshape(n, 3 * n, nfunc), contracted)  # [j, (i, c), a]
         moved = moved.reshape(n, n, 3, size)
@@ -364,10 +370,8 @@ class MultipoleLinearization(Linearization):
         n, size = self._n, self._size
         i, j, grad, parity = self._gradients
         delta = dr[i] - dr[j]  # the change of d = r_i - r_j
-        along = grad[0] * delta[:, 0:1]
-        along += grad[1] * delta[:, 1:2]
-        along += grad[2] * delta[:, 2:3]  # (P, F): grad g_f . delta
-        full = np.zeros((n, n, grad.shape[2]))
+        along = np.matmul(grad, delta[:, :, None])[:, :, 0]  # (P, F): grad g_f . delta
+        full = self._along  # its diagonal blocks stay zero
         full[i, j] = along
         full[j, i] = along * parity
         x = np.zeros(n * size)

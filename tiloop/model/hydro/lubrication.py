@@ -671,7 +671,8 @@ def correction_slopes(
     """How each pair's friction correction changes its forces and torques with the pair
     vector at fixed velocities: ``d (Delta_p W_p) / d (r_j - r_i)`` for every pair within
     ``min(cutoff(order), reach)`` but the ``excluded`` ones (analytic, as
-    :func:`pair_correction`, without forming the blocks' derivatives).
+    :func:`pair_correction`, without forming the blocks' derivatives; the scalars and their
+    derivatives from a Taichi kernel, :func:`tiloop.kernels.lubrication.slopes`).
 
     A block is ``sum X(s) T(u) w`` over the ten scalars of :func:`correction_scalars`, with
     ``T`` one of ``u u``, ``I - u u`` and ``eps . u`` (``s = |r_j - r_i|``, ``u`` its
@@ -709,9 +710,19 @@ def correction_slopes(
         keep &= mask[i, j] != 0
     if not keep.any():
         return None
+    from tiloop.kernels import lubrication as kernel  # Taichi: compiled on first use
+
     i, j, vec, dist = i[keep], j[keep], vec[keep], dist[keep]
-    values = correction_scalars(dist, order)
-    slopes = correction_derivatives(dist, order)
+    pairs = np.stack([i, j], axis=1)
+    series = resistance.table()
+    both = kernel.slopes(
+        r,
+        pairs,
+        series["h"],
+        series["d"],
+        multipole_table(order)["coeffs"],
+        _chebyshev_derivative(order),
+    )
     beads = np.stack([i, j, i + n, j + n], axis=1)  # U_i, U_j, W_i, W_j
     rows = (3 * beads[:, :, None] + np.arange(3)).reshape(len(i), 12)
     u = vec / dist[:, None]
@@ -733,16 +744,16 @@ def correction_slopes(
         )
     }
     change = np.zeros((len(i), 4, 3, 3))
-    for name in resistance.NAMES:
+    for k, name in enumerate(resistance.NAMES):
         kind, places = _PLACES[name]
         outer, d_moved = actions[kind]
-        x, dx = values[name][:, None, None, None], slopes[name][:, None, None, None]
+        x, dx = both[:, k, None, None, None], both[:, 10 + k, None, None, None]
         term = dx * outer + x * d_moved  # (M, 4, 3, 3): d (X T w_block) / d r_vec per block
         for row, col, sign in places:
             change[:, row] += sign * term[:, col]
             if kind == "E":  # the forces from rotation: E^T w = -(E w)
                 change[:, col] -= sign * term[:, row]
-    return np.stack([i, j], axis=1), rows, change.reshape(len(i), 12, 3)
+    return pairs, rows, change.reshape(len(i), 12, 3)
 
 
 @cache

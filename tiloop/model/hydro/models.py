@@ -402,7 +402,8 @@ class _RPYLinearization(Linearization):
         """``u``, ``A`` and ``(b / s) u`` of every pair as planes ``[c, i, j]`` (3, N, N),
         ``gamma`` (N, N), all zero on the diagonal, and ``sum_j G_ij`` (N, 3, 3)."""
         r, f = self.positions, self.forces
-        big_r = r.T[:, None, :] - r.T[:, :, None]  # [c, i, j] = (r_j - r_i)_c
+        columns = np.ascontiguousarray(r.T)
+        big_r = columns[:, None, :] - columns[:, :, None]  # [c, i, j] = (r_j - r_i)_c
         s = np.sqrt(np.einsum("cij,cij->ij", big_r, big_r))
         np.fill_diagonal(s, 1.0)  # the diagonal's terms are zeroed below
         u = big_r / s
@@ -414,7 +415,7 @@ class _RPYLinearization(Linearization):
         for coefficient in (da, db, b_over_s):
             np.fill_diagonal(coefficient, 0.0)
         uf = np.einsum("cij,jc->ij", u, f)
-        a = da * f.T[:, None, :] + (db - 2.0 * b_over_s) * uf * u
+        a = da * np.ascontiguousarray(f.T)[:, None, :] + (db - 2.0 * b_over_s) * uf * u
         bu = b_over_s * u
         gamma = b_over_s * uf
         total = np.einsum("aij,bij->iab", a, u) + np.einsum("aij,jb->iab", bu, f)
@@ -423,8 +424,8 @@ class _RPYLinearization(Linearization):
 
     def _derivative_product(self, dr: np.ndarray) -> np.ndarray:
         u, a, bu, gamma, total = self._pair_terms
-        along = (u * dr.T[:, None, :]).sum(axis=0)  # u_ij . dr_j
-        out = (a * along).sum(axis=2)
+        along = np.einsum("cij,cj->ij", u, np.ascontiguousarray(dr.T))  # u_ij . dr_j
+        out = np.einsum("cij,ij->ci", a, along)
         out += bu @ np.einsum("jc,jc->j", self.forces, dr)
         out = out.T + gamma @ dr
         out -= np.einsum("iab,ib->ia", total, dr)
