@@ -52,24 +52,24 @@ def matrix(r: np.ndarray) -> np.ndarray:
 
 @ti.kernel
 def _derivative(
-    r: ti.types.ndarray(dtype=ti.f64, ndim=2),
-    f: ti.types.ndarray(dtype=ti.f64, ndim=2),
+    rf: ti.types.ndarray(dtype=ti.f64, ndim=2),
     c: ti.types.ndarray(dtype=ti.f64, ndim=2),
 ):
-    # Pair block mu_ij = a(s) I + b(s) u u^T of R = r_j - r_i, s = |R|, u = R / s. Its product
-    # with f_j differentiated along R:
+    # rf = [r; f] (2N, 3): one argument fewer (each costs launch time). Pair block mu_ij =
+    # a(s) I + b(s) u u^T of R = r_j - r_i, s = |R|, u = R / s. Its product with f_j
+    # differentiated along R:
     #   G = a' f u^T + b' (u . f) u u^T + (b / s) [(u . f) (I - u u^T) + u f^T (I - u u^T)],
     # which enters C at column block j with +G and at column block i with -G. Parallel over i
     # only: each row block is summed by one thread, so the result does not depend on threads.
-    n = r.shape[0]
+    n = rf.shape[0] // 2
     for i in range(n):
         diagonal = ti.Matrix.zero(ti.f64, 3, 3)  # the column block i, summed over j
         for j in range(n):
             if j != i:
-                dx = ti.Vector([r[j, 0] - r[i, 0], r[j, 1] - r[i, 1], r[j, 2] - r[i, 2]])
+                dx = ti.Vector([rf[j, 0] - rf[i, 0], rf[j, 1] - rf[i, 1], rf[j, 2] - rf[i, 2]])
                 s = dx.norm()
                 u = dx / s
-                fj = ti.Vector([f[j, 0], f[j, 1], f[j, 2]])
+                fj = ti.Vector([rf[n + j, 0], rf[n + j, 1], rf[n + j, 2]])
                 da = 0.0
                 db = 0.0
                 b_over_s = 0.0
@@ -108,7 +108,5 @@ def derivative(r: np.ndarray, f: np.ndarray) -> np.ndarray:
         ``C[3 i + a, 3 k + b] = sum_j,c d mu_ij,ac / d r_kb f_jc``.
     """
     c = np.empty((3 * len(r), 3 * len(r)))  # the kernel writes every entry
-    _derivative(
-        np.ascontiguousarray(r, dtype=np.float64), np.ascontiguousarray(f, dtype=np.float64), c
-    )
+    _derivative(np.concatenate([r, f]).astype(np.float64, copy=False), c)
     return c
