@@ -5,7 +5,9 @@ lubrication friction of a close pair changes on the scale of its gap, and ``(d m
 (:meth:`tiloop.model.hydro.Mobility.close_pair_derivative`) takes over. These tests compare
 ``mu dF/dr + C`` with central finite differences of the full right-hand side, for two spheres
 pushed together and for a folding loop near self-contact (``tests/data``); errors are stated
-relative to the largest entry of the finite-difference Jacobian.
+relative to the largest entry of the finite-difference Jacobian. Then the rough-contact force,
+its domain margins and its stiffness in the integrator's Jacobian, and the cost of integrating
+a loop held folded by lasting contact.
 """
 
 from __future__ import annotations
@@ -376,3 +378,118 @@ def test_contact_model_runs_through_the_contact(tmp_path):
     assert result.statistics["mobility_evaluations"] < 800  # measured 330
     gap = smallest_gap(traj.positions)
     assert 0.0 < gap < 1e-3  # the pair came into the contact model's range and stayed apart
+
+
+# Lasting contact: what the integrator takes into account and what it costs
+
+
+def folded_system(closed: bool = True):
+    """The folded chain of :func:`folded_chain` with FENE bonds (range (1, 1.1) d: the fold's
+    turn is 1.02 d long), bending and the contact force, RPY hydrodynamics."""
+    forces = [
+        F.FENE(N, closed, k=20.0, l0=1.05),
+        F.HarmonicBending(N, closed, A=1.0, l0=1.05),
+        F.Gravity(N),
+        F.Contact(N, closed, STRENGTH, REACH),
+    ]
+    from tiloop.model.system import System
+
+    return System(N, closed, forces, mobility("rpy"))
+
+
+def test_margins_are_the_distances_to_the_edges_of_the_domains():
+    r = folded_chain()
+    system = folded_system(closed=False)
+    fene, _, gravity, contact = system.forces
+    lengths = np.linalg.norm(np.diff(r, axis=0), axis=1)
+    np.testing.assert_allclose(fene.margins(r), np.minimum(lengths - 1, 1.1 - lengths), rtol=1e-13)
+    gaps = [np.linalg.norm(r[j] - r[i]) - 1 for i, j in F.non_bonded(N, False)]
+    np.testing.assert_allclose(contact.margins(r), gaps, rtol=1e-14)
+    assert gravity.margins(r) is None
+    margins = system.margins(r.ravel())
+    assert margins.shape == (N - 1 + len(gaps),) and margins.dtype == np.float64
+    assert system.contact_range == REACH and contact.contact_range == REACH
+    assert fene.contact_range == 0.0
+
+
+def test_contact_stiffness_is_in_the_integrators_jacobian():
+    """The step's Jacobian ``mu_p dF/dr`` (frozen mobility, :meth:`System.frozen_jacobian`) is
+    the derivative of its right-hand side with the pairs inside the contact range: the contact
+    force's Hessian, its largest part, is in it."""
+    system = folded_system()
+    r = folded_chain()
+    y = r.ravel()
+    frozen = system.freeze(0.0, y)
+    jac = system.frozen_jacobian(0.0, y, frozen)
+    h = 1e-7
+    numeric = np.zeros_like(jac)
+    for k in range(len(y)):
+        step = np.zeros_like(y)
+        step[k] = h
+        up, down = (
+            system.frozen_rhs(0.0, y + step, frozen),
+            system.frozen_rhs(0.0, y - step, frozen),
+        )
+        numeric[:, k] = (up - down) / (2 * h)
+    assert relative_error(jac, numeric) < 1e-6
+    without = [f for f in system.forces if f.name != "contact"]
+    rest = system.mobility.matrix(r) @ F.total_jacobian(without, r)
+    assert relative_error(rest, numeric) > 0.5  # the contact force's stiffness dominates
+
+
+def test_contact_step_starts_and_iterates_inside_the_domains():
+    """A Newton increment (or a predictor) that would press a pair into overlap is shortened so
+    that every gap keeps at least MARGIN_SHRINK of itself."""
+    from tiloop.dynamics import integrate as I
+
+    system = folded_system()
+    r = folded_chain()
+    frame = I.MovingFrame.at(system, 0.0, r.ravel())
+    solver = I.StepwiseBDF(system, frame, 0.0, frame.local(r.ravel()), 1.0, 1e-5, 1e-6)
+    z = solver.y
+    i, j = 1, 8  # across the fold, about 0.02 d apart
+    push = np.zeros_like(z).reshape(N, 3)
+    push[j] = -(r[j] - r[i])  # would move bead j through bead i
+    fraction = solver._inside(z, push.ravel())
+    assert 0.0 < fraction < 1.0
+    before, after = system.margins(z), system.margins(z + fraction * push.ravel())
+    assert np.all(after >= I.MARGIN_SHRINK * before)
+    assert solver._inside(z, 1e-9 * push.ravel()) == 1.0
+
+
+def fold_run(span: float):
+    """The variant without lubrication (multipole L = 2, contact 1 G/N and 1e-4 d) from its fold
+    state (``tests/data/fold_nolub_B34843.json``) for ``span`` time units."""
+    from tiloop.dynamics.integrate import State, frame_times, integrate
+    from tiloop.io.state import load_state
+    from tiloop.model.methods import Integrator
+
+    state = load_state(DATA / "fold_nolub_B34843.json")
+    scene = scenes.loads(state["scene"])
+    system = build(scene)
+    t0 = float(state["t"])
+    times = t0 + frame_times(span, 1.0)
+    frames = []
+    result = integrate(
+        system,
+        Integrator("auto", scene.run.rtol, scene.run.atol, len(times)),
+        State(t0, np.asarray(state["positions"], dtype=np.float64).ravel(), None, 1, {}),
+        times,
+        lambda t, positions, checkpoint: frames.append(positions),
+    )
+    return result, np.concatenate(frames)
+
+
+def test_lasting_contact_without_lubrication_has_a_step_budget():
+    """The loop folded and held by lasting contact (8 pairs within the 1e-4 d range, pairs
+    arriving at 0.03 .. 0.06 d / tau_b): 3 time units took 131 steps and 245 step attempts (one
+    mobility evaluation each) when the contact force's stiffness made the Newton iteration fail
+    from predictors a few 1e-5 d off (88 failures in 2 time units); measured now 53 steps and 56
+    evaluations."""
+    result, frames = fold_run(3.0)
+    assert result.success, result.message
+    stats = result.statistics
+    assert stats["steps"] <= 80
+    assert stats["mobility_evaluations"] <= 90
+    assert stats["newton_failures"] <= 10 and stats["gap_rejections"] <= 10
+    assert 0.0 < smallest_gap(frames) < 1e-4  # still in contact, and apart

@@ -184,6 +184,31 @@ def test_export_and_restore_continue_bit_for_bit(loop):
     np.testing.assert_array_equal(
         twin.dense_output()(solver.t - 0.1), solver.dense_output()(solver.t - 0.1)
     )
+    for name in ("newton_failures", "error_rejections", "gap_rejections"):
+        assert getattr(twin, name) == getattr(solver, name)
+    older = {k: v for k, v in state.items() if k not in ("newton_failures", "error_rejections")}
+    assert StepwiseBDF.restore(system, older, 20.0, 1e-6, 1e-8).newton_failures == 0
+
+
+def test_step_is_scipys_bdf_step_bit_for_bit(loop):
+    """Away from contact StepwiseBDF's own step (which counts what limits it) performs scipy's
+    ``BDF._step_impl`` operation for operation: the same states, steps and evaluations."""
+    import types
+
+    from scipy.integrate._ivp import bdf
+
+    system, y0 = loop
+    frame = MovingFrame.at(system, 0.0, y0)
+    ours = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-6, 1e-8)
+    scipys = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-6, 1e-8)
+    scipys._step_impl = types.MethodType(bdf.BDF._step_impl, scipys)
+    while ours.status == "running":
+        ours.step()
+        scipys.step()
+        assert ours.t == scipys.t and ours.order == scipys.order
+        np.testing.assert_array_equal(ours.y, scipys.y)
+    assert (ours.nfev, ours.njev, ours.nlu) == (scipys.nfev, scipys.njev, scipys.nlu)
+    assert ours.newton_failures + ours.error_rejections > 0  # the counters saw the rejections
 
 
 def test_scipy_is_a_tested_release_with_the_bdf_internals_stepwise_uses():
@@ -205,10 +230,15 @@ def test_scipy_is_a_tested_release_with_the_bdf_internals_stepwise_uses():
         "check StepwiseBDF against its BDF before widening the pin"
     )
     assert list(inspect.signature(bdf.change_D).parameters) == ["D", "order", "factor"]
+    assert list(inspect.signature(bdf.solve_bdf_system).parameters) == [
+        "fun", "t_new", "y_predict", "c", "psi", "LU", "solve_lu", "scale", "tol"
+    ]  # fmt: skip
+    assert (bdf.MAX_ORDER, bdf.NEWTON_MAXITER) == (5, 4)
     assert StepwiseBDF.__mro__[1] is bdf.BDF
     solver = bdf.BDF(lambda t, y: -y, 0.0, np.ones(2), 1.0)
     solver.step()
-    for name in ("D", "order", "n_equal_steps", "h_abs", "LU", "J", "newton_tol"):
+    names = ("D", "order", "n_equal_steps", "h_abs", "LU", "J", "newton_tol", "alpha", "gamma")
+    for name in (*names, "error_const", "I", "lu", "solve_lu", "max_step", "TOO_SMALL_STEP"):
         assert hasattr(solver, name), f"scipy's BDF has no {name} any more"
 
 

@@ -580,6 +580,8 @@ class StepwiseBDF(BDF):
         held = np.maximum(gaps[close], floor) if contact else gaps[close]
         saved = self._save()
         while True:
+            if contact:
+                self._limit_shrink(close, held, floor)
             success, message = self._bdf_step(contact)
             if not success:
                 return success, message
@@ -609,6 +611,22 @@ class StepwiseBDF(BDF):
             self.n_equal_steps = 0
             self.LU = None
             saved = self._save()
+
+    def _limit_shrink(self, close: np.ndarray, held: np.ndarray, floor: float) -> None:
+        """Shorten the coming step until its predictor closes no watched gap (``close``, (M,)
+        bool) by more than :data:`GAP_SHRINK` of ``held``, its ``max(gap, floor)`` [d] now
+        (:meth:`_step_impl`): in contact, pairs just outside the range approach all the time,
+        and a step the gap control rejects costs a mobility evaluation, a predictor none."""
+        for _ in range(PREDICTED_SHRINK_TRIES):
+            predicted = self._gaps(np.sum(self.D[: self.order + 1], axis=0))
+            shrink = np.min(np.maximum(predicted[close], floor) / held)
+            if shrink >= GAP_SHRINK:
+                return
+            factor = max(0.1, 0.9 * (1.0 - GAP_SHRINK) / (1.0 - shrink))
+            self.h_abs *= factor
+            change_D(self.D, self.order, factor)
+            self.n_equal_steps = 0
+            self.LU = None
 
     def _bdf_step(self, contact: bool) -> tuple[bool, str | None]:
         """scipy's BDF step (``BDF._step_impl``: the same operations in the same order),
@@ -840,6 +858,8 @@ class StepwiseBDF(BDF):
             dy = self.solve_lu(LU, c * f - psi - d)
             dy_norm = norm(dy / scale)
             fraction = self._inside(y, dy)
+            if fraction == 0.0:
+                return False, k + 1, y, d, J, LU
             y += fraction * dy
             d += fraction * dy
             if fraction < 1.0:
@@ -971,6 +991,9 @@ of the size of the loop in float64."""
 MARGIN_SHRINK = 0.5
 """In contact, the fraction of its distance to the edge of its force's domain (a gap, a bond's
 distance to FENE's ends) that one Newton increment, or a step's start, keeps (dimensionless)."""
+
+PREDICTED_SHRINK_TRIES = 5
+"""Most shortenings of a contact step by :meth:`StepwiseBDF._limit_shrink`."""
 
 DAMPING_HALVINGS = 30
 """Most halvings of a Newton increment that :meth:`StepwiseBDF._inside` tries."""
