@@ -17,11 +17,12 @@ without lubrication and for RPY, on one core, in one run, each model's rows:
   difference of its part ``C dr`` from ``C`` formed times ``dr``, relative to the largest
   entry of the latter.
 
-The unit is the CPU time of one mobility evaluation (``Mobility.matrix``) of the same model in
-the same run. Every timed call but the JVP's is made at a configuration of its own (the
-positions moved by 1e-12 d), so that no mobility comes from the cache. Each time is the median
-of ``--repeat`` calls (the JVP: of ``20 x --repeat``). It prints the table and writes
-``bench/results/jacobian_cost.md`` and ``.json``.
+The unit is the CPU time of one mobility evaluation (``Mobility.matrix``) of the same model,
+timed just before each timed call: the evaluation-equivalents are the median over ``--repeat``
+such pairs of their ratio (the JVP: the mean of 10 consecutive calls, against the evaluation
+before them). Every timed call but the JVP's is made at a configuration of its own (the
+positions moved by 1e-12 d), so that no mobility comes from the cache. It prints the table
+and writes ``bench/results/jacobian_cost.md`` and ``.json``.
 
     python bench/jacobian_cost.py [--quick] [--repeat 5]
 """
@@ -62,14 +63,25 @@ MODELS = {
 QUICK = ("rpy", "L2", "L2+lub")
 
 
-def median_cpu(call, repeat: int) -> float:
-    """Median process CPU time [s] of ``repeat`` calls of ``call()``."""
-    times = []
-    for _ in range(repeat):
-        start = time.process_time()
+def cpu(call, times: int = 1) -> float:
+    """Process CPU time [s] of ``call()``, the mean over ``times`` consecutive calls."""
+    start = time.process_time()
+    for _ in range(times):
         call()
-        times.append(time.process_time() - start)
-    return float(np.median(times))
+    return (time.process_time() - start) / times
+
+
+def against(call, evaluate, repeat: int, times: int = 1) -> tuple[float, float, float]:
+    """``repeat`` times one mobility evaluation, then ``call`` (the mean of ``times``
+    consecutive calls): the medians of the evaluation's CPU time [s], of the call's [s] and of
+    their ratio (the evaluation-equivalents, each call against the evaluation just before it,
+    so that a change of the machine's load between them cancels)."""
+    units, spent = [], []
+    for _ in range(repeat):
+        units.append(cpu(evaluate))
+        spent.append(cpu(call, times))
+    ratio = np.array(spent) / np.array(units)
+    return float(np.median(units)), float(np.median(spent)), float(np.median(ratio))
 
 
 def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]:
@@ -90,20 +102,24 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
         shift[0] += 1
         return r + 1e-12 * shift[0]
 
-    system.mobility.matrix(moved())
-    unit = median_cpu(lambda: system.mobility.matrix(moved()), repeat)
-    exact = jacobian.jacobian(system, r)
-    t_exact = median_cpu(lambda: jacobian.jacobian(system, moved()), repeat)
+    def evaluate() -> None:
+        system.mobility.matrix(moved())
 
     def forces() -> None:  # what the Jacobian asks of the forces
         x = moved()
         system.total_forces(x)
         system.total_jacobian(x)
 
-    t_forces = median_cpu(forces, repeat)
-    t_linear = median_cpu(lambda: system.mobility.linearization(moved(), f), repeat)
+    evaluate()
+    exact = jacobian.jacobian(system, r)
     linear = system.mobility.linearization(r, f)
-    t_jvp = median_cpu(lambda: linear.jvp(dr, df), 20 * repeat)
+    linear.jvp(dr, df)
+    unit, t_exact, e_exact = against(lambda: jacobian.jacobian(system, moved()), evaluate, repeat)
+    _, _, e_forces = against(forces, evaluate, repeat)
+    _, t_linear, e_linear = against(
+        lambda: system.mobility.linearization(moved(), f), evaluate, repeat
+    )
+    _, t_jvp, e_jvp = against(lambda: linear.jvp(dr, df), evaluate, repeat, times=10)
     want = linear.derivative() @ dr.ravel()  # the mobility's part, C dr, with C formed
     got = linear.jvp(dr, np.zeros_like(df)).ravel()
     jvp_gap = np.abs(got - want).max() / np.abs(want).max()
@@ -131,8 +147,8 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
             "what": "Jacobian mu dF/dr + C, one linearization",
             "ms": 1e3 * t_exact,
             "evaluations": exact.mobility_evaluations,
-            "equivalents": t_exact / unit,
-            "forces": f"{t_forces / unit:.2f}",
+            "equivalents": e_exact,
+            "forces": f"{e_forces:.2f}",
             "check": f"{gap:.1e} (vs differences)",
         },
         {
@@ -140,7 +156,7 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
             "what": "linearization (one evaluation, kept)",
             "ms": 1e3 * t_linear,
             "evaluations": 1,
-            "equivalents": t_linear / unit,
+            "equivalents": e_linear,
             "forces": "",
             "check": "",
         },
@@ -149,7 +165,7 @@ def measure(name: str, repeat: int, time_differences: bool = True) -> list[dict]
             "what": "JVP mu dF + C dr, one direction, matrix-free",
             "ms": 1e3 * t_jvp,
             "evaluations": 0,
-            "equivalents": t_jvp / unit,
+            "equivalents": e_jvp,
             "forces": "",
             "check": f"{jvp_gap:.1e} (C dr vs C formed)",
         },
@@ -189,9 +205,10 @@ def main() -> None:
         f"`python bench/jacobian_cost.py{' --quick' if args.quick else ''}` at {commit} on "
         f"{platform.processor() or platform.machine()}, one core, N = 36, the tilted state at "
         "B = 13501 (tests/data/paper_states/flat_B013501.json). Evaluation-equivalents: CPU time "
-        "over that of one mobility evaluation of the same model in the same run; medians of "
-        f"{args.repeat} calls (the JVP: {20 * args.repeat}; the differenced Jacobian: one call), "
-        "each timed call but the JVP's at positions of its own (no cached mobility). 'Of which "
+        "over that of one mobility evaluation of the same model timed just before it, the "
+        f"median of {args.repeat} such ratios (the JVP: the mean of 10 consecutive calls; the "
+        "differenced Jacobian: one call, against the median evaluation), each timed call but "
+        "the JVP's at positions of its own (no cached mobility). 'Of which "
         "the forces': the forces' F and dF/dr in the Jacobian, in evaluation-equivalents. "
         "'Check': largest entry of the difference over the largest entry of the reference "
         "(the differenced Jacobian; C formed, times dr).\n\n" + table(rows) + "\n"

@@ -7,7 +7,8 @@ Three steps, each exact to rounding (no difference step anywhere):
    (:class:`tiloop.model.hydro.multipole.Tables`): irregular solid harmonics ``H_n^nu`` and
    ``|d|^2 H_n^nu``. The gradient of ``H_n^nu`` is a combination of the harmonics of degree
    ``n + 1`` (the ladder relations of :func:`table_functions`), so the gradients of all ``g_f``
-   come from one evaluation of the harmonics one degree higher. Contracted with a multipole
+   come from one evaluation of the harmonics one degree higher, in a Taichi kernel
+   (:func:`tiloop.kernels.multipole.table_gradients`). Contracted with a multipole
    solution ``z`` the table gives ``[dM / d r_k] z`` without forming a block's gradient:
    ``(dM[dr] z)_i = sum_j,f (grad g_f(d_ij) . (dr_i - dr_j)) W_jf`` with ``W_jf = sum_b
    A[:, b, f] z_jb`` (:func:`block_gradients` forms the blocks' gradients themselves).
@@ -20,15 +21,15 @@ Three steps, each exact to rounding (no difference step anywhere):
    pairwise lubrication correction, zero without it) and the velocities ``W = mu_6 (F, 0)``, so
    ``dU = -A (d zeta) W`` with ``d zeta = -S^-1 dS S^-1 + d Delta`` and ``A`` the translational
    rows of ``mu_6``; with ``s = S^-1 W`` that is ``dU = [mu_6 (L_PP^-T w_P - d Delta W)]_t``.
-   ``mu_6 = L_PP (C C^T)^-1 L_PP^T`` with ``C C^T = I + L_PP^T Delta L_PP``
+   ``mu_6 = L_PP (T T^T)^-1 L_PP^T`` with ``T T^T = I + L_PP^T Delta L_PP``
    (:meth:`tiloop.model.hydro.multipole.Multipole._mobility_rows`), so without a correction
    ``dU = [L_PP w_P]_t``. Held beads (``rotation = false``) take ``A = (zeta_tt)^-1`` and ``W =
    (U, 0)``. ``d Delta W`` is the pairs' analytic derivative
    (:func:`tiloop.model.hydro.lubrication.correction_slopes`) for every pair within the
    correction's range.
 
-:class:`MultipoleLinearization` keeps what one evaluation computed (the factor ``L``, ``L_PP``,
-``C``) and what depends only on the configuration and the forces (``z``, ``W_jf``, the
+:class:`MultipoleLinearization` keeps what one evaluation computed (the factors ``L``, ``L_PP``,
+``T``) and what depends only on the configuration and the forces (``z``, ``W_jf``, the
 gradients), so that ``C dr`` along one direction costs two matrix products of the size of the
 pair table, one triangular solve with ``L`` and a few with the 6N blocks, and ``C`` the same
 with 3N right-hand sides.
@@ -226,8 +227,8 @@ PairSlopes = tuple[np.ndarray, np.ndarray, np.ndarray]
 class MultipoleLinearization(Linearization):
     """The linearization of the multipole mobility about one configuration (module docstring).
 
-    Built by :meth:`tiloop.model.hydro.multipole.Multipole.linearization` from what its one
-    evaluation computed.
+    Built by :meth:`tiloop.model.hydro.models.Mobility.linearization` of the multipole model
+    from what its one evaluation computed.
 
     Parameters
     ----------
@@ -246,7 +247,7 @@ class MultipoleLinearization(Linearization):
     schur : ndarray, shape (6N, 6N), float64, Fortran-ordered
         ``L_PP``, its trailing block (lower triangle).
     inner : ndarray, shape (6N, 6N), float64, Fortran-ordered, or None
-        Beads free to rotate with a friction correction: the lower Cholesky factor ``C`` of
+        Beads free to rotate with a friction correction: the lower Cholesky factor ``T`` of
         ``I + L_PP^T Delta L_PP``; None otherwise.
     rotation : bool
         Whether the beads are free to rotate (torque-free) or held from rotating.
@@ -278,7 +279,7 @@ class MultipoleLinearization(Linearization):
         load[: 3 * n] = forces.ravel()
         if rotation and inner is None:  # mu_6 = S: W = S (F, 0), s = S^-1 W = (F, 0)
             w, s = None, load
-        elif rotation:  # W = L_PP v, s = L_PP^-T v with v = (C C^T)^-1 L_PP^T (F, 0)
+        elif rotation:  # W = L_PP v, s = L_PP^-T v with v = (T T^T)^-1 L_PP^T (F, 0)
             v = self._inner_solve(blas.dtrmv(schur, load, lower=1, trans=1))
             w = blas.dtrmv(schur, v, lower=1)
             s = blas.dtrsv(schur, v, lower=1, trans=1)
@@ -316,24 +317,22 @@ class MultipoleLinearization(Linearization):
         return np.zeros((self._n, self._n, len(self._tables.func_slot)))
 
     def _inner_solve(self, x: np.ndarray) -> np.ndarray:
-        """``(C C^T)^-1 x`` for a vector (6N,) or the columns of a Fortran-ordered matrix."""
+        """``(T T^T)^-1 x`` for a vector (6N,) or the columns of a Fortran-ordered matrix."""
         if x.ndim == 1:
             x = blas.dtrsv(self._inner, x, lower=1, overwrite_x=1)
             return blas.dtrsv(self._inner, x, lower=1, trans=1, overwrite_x=1)
         x = blas.dtrsm(1.0, self._inner, x, lower=1, overwrite_b=1)
         return blas.dtrsm(1.0, self._inner, x, lower=1, trans_a=1, overwrite_b=1)
 
-    def _velocity_change(
-        self, w_p: np.ndarray, lubricated: np.ndarray | None, product: Callable
-    ) -> np.ndarray:
-        """``dU`` (3N, ...) from ``w_P`` (6N, ...) and ``d Delta W`` (6N, ... or None) (module
-        docstring, step 3); ``product(a, x, trans)`` applies a lower-triangular ``a``."""
+    def _velocity_change(self, w_p: np.ndarray, lubricated: np.ndarray | None) -> np.ndarray:
+        """``dU`` (3N,) or (3N, 3N) from ``w_P`` (6N,) or (6N, 3N) and ``d Delta W`` of the same
+        shape or None (module docstring, step 3); matrices Fortran-ordered."""
         n3, schur = 3 * self._n, self._schur
         if self._rotation:
             if self._inner is not None:
-                t = w_p - product(schur, lubricated, True) if lubricated is not None else w_p
+                t = w_p - _multiply(schur, lubricated, True) if lubricated is not None else w_p
                 w_p = self._inner_solve(np.asfortranarray(t))
-            return product(schur, w_p, False)[:n3]
+            return _multiply(schur, w_p, False)[:n3]
         t = _solve(schur, w_p, trans=True)
         if lubricated is not None:
             t -= lubricated
@@ -364,7 +363,7 @@ class MultipoleLinearization(Linearization):
             np.add.at(lubricated, (rows[:, :, None], pairs[:, 1, None, None], np.arange(3)), slope)
             np.add.at(lubricated, (rows[:, :, None], pairs[:, 0, None, None], np.arange(3)), -slope)
             lubricated = np.asfortranarray(lubricated.reshape(6 * n, n3))
-        return self._velocity_change(w_p, lubricated, _multiply)
+        return self._velocity_change(w_p, lubricated)
 
     def _derivative_product(self, dr: np.ndarray) -> np.ndarray:
         n, size = self._n, self._size
@@ -382,7 +381,7 @@ class MultipoleLinearization(Linearization):
             pairs, rows, slope = self._pairs
             moved = np.einsum("pac,pc->pa", slope, dr[pairs[:, 1]] - dr[pairs[:, 0]])
             lubricated = np.bincount(rows.ravel(), moved.ravel(), minlength=6 * n)
-        return self._velocity_change(w_p, lubricated, _multiply)
+        return self._velocity_change(w_p, lubricated)
 
 
 def _multiply(a: np.ndarray, x: np.ndarray, trans: bool) -> np.ndarray:
