@@ -1,158 +1,321 @@
-"""Time the self-contact case: B = 34843, L = 2 + lubrication, 100 time units from one frame.
+"""Cost of lasting self-contact, per model: this checkout against a base tree, in one run.
 
-The case (``tests/data/self_contact_B34843.toml``) brings the non-bonded beads 11 and 33 of the
-loop to a lubricated near-contact about 54 time units in. The script integrates it once, on one
-core, with the integrator of this checkout, stops it after ``--cap`` wall seconds if it has not
-finished, and appends one row to ``bench/results/self_contact.md``: wall time, time reached,
-mobility and right-hand-side evaluations, steps and the smallest non-bonded gap met (on
-frames every 0.01 time units).
+Each case integrates one state for a fixed span with the default integrator
+(:class:`tiloop.dynamics.integrate.StepwiseBDF`, the scene's tolerances, one solver in the frame
+fitted at the start, as ``tiloop run`` between two frame refits), on one core, once with the
+code of this checkout and once with the code of ``--base`` (a tree of an older commit, e.g.
+``git worktree add /tmp/base_contact <commit>``; tiloop is imported from it by a meta-path
+finder, as ``tests/test_bitwise.py`` does), each in a fresh process. The cases:
 
-    python bench/self_contact.py [--cap 120] [--method bdf] [--contact 1.0 1e-3] [--label "..."]
+- in lasting contact: the stated model (multipole L = 2 + lubrication) at B = 34843 from the
+  certified run's state at t = 19497 (the double ring); the same state with only the non-bonded
+  pairs lubricated (``lubrication_pairs = "non-bonded"``); the variant without lubrication from
+  its three fold states (B = 32733, 33746, 34843), all with the rough-contact force of the
+  paper study's sweeps (1 G/N, 1e-4 d);
+- in free motion, for comparison: the same three models at B = 35993 from the swinging end
+  states of the study's runs (the stated model's and the variant's; the non-bonded variant from
+  the variant's), no non-bonded gap below 0.93 d, where both codes take the same steps.
+
+Each row gives mobility evaluations and CPU seconds per time unit, steps, the median accepted
+step and the mean order, Jacobians, Newton failures (attempts halved because the Newton
+iteration did not converge), error rejections, gap rejections and the smallest non-bonded gap
+at the accepted steps. The base tree's integrator has no Newton-failure counter: there a
+failure is a Newton iteration that does not converge with a Jacobian evaluated in the same step
+(scipy halves the step then), counted by wrapping scipy's step, Newton solver and Jacobian, and
+the error rejections are the remaining rejected attempts (each attempt at a new time). The
+table goes to ``bench/results/self_contact.md`` (what follows its heading "Earlier
+measurements" is kept).
+
+    python bench/self_contact.py --base /tmp/base_contact [--scale 1.0]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import subprocess
+import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("TILOOP_THREADS", "1")
 
-import numpy as np  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
+STATES = REPO / "studies" / "paper" / "state"
+RESULTS = REPO / "bench" / "results" / "self_contact.md"
 
-from tiloop.dynamics.integrate import State, frame_times, integrate  # noqa: E402
-from tiloop.model import scene as scenes  # noqa: E402
-from tiloop.model.forces import non_bonded  # noqa: E402
-from tiloop.model.methods import Integrator
-from tiloop.model.methods import resolve as resolve_method  # noqa: E402
-from tiloop.model.system import build  # noqa: E402
-from tiloop.run.initial import initial_positions  # noqa: E402
+NON_BONDED = {"lubrication = true": 'lubrication = true\nlubrication_pairs = "non-bonded"'}
+LUBRICATED_NON_BONDED = {
+    "lubrication = false": 'lubrication = true\nlubrication_pairs = "non-bonded"'
+}
 
-CASE = Path(__file__).resolve().parents[1] / "tests" / "data" / "self_contact_B34843.toml"
-HEADER = (
-    "| commit | label | method | status | t reached | wall [s] | mobility evaluations "
-    "| rhs evaluations | steps | smallest gap [d] | pair |\n"
-    "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n"
+
+@dataclass(frozen=True)
+class Case:
+    """One state integrated for ``span`` time units [tau_b], its scene edited by ``edits``
+    (text replacements of the state's scene TOML)."""
+
+    name: str
+    model: str
+    state: str
+    span: float
+    contact: bool
+    edits: dict[str, str] = field(default_factory=dict)
+
+
+CASES = (
+    Case("stated 34843", "L2+lub", "flat_certified/flat_B034843.json", 40.0, True),
+    Case(
+        "non-bonded 34843",
+        "L2+lub non-bonded",
+        "flat_certified/flat_B034843.json",
+        40.0,
+        True,
+        NON_BONDED,
+    ),
+    Case("variant 32733", "L2 no-lub", "nolub_rest/flat_B032733.json", 20.0, True),
+    Case("variant 33746", "L2 no-lub", "nolub/flat_B033746.json", 20.0, True),
+    Case("variant 34843", "L2 no-lub", "nolub/flat_B034843.json", 20.0, True),
+    Case("stated free", "L2+lub", "flat/flat_B035993.json", 200.0, False),
+    Case(
+        "non-bonded free",
+        "L2+lub non-bonded",
+        "nolub/flat_B035993.json",
+        200.0,
+        False,
+        LUBRICATED_NON_BONDED,
+    ),
+    Case("variant free", "L2 no-lub", "nolub/flat_B035993.json", 200.0, False),
 )
 
-
-FRAME_SPACING = 0.01
-"""Time between the frames the gap is measured on [tau_b]: the closing pair's gap e-folds in
-about 0.3 time units."""
-
-
-def gaps(r: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """Surface gaps of ``pairs`` (M, 2) at positions ``r`` (N, 3), shape (M,), float64 [d]."""
-    return np.linalg.norm(r[pairs[:, 1]] - r[pairs[:, 0]], axis=1) - 1.0
-
-
-def case_scene(contact: tuple[float, float] | None) -> scenes.Scene:
-    """The case's scene, with the rough-contact model ``(strength [G/N], range [d])`` if given."""
-    text = CASE.read_text()
-    if contact is not None:
-        strength, reach = contact
-        extra = f"contact = true\ncontact_strength = {strength!r}\ncontact_range = {reach!r}"
-        text = text.replace("gravity = true", f"gravity = true\n{extra}")
-    return scenes.loads(text, source=CASE)
+IMPORT_FROM = """
+import importlib.abc, importlib.machinery, importlib.util, runpy, sys
+roots = {"tiloop": "tiloop", "tiloop.kernels": "kernels", "tiloop.viz": "viz"}
+base, sys.argv = sys.argv[1], sys.argv[2:]
+class FromBase(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name in roots:
+            folder = f"{base}/{roots[name]}"
+            return importlib.util.spec_from_file_location(
+                name, f"{folder}/__init__.py", submodule_search_locations=[folder])
+        if name.startswith("tiloop."):
+            return importlib.machinery.PathFinder.find_spec(name, path)
+        return None
+sys.meta_path.insert(0, FromBase())
+runpy.run_path(sys.argv[0], run_name="__main__")
+"""
+"""Runs a script (argv[2]) with tiloop imported from the tree argv[1]."""
 
 
-def run_case(
-    cap: float, method: str | None, contact: tuple[float, float] | None = None
-) -> dict[str, object]:
-    """Integrate the case for at most ``cap`` wall seconds; returns the table's values.
+def measure(case: Case, scale: float) -> dict[str, object]:
+    """Integrate ``case`` for ``scale`` times its span with the tiloop that is imported here."""
+    import numpy as np
+    import scipy.integrate._ivp.bdf as scipy_bdf
+    from scipy.integrate import BDF
 
-    The integration is the scene's (one segment: the 100 time units are below one block of
-    frames), with frames every :data:`FRAME_SPACING` taken from the solver's dense output.
-    """
-    scene = case_scene(contact)
+    import tiloop
+    from tiloop.dynamics.integrate import MovingFrame, StepwiseBDF
+    from tiloop.io.state import load_state
+    from tiloop.model import scene as scenes
+    from tiloop.model.system import build
+
+    state = load_state(STATES / case.state)
+    text = state["scene"]
+    for old, new in case.edits.items():
+        if old not in text:
+            raise ValueError(f"{case.name}: {old!r} is not in the state's scene")
+        text = text.replace(old, new, 1)
+    scene = scenes.loads(text)
     system = build(scene)
-    pairs = non_bonded(scene.fibre.beads, scene.fibre.closed)
-    smallest = {"gap": np.inf, "pair": (-1, -1)}
-
-    def on_block(times: np.ndarray, positions: np.ndarray, state: State | None) -> None:
-        for r in positions:
-            g = gaps(r, pairs)
-            k = int(np.argmin(g))
-            if g[k] < smallest["gap"]:
-                smallest.update(gap=float(g[k]), pair=tuple(int(b) for b in pairs[k]))
-
-    run = scene.run
-    chosen = resolve_method(method or run.method)
-    times = frame_times(run.t_end, FRAME_SPACING)
-    start = time.perf_counter()
-    result = integrate(
-        system,
-        Integrator(chosen, run.rtol, run.atol, len(times)),
-        State(0.0, initial_positions(scene).ravel(), None, 1, {}),
-        times,
-        on_block,
-        should_stop=lambda: time.perf_counter() - start > cap,
+    y0 = np.asarray(state["positions"], dtype=np.float64).ravel()
+    t0, span = float(state["t"]), case.span * scale
+    frame = MovingFrame.at(system, t0, y0)
+    solver = StepwiseBDF(
+        system, frame, t0, frame.local(y0), t0 + span, scene.run.rtol, scene.run.atol
     )
+    counted = hasattr(solver, "newton_failures")
+    failures = {"newton": 0, "fresh": False}
+    if not counted:  # the base tree's step is scipy's: it halves on a failure with a fresh Jacobian
+        scipy_step, solve, jac = BDF._step_impl, scipy_bdf.solve_bdf_system, solver.jac
+
+        def counting_step(self):
+            failures["fresh"] = False  # scipy's current_jac
+            return scipy_step(self)
+
+        def counting_solve(*args, **kwargs):
+            out = solve(*args, **kwargs)
+            failures["newton"] += int(not out[0] and failures["fresh"])
+            return out
+
+        def counting_jac(t, y):
+            failures["fresh"] = True
+            return jac(t, y)
+
+        BDF._step_impl, scipy_bdf.solve_bdf_system, solver.jac = (
+            counting_step,
+            counting_solve,
+            counting_jac,
+        )
+    attempts, freeze = [0], solver._freeze
+
+    def counting_freeze(t, z):
+        attempts[0] += int(t != solver._frozen_t)  # every attempt is at a new time
+        return freeze(t, z)
+
+    solver._freeze = counting_freeze
+    pairs = system.non_bonded
+    steps, orders, smallest = [], [], np.inf
+    evaluations0 = system.mobility.evaluations
+    cpu0 = time.process_time()
+    while solver.status == "running":
+        t_old = solver.t
+        solver.step()
+        if solver.status == "failed":
+            break
+        steps.append(solver.t - t_old)
+        orders.append(solver.order)
+        r = solver.y.reshape(-1, 3)
+        gaps = np.linalg.norm(r[pairs[:, 1]] - r[pairs[:, 0]], axis=1) - 1.0
+        smallest = min(smallest, float(gaps.min()))
+    cpu = time.process_time() - cpu0
+    evaluations = system.mobility.evaluations - evaluations0
+    reached = float(solver.t) - t0
+    rejected = attempts[0] - len(steps) - solver.gap_rejections
+    newton = solver.newton_failures if counted else failures["newton"]
     return {
-        "method": chosen,
-        "status": result.message if len(result.message) <= 90 else result.message[:87] + "...",
-        "t": result.t,
-        "wall": time.perf_counter() - start,
-        "mobility": result.statistics.get("mobility_evaluations", system.mobility.evaluations),
-        "rhs": result.statistics.get("rhs_evaluations", system.rhs_evaluations),
-        "steps": result.statistics.get("steps", "-"),
-        **smallest,
+        "tiloop": str(Path(tiloop.__file__).parents[1]),
+        "status": solver.status,
+        "span": reached,
+        "evaluations": evaluations,
+        "per_time": evaluations / reached,
+        "cpu_per_time": cpu / reached,
+        "steps": len(steps),
+        "attempts": attempts[0],
+        "median_step": float(np.median(steps)),
+        "mean_order": float(np.mean(orders)),
+        "jacobians": int(solver.njev),
+        "newton_failures": int(newton),
+        "error_rejections": int(solver.error_rejections if counted else rejected - newton),
+        "gap_rejections": int(solver.gap_rejections),
+        "smallest_gap": smallest,
     }
 
 
-def commit() -> str:
+def run_in(tree: Path, case: Case, scale: float) -> dict[str, object]:
+    """:func:`measure` in a fresh process with tiloop imported from ``tree``."""
+    command = [sys.executable, "-c", IMPORT_FROM, str(tree), __file__, "--case", case.name]
+    out = subprocess.run(
+        [*command, "--scale", repr(scale)],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=REPO,
+        env={**os.environ, "TILOOP_ARCH": os.environ.get("TILOOP_ARCH", "cpu")},
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def commit(tree: Path) -> str:
     try:
         out = subprocess.run(
             ["git", "rev-parse", "--short", "HEAD"],
             capture_output=True,
             text=True,
-            cwd=CASE.parent,
+            cwd=tree,
             check=True,
         )
-        return out.stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "tiloop", "kernels"],
+            capture_output=True,
+            text=True,
+            cwd=tree,
+            check=True,
+        )
+        return out.stdout.strip() + ("+" if dirty.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         return "?"
 
 
+EARLIER = "## Earlier measurements"
+"""The heading under which the file keeps what earlier versions of this script measured."""
+
+HEADER = (
+    "| case | model | state | code | time units | evaluations | evaluations / tau_b "
+    "| CPU s / tau_b | steps | median step [tau_b] | mean order | Jacobians "
+    "| Newton failures | error rejections | gap rejections | smallest gap [d] |\n"
+    "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- "
+    "| --- | --- |\n"
+)
+
+
+def row(case: Case, code: str, m: dict[str, object]) -> str:
+    state = case.state.split("/")[0] + f"/{Path(case.state).stem}"
+    return (
+        f"| {case.name} | {case.model} | {state} | {code} | {m['span']:.4g} | {m['evaluations']} "
+        f"| {m['per_time']:.3g} | {m['cpu_per_time']:.3g} | {m['steps']} "
+        f"| {m['median_step']:.3g} | {m['mean_order']:.2f} | {m['jacobians']} "
+        f"| {m['newton_failures']} | {m['error_rejections']} | {m['gap_rejections']} "
+        f"| {m['smallest_gap']:.3g} |\n"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cap", type=float, default=120.0, help="wall-time cap [s]")
-    parser.add_argument("--label", default="", help="what this row measures")
-    parser.add_argument("--method", help="integration method (default: the scene's run.method)")
-    parser.add_argument(
-        "--contact",
-        nargs=2,
-        type=float,
-        metavar=("STRENGTH", "RANGE"),
-        help="add the rough-contact model (effects.contact_strength [G/N], contact_range [d])",
-    )
-    parser.add_argument("--out", default=str(Path(__file__).parent / "results"))
+    parser.add_argument("--base", type=Path, help="tree of the baseline commit")
+    parser.add_argument("--base-note", default="", help="what the base tree is, for the table")
+    parser.add_argument("--scale", type=float, default=1.0, help="multiplies every span")
+    parser.add_argument("--case", help=argparse.SUPPRESS)  # a child: one measurement, as JSON
+    parser.add_argument("--out", type=Path, default=RESULTS)
     args = parser.parse_args()
-    row = run_case(args.cap, args.method, tuple(args.contact) if args.contact else None)
-    line = (
-        f"| {commit()} | {args.label} | {row['method']} | {row['status']} | {row['t']:.4g} "
-        f"| {row['wall']:.1f} "
-        f"| {row['mobility']} | {row['rhs']} | {row['steps']} | {row['gap']:.3g} "
-        f"| {row['pair'][0]}-{row['pair'][1]} |\n"
+    if args.case:
+        case = next(c for c in CASES if c.name == args.case)
+        print(json.dumps(measure(case, args.scale)))
+        return
+    if args.base is None:
+        parser.error("--base is required")
+    codes = {args.base: f"base {commit(args.base)}", REPO: f"this {commit(REPO)}"}
+    load = os.getloadavg()
+    lines, free, contact = [], {}, []
+    for case in CASES:
+        for tree, code in codes.items():
+            m = run_in(tree, case, args.scale)
+            lines.append(row(case, code, m))
+            print(lines[-1], end="", flush=True)
+        if case.contact:
+            contact.append((case, m))
+        else:
+            free[case.model] = m["per_time"]
+    ratios = "".join(
+        f"| {case.name} | {m['per_time']:.3g} | {free[case.model]:.3g} "
+        f"| {m['per_time'] / free[case.model]:.3g} | {1.0 / m['cpu_per_time']:.3g} |\n"
+        for case, m in contact
     )
-    print(HEADER + line, end="")
-    path = Path(args.out) / "self_contact.md"
-    if not path.is_file():
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(
-            "## Self-contact case: B = 34843, L = 2 + lubrication, 100 time units\n\n"
-            f"`python bench/self_contact.py`, one core ({platform.processor() or 'cpu'}, "
-            f"{os.cpu_count()} cores); rows appended, newest last. A run is stopped at its "
-            "wall-time cap; 't reached' is then the solver's time at the cap.\n\n" + HEADER
-        )
-    with path.open("a") as fh:
-        fh.write(line)
-    print(f"appended to {path}")
+    text = (
+        "## Lasting self-contact: mobility evaluations per time unit, per model\n\n"
+        f"`python bench/self_contact.py --base <tree>`: {platform.processor() or 'cpu'}, "
+        f"{os.cpu_count()} cores shared with other jobs (load average {load[0]:.1f} at the "
+        f"start, {os.getloadavg()[0]:.1f} at the end: CPU seconds are indicative, the counts "
+        "are not), one thread, every case in a fresh process; 'base' is the tree given, "
+        "'this' the checkout ('+': uncommitted changes in tiloop/ or kernels/). The cases and "
+        "the counters are described in the script's docstring."
+        + (f" Base: {args.base_note}" if args.base_note else "")
+        + "\n\n"
+        + HEADER
+        + "".join(lines)
+        + "\n### In contact against free motion of the same model (this checkout)\n\n"
+        "| case | evaluations / tau_b | free motion | ratio | time units per CPU second |\n"
+        "| --- | --- | --- | --- | --- |\n" + ratios
+    )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.out.is_file() and EARLIER in (old := args.out.read_text()):
+        text += "\n" + old[old.index(EARLIER) :]
+    args.out.write_text(text)
+    print(f"written to {args.out}")
 
 
 if __name__ == "__main__":
