@@ -78,7 +78,9 @@ class RunResult:
         Frames on disk.
     statistics : dict
         ``wall_seconds``, ``mobility_evaluations``, ``rhs_evaluations``,
-        ``jacobian_evaluations``, ``lu_decompositions``, ``steps``, ``method``.
+        ``jacobian_evaluations``, ``lu_decompositions``, ``steps``, ``method``; with the
+        default method also why step attempts were rejected (:class:`StepwiseBDF`):
+        ``newton_failures``, ``error_rejections``, ``gap_rejections``.
     """
 
     status: Status
