@@ -485,8 +485,9 @@ class StepwiseBDF(BDF):
 
     The step is scipy's (``scipy.integrate.BDF``, 1.17), with counters of what limits it, and,
     in contact (a force holds non-bonded gaps apart, :attr:`System.contact_range`, and some
-    pair is within :data:`GAP_WATCH`), a Newton iteration that stays inside the forces'
-    domains (:meth:`_contact_step`).
+    pair is within :data:`GAP_WATCH`), a Newton iteration that starts and stays inside the
+    forces' domains (:meth:`_contact_start`, :meth:`_contact_newton`) and steps shortened
+    before they are tried rather than rejected by the gap control (:meth:`_limit_shrink`).
 
     Parameters
     ----------
