@@ -46,6 +46,7 @@ def test_derivatives_are_the_central_differences(changes):
     of the residual (their error falls as h^2; the stiff bonds' third derivatives need the
     smaller step in u): to 1e-7 and 1e-6 of the largest entry."""
     states, u, p = _states(*changes)
+    u[-1] = 1e-3  # a slide rate, so that its terms count
     h = 1e-5
     g_p = (states.residual(u, p + h) - states.residual(u, p - h)) / (2 * h)
     exact_p = states.parameter_derivative(u, p)
@@ -65,9 +66,9 @@ def test_residual_is_nan_where_the_model_is_undefined():
     assert np.all(np.isnan(states.residual(stretched, p)))
 
 
-def _diagram(folder, points=None) -> Diagram:
+def _diagram(folder, points=None, orbits=False) -> Diagram:
     src = sources.load(TILTED, assignments=list(RPY))
-    diagram = Diagram(src.scene, folder, (13000.0, 15000.0))
+    diagram = Diagram(src.scene, folder, (13000.0, 15000.0), orbits=orbits)
     diagram.add_start("s0", src.positions, src.scene.fibre.B)
     diagram.run(points)
     return diagram
@@ -146,6 +147,7 @@ def test_command_writes_the_tables_and_the_figure(tmp_path):
         "15000",
         "-o",
         str(out),
+        "--steady-only",
         "--json",
     ]
     first = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
@@ -158,3 +160,22 @@ def test_command_writes_the_tables_and_the_figure(tmp_path):
     assert (out / "bifurcation.png").stat().st_size > 10_000
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0 and json.loads(again.stdout)["points"] == points
+
+
+@pytest.mark.slow
+def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(tmp_path):
+    """Switched onto at RPY's Hopf point (B_c = 14336.14), the branch of rocking orbits lies
+    on the side where the tilted state is unstable, its orbits stable (a supercritical
+    Hopf bifurcation), their squared amplitude linear in B - B_c near it: a^2 / (B - B_c)
+    constant to 2 % over the first points, the period 2 pi / omega_H at B_c."""
+    diagram = _diagram(tmp_path / "orbits", orbits=True)
+    rows = [r for r in diagram.rows() if r["kind"] == "periodic"]
+    assert len(rows) >= 4, [r["B"] for r in diagram.rows()]
+    hopf = next(p for p in diagram.points() if p["kind"] == "hopf")
+    near = [r for r in rows if 0 < r["B"] - hopf["B"] < 60.0]
+    assert len(near) >= 3
+    slopes = np.array([r["amplitude"] ** 2 / (r["B"] - hopf["B"]) for r in near])
+    assert slopes.max() < 1.02 * slopes.min(), slopes
+    assert all(r["stable"] for r in near)
+    nearest = min(near, key=lambda r: r["B"])
+    assert nearest["period"] == pytest.approx(2 * math.pi / hopf["frequency"], rel=1e-2)

@@ -13,7 +13,7 @@ import pytest
 from conftest import DATA
 
 from tiloop.analysis import report
-from tiloop.dynamics import equilibrium, orbit, shooting, spectrum
+from tiloop.dynamics import equilibrium, orbit, spectrum
 from tiloop.dynamics import floquet as floquet_module
 from tiloop.dynamics.flow import FlowMap
 from tiloop.dynamics.integrate import State, Status

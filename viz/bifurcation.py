@@ -35,7 +35,14 @@ def _stretches(rows: list[dict]) -> list[list[dict]]:
     return out
 
 
-def figure(rows: list[dict], points: list[dict], png: Path, title: str = "") -> Path:
+def figure(
+    rows: list[dict],
+    points: list[dict],
+    png: Path,
+    title: str = "",
+    boundaries: dict[str, float] | None = None,
+    modes: list[tuple[float, str]] | None = None,
+) -> Path:
     """Draw theta [degrees] and v_z [d / tau_b] against B from ``branches.csv``'s rows
     (``rows``) and ``points.csv``'s (``points``) into ``png``.
 
@@ -47,6 +54,11 @@ def figure(rows: list[dict], points: list[dict], png: Path, title: str = "") -> 
         ``B``, ``kind``, ``branch`` each.
     png : Path
     title : str
+    boundaries : dict of str to float, optional
+        Boundaries to draw as dotted vertical lines, by label (a paper's).
+    modes : list of (float, str), optional
+        The mode a run reached at each B (a phase diagram), drawn as a strip of labelled
+        markers along the top of the theta axes.
     """
     import matplotlib
 
@@ -83,6 +95,35 @@ def figure(rows: list[dict], points: list[dict], png: Path, title: str = "") -> 
                 xytext=(4, 6),
                 fontsize=7,
                 rotation=30,
+            )
+    for label, b in (boundaries or {}).items():
+        for ax in axes:
+            ax.axvline(b, color="0.4", ls=":", lw=1)
+        axes[0].annotate(
+            label,
+            (b, 1.0),
+            xycoords=("data", "axes fraction"),
+            fontsize=6,
+            rotation=90,
+            va="top",
+            ha="right",
+            color="0.3",
+        )
+    if modes:
+        names = sorted({mode for _, mode in modes})
+        palette = dict(zip(names, plt.cm.Set2(np.arange(len(names)) % 8), strict=True))
+        top = axes[0].get_ylim()[1]
+        for name in names:
+            bs = [b for b, mode in modes if mode == name]
+            axes[0].plot(
+                bs,
+                [top] * len(bs),
+                "|",
+                ms=14,
+                mew=3,
+                color=palette[name],
+                label=f"run: {name}",
+                clip_on=False,
             )
     axes[0].set_ylabel("theta [degrees]")
     axes[1].set_ylabel("v_z [d / tau_b]")

@@ -4,13 +4,17 @@ Each START (a trajectory, its last frame or ``--frame K``, or a sweep state file
 ``tiloop stability``) is refined to the relative equilibrium nearest it at its own B, and the
 branch through it is continued both ways in B by pseudo-arclength (folds are passed) within
 ``[B_LO, B_HI]``, with the exact Jacobian; folds, Hopf points and pitchforks are located on the
-way (per parity block about the state's mirror plane) and the new branch at every pitchfork is
-continued in turn (:mod:`tiloop.dynamics.bifurcation_diagram`). Every START must share one
-scene apart from B.
+way (per parity block about the state's mirror plane). The new branch at every pitchfork is
+continued in turn, and at every Hopf point where a branch loses its stability the branch of
+periodic orbits born there (shooting with the variational equations,
+:mod:`tiloop.dynamics.orbit_branches`), whose Floquet multipliers locate its folds of cycles,
+period doublings, torus bifurcations and symmetry breakings
+(:mod:`tiloop.dynamics.bifurcation_diagram`). Every START must share one scene apart from B.
 
 DIR (default ``bifurcation``) receives ``branches.csv`` (one row a point: B, branch, kind
-``translating|rotating``, stable, theta [degrees], v_z, v_h [d / tau_b], omega [1 / tau_b],
-period [tau_b], the leading eigenvalue [1 / tau_b]), ``points.csv`` (B, kind, branch, parity
+``translating|rotating|periodic``, stable, theta [degrees], v_z, v_h [d / tau_b], omega
+[1 / tau_b], period [tau_b], an orbit's amplitude [d], the leading eigenvalue [1 / tau_b] or
+Floquet multiplier, real and imaginary parts), ``points.csv`` (B, kind, branch, parity
 block, frequency [1 / tau_b], multiplier, Lyapunov coefficient, located) and
 ``bifurcation.png`` (theta and v_z against B, stable solid, unstable dashed, every point
 labelled), and the branches themselves (``branches/*.npz``, ``diagram.json``): a second call
@@ -43,6 +47,7 @@ BRANCH_COLUMNS = (
     "v_h",
     "omega",
     "period",
+    "amplitude",
     "leading_re",
     "leading_im",
 )
@@ -73,6 +78,11 @@ def configure(parser: argparse.ArgumentParser) -> None:
         help="change the recorded scene (repeatable), e.g. hydrodynamics.lubrication=false",
     )
     parser.add_argument("-o", "--out", default="bifurcation", help="output folder (resumable)")
+    parser.add_argument(
+        "--steady-only",
+        action="store_true",
+        help="no branches of periodic orbits from the Hopf points (minutes instead of hours)",
+    )
     parser.add_argument("--json", action="store_true", help="print the special points as JSON")
 
 
@@ -104,15 +114,13 @@ def _missing(value: object) -> bool:
 
 def execute(args: argparse.Namespace) -> int:
     start = time.process_time()
-    loaded = [
-        sources.load(path, frame=args.frame, assignments=args.set) for path in args.starts
-    ]
+    loaded = [sources.load(path, frame=args.frame, assignments=args.set) for path in args.starts]
     scene = loaded[0].scene
     for path, src in zip(args.starts[1:], loaded[1:], strict=True):
         if _physics(src.scene, scene.fibre.B) != _physics(scene, scene.fibre.B):
             raise ValueError(f"{path}: its scene differs from {args.starts[0]}'s other than in B")
     out = Path(args.out)
-    diagram = Diagram(scene, out, tuple(args.b_range), log=_log(args))
+    diagram = Diagram(scene, out, tuple(args.b_range), log=_log(args), orbits=not args.steady_only)
     for k, src in enumerate(loaded):
         try:
             diagram.add_start(f"s{k}", src.positions, src.scene.fibre.B)

@@ -30,6 +30,7 @@ from tiloop.dynamics import bifurcation as bf
 from tiloop.dynamics import continuation as ct
 from tiloop.dynamics import equilibrium
 from tiloop.dynamics.branches import ROTATING, SteadyStates, elasto_gravitation, parameter
+from tiloop.dynamics.orbit_branches import PeriodicOrbits, hopf_start
 from tiloop.model.scene import Scene
 
 MAX_BRANCHES = 8
@@ -49,12 +50,51 @@ OPTIONS = ct.Options(
 located where its eigenvalue's real part is below 1e-10 / tau_b (a crossing eigenvalue moves by
 about 1e-6 / tau_b per unit of B: 1e-4 in B), or its bracket below 1e-10 in arclength."""
 
+ORBIT_POINTS = 16
+"""Most points of one branch of periodic orbits (each a few variational integrations: about
+a CPU-minute at L = 2 + lubrication)."""
+
+ORBIT_OPTIONS = ct.Options(
+    step=0.05,
+    min_step=1e-4,
+    max_step=0.5,
+    max_points=ORBIT_POINTS,
+    tol=1e-8,
+    max_iterations=6,
+    locate_tol=1e-8,
+)
+"""Continuation settings of orbit branches (arclength in ``(x0, T / 100, v, omega, sigma,
+ln B)``); closure tolerance 1e-8 d, a multiplier located where ``|mu| - 1`` is below 1e-8."""
+
 SWITCHED = ("pitchfork",)
 
 JOIN_TOL = 1e-6
 """Largest ``|ln B|`` distance between a branch's fold and another branch's branch point taken
 as the same point (both located to about 1e-9)."""
 """Kinds of special points a new branch is started from."""
+
+
+def orbit_detectors(symmetric: bool) -> tuple[ct.Detector, ...]:
+    """The test functions of a branch of periodic orbits: per parity block for an orbit
+    through a mirror-symmetric point (its symmetry breaking in the antisymmetric one), pooled
+    otherwise."""
+    if symmetric:
+        return (
+            bf.Fold(),
+            bf.FoldOfCycles(block="symmetric"),
+            bf.PeriodDoubling(block="symmetric"),
+            bf.PeriodDoubling(block="antisymmetric"),
+            bf.Torus(block="symmetric"),
+            bf.Torus(block="antisymmetric"),
+            bf.SymmetryBreaking(block="antisymmetric"),
+        )
+    pooled = ct.POOLED
+    return (
+        bf.Fold(),
+        bf.FoldOfCycles(block=pooled),
+        bf.PeriodDoubling(block=pooled),
+        bf.Torus(block=pooled),
+    )
 
 
 def detectors(symmetric: bool) -> tuple[ct.Detector, ...]:
@@ -84,15 +124,18 @@ class Diagram:
         ``(B_lo, B_hi)``, dimensionless, ``0 < B_lo < B_hi``.
     log : callable, optional
         Called with one line per point and per event.
+    orbits : bool
+        Also the branches of periodic orbits born at Hopf points.
     """
 
     scene: Scene
     folder: Path
     b_range: tuple[float, float]
     log: Callable[[str], None] | None = None
+    orbits: bool = True
     branches: dict[str, ct.Branch] = field(default_factory=dict)
     parents: dict[str, dict] = field(default_factory=dict)
-    _problems: dict[str, SteadyStates] = field(default_factory=dict, repr=False)
+    _problems: dict[str, SteadyStates | PeriodicOrbits] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         lo, hi = (float(b) for b in self.b_range)
@@ -122,15 +165,21 @@ class Diagram:
         tmp.write_text(json.dumps({"branches": self.parents}, indent=1) + "\n")
         os.replace(tmp, index)
 
-    def options(self) -> ct.Options:
+    def options(self, periodic: bool = False) -> ct.Options:
+        """The continuation settings of a steady (or, ``periodic``, an orbit) branch."""
         lo, hi = self.b_range
-        return ct.Options(**{**OPTIONS.__dict__, "p_min": parameter(lo), "p_max": parameter(hi)})
+        base = ORBIT_OPTIONS if periodic else OPTIONS
+        return ct.Options(**{**base.__dict__, "p_min": parameter(lo), "p_max": parameter(hi)})
 
-    def problem(self, name: str) -> SteadyStates:
-        """The continuation problem of branch ``name`` (its phase condition's reference)."""
+    def problem(self, name: str) -> SteadyStates | PeriodicOrbits:
+        """The continuation problem of branch ``name`` (its phase conditions' reference)."""
         if name not in self._problems:
-            reference = np.array(self.parents[name]["reference"], dtype=np.float64)
-            self._problems[name] = SteadyStates(self.scene, reference)
+            info = self.parents[name]
+            reference = np.array(info["reference"], dtype=np.float64)
+            if info.get("kind") == "periodic":
+                self._problems[name] = PeriodicOrbits(self.scene, reference, info["b"])
+            else:
+                self._problems[name] = SteadyStates(self.scene, reference)
         return self._problems[name]
 
     def add_start(self, label: str, positions: np.ndarray, b: float) -> list[str]:
@@ -174,49 +223,109 @@ class Diagram:
         self._save_index()
         return names
 
-    def _switch(self, branch: ct.Branch) -> None:
-        """Start the new branch at each of ``branch``'s branch points (once)."""
+    def _covered(self, special: ct.SpecialPoint) -> bool:
+        """Whether another branch already passes through ``special`` (its own fold or
+        branch point lies there: the branch that would be switched onto is known)."""
+        for name, branch in self.branches.items():
+            if name == special.branch:
+                continue
+            if any(abs(known.p - special.p) < JOIN_TOL for known in branch.specials):
+                return True
+        return False
+
+    def _switch(self, branch: ct.Branch) -> int:
+        """Start the new branch at each of ``branch``'s branch points and first Hopf points
+        (once each, those another branch covers left out); the number started."""
+        started = 0
         for k, special in enumerate(branch.specials):
-            if special.kind not in SWITCHED or not special.located:
-                continue
             name = f"{branch.name}.{special.kind}{k}"
-            if name in self.parents or len(self.parents) >= MAX_BRANCHES:
+            if name in self.parents or not special.located:
                 continue
-            states = self.problem(branch.name)
-            r = states.unpack(special.u)[0]
-            self.parents[name] = {
-                "start": self.parents[branch.name]["start"],
-                "parent": branch.name,
-                "reference": r.tolist(),
-            }
-            guess = bf.branch_point_guess(self.problem(name).problem(), special, SWITCH_AMPLITUDE)
-            blocks = self.problem(name).stability(guess.u, guess.p)
-            child = ct.start(
-                self.problem(name).problem(),
-                guess.u,
-                guess.p,
-                self.options(),
-                detectors=detectors(symmetric=ct.POOLED not in blocks),
-                tangent=guess.tangent,
-                name=name,
-            )
+            if len(self.parents) >= MAX_BRANCHES:
+                break
+            if special.kind in SWITCHED and not self._covered(special):
+                child = self._branch_from(branch, special, name)
+            elif (
+                self.orbits and special.kind == "hopf" and self._first_instability(branch, special)
+            ):
+                child = self._orbits_from(branch, special, name)
+            else:
+                continue
             b = elasto_gravitation(special.p)
             self._say(
                 f"{name}: switched at the {special.kind} B = {b:.6g} ({child.message or 'started'})"
             )
             self.branches[name] = child
             child.save(self._path(name))
+            started += 1
         self._save_index()
+        return started
+
+    def _branch_from(self, branch: ct.Branch, special: ct.SpecialPoint, name: str) -> ct.Branch:
+        """The steady branch through the branch point ``special`` of ``branch``."""
+        states = self.problem(branch.name)
+        self.parents[name] = {
+            "start": self.parents[branch.name]["start"],
+            "parent": branch.name,
+            "kind": "steady",
+            "reference": states.unpack(special.u)[0].tolist(),
+        }
+        problem = self.problem(name)
+        guess = bf.branch_point_guess(problem.problem(), special, SWITCH_AMPLITUDE)
+        blocks = problem.stability(guess.u, guess.p)
+        return ct.start(
+            problem.problem(),
+            guess.u,
+            guess.p,
+            self.options(),
+            detectors=detectors(symmetric=ct.POOLED not in blocks),
+            tangent=guess.tangent,
+            name=name,
+        )
+
+    def _first_instability(self, branch: ct.Branch, special: ct.SpecialPoint) -> bool:
+        """Whether the Hopf point ``special`` is where ``branch`` goes from stable to unstable
+        (the orbit born there can be an attractor), not a further pair crossing."""
+        k = special.index
+        sides = [branch.points[k], branch.points[min(k + 1, len(branch.points) - 1)]]
+        return any(leading(point).real < 0.0 for point in sides)
+
+    def _orbits_from(self, branch: ct.Branch, special: ct.SpecialPoint, name: str) -> ct.Branch:
+        """The branch of periodic orbits born at the Hopf point ``special`` of ``branch``
+        (:func:`tiloop.dynamics.orbit_branches.hopf_start`)."""
+        states = self.problem(branch.name)
+        orbits, u, tangent = hopf_start(states, special.u, special.p, special.frequency)
+        self.parents[name] = {
+            "start": self.parents[branch.name]["start"],
+            "parent": branch.name,
+            "kind": "periodic",
+            "reference": orbits.reference.tolist(),
+            "b": orbits.b,
+        }
+        self._problems[name] = orbits
+        blocks = orbits.stability(u, special.p)
+        return ct.start(
+            orbits.problem(),
+            u,
+            special.p,
+            self.options(periodic=True),
+            detectors=orbit_detectors(symmetric=ct.POOLED not in blocks),
+            tangent=tangent,
+            name=name,
+        )
 
     def run(self, points: int | None = None) -> None:
-        """Continue every branch that can go on, switching at branch points, until none can
-        (or ``points`` more points are computed: the folder then resumes from there)."""
+        """Continue every branch that can go on, then switch at the branch points and first
+        Hopf points found and continue the new branches, until none can go on (or ``points``
+        more points are computed: the folder then resumes from there)."""
         while points is None or points > 0:
-            if points is not None:
-                points -= 1
             open_ = [n for n, b in self.branches.items() if b.status == ct.RUNNING and b.points]
             if not open_:
-                break
+                if not sum(self._switch(b) for b in list(self.branches.values())):
+                    break
+                continue
+            if points is not None:
+                points -= 1
             name = open_[0]
             branch = self.branches[name]
             problem = self.problem(name).problem()
@@ -224,7 +333,7 @@ class Diagram:
             ct.extend(problem, branch, steps=1)
             branch.save(self._path(name))
             if branch.points:
-                self._say(_line(branch))
+                self._say(_line(branch, self.parents[name].get("kind") == "periodic"))
             for special in branch.specials[before:]:
                 self._say(f"{name}: {_special_line(special)}")
                 met = self._branch_point_at(special, name)
@@ -237,7 +346,6 @@ class Diagram:
                     branch.save(self._path(name))
             if branch.status != ct.RUNNING:
                 self._say(f"{name}: ended ({branch.message})")
-                self._switch(branch)
 
     def _branch_point_at(self, special: ct.SpecialPoint, name: str) -> ct.SpecialPoint | None:
         """The branch point of another branch where ``special`` (a fold of branch ``name``)
@@ -258,8 +366,9 @@ class Diagram:
         """One row per point of every branch, as ``branches.csv`` has them."""
         out = []
         for name, branch in self.branches.items():
+            periodic = self.parents.get(name, {}).get("kind") == "periodic"
             for point in branch.points:
-                out.append(point_row(name, point))
+                out.append(point_row(name, point, periodic))
         return out
 
     def points(self) -> list[dict]:
@@ -277,23 +386,33 @@ def leading(point: ct.Point) -> complex:
     return complex(max(values, key=lambda v: (v.real, abs(v.imag))))
 
 
-def point_row(name: str, point: ct.Point) -> dict:
+def point_row(name: str, point: ct.Point, periodic: bool = False) -> dict:
     """A point of branch ``name`` as a row: B, branch, kind, stable, theta [degrees], v_z,
-    v_h [d / tau_b], omega [1 / tau_b], period [tau_b], leading eigenvalue [1 / tau_b]."""
+    v_h [d / tau_b], omega [1 / tau_b], period [tau_b], an orbit's amplitude [d], and the
+    leading eigenvalue [1 / tau_b] or (``periodic``) Floquet multiplier."""
     o = point.observables
-    lead = leading(point)
+    if periodic:
+        values = [v for block in point.stability.values() for v in block]
+        lead = complex(max(values, key=abs)) if values else complex(math.nan, math.nan)
+        stable = bool(abs(lead) < 1.0)
+        kind = "periodic"
+    else:
+        lead = leading(point)
+        stable = bool(lead.real < 0.0)
+        kind = "rotating" if abs(o["omega"]) > ROTATING else "translating"
     return {
         "B": o["B"],
         "branch": name,
-        "kind": "rotating" if abs(o["omega"]) > ROTATING else "translating",
-        "stable": bool(lead.real < 0.0),
+        "kind": kind,
+        "stable": stable,
         "theta": o["theta"],
         "v_z": o["v_z"],
         "v_h": o["v_h"],
         "omega": o["omega"],
         "period": o["period"],
+        "amplitude": o.get("amplitude", math.nan),
         "leading_re": lead.real,
-        "leading_im": abs(lead.imag),
+        "leading_im": lead.imag if periodic else abs(lead.imag),
     }
 
 
@@ -312,11 +431,17 @@ def special_row(special: ct.SpecialPoint) -> dict:
     }
 
 
-def _line(branch: ct.Branch) -> str:
-    row = point_row(branch.name, branch.points[-1])
+def _line(branch: ct.Branch, periodic: bool) -> str:
+    row = point_row(branch.name, branch.points[-1], periodic)
+    what = (
+        f"period {row['period']:.6g}, amplitude {row['amplitude']:.4g} d, multiplier "
+        f"|{abs(complex(row['leading_re'], row['leading_im'])):.6f}|"
+        if periodic
+        else f"leading {row['leading_re']:+.3e}{row['leading_im']:+.3e}i"
+    )
     return (
         f"{branch.name}: B = {row['B']:.6g}, {row['kind']}, theta {row['theta']:.3f}, v_z "
-        f"{row['v_z']:.6f}, leading {row['leading_re']:+.3e}{row['leading_im']:+.3e}i"
+        f"{row['v_z']:.6f}, {what}"
     )
 
 

@@ -3,13 +3,22 @@
 
 A relative equilibrium (:mod:`tiloop.dynamics.equilibrium`) is a zero of
 
-``G(u, p) = [v(r; B) - U - omega e_z x (r - r_cm);  r_cm;  g(r_ref) . (r - r_ref)]``
+``G(u, p) = [v(r; B) - U - omega g(r) - sigma s(r);  r_cm;  g(r_ref) . (r - r_ref);
+s(r_ref) . (r - r_ref)]``
 
-with ``u = (r, U, omega)`` (3N + 4 unknowns: the bead positions [d], the translation velocity
-[d / tau_b], the rotation rate about the vertical [1 / tau_b]), ``g(r) = e_z x (r - r_cm)`` the
-turn about the vertical and ``r_ref`` the branch's first shape (the phase condition that fixes
-the turn the dynamics is invariant under). The parameter is ``p = ln B``: B spans decades, and
-``dG/dp = B dv/dB = -mu(r) F_el(r)`` exactly, ``F_el`` the elastic forces (stretching and
+with ``u = (r, U, omega, sigma)`` (3N + 5 unknowns: the bead positions [d], the translation
+velocity [d / tau_b], the rotation rate about the vertical [1 / tau_b], the slide rate
+[1 / tau_b]), ``g(r) = e_z x (r - r_cm)`` the turn about the vertical, ``s(r) = n_ref x (r -
+r_cm)`` the beads' slide along the loop (the turn of the bead chain about the reference
+shape's normal ``n_ref``) and ``r_ref`` the branch's first shape. The phase conditions fix the
+turn the dynamics is invariant under and the slide, a symmetry of the continuous ring that the
+beads' discreteness breaks only at the level of 1e-8 / tau_b: its eigenvalue crosses zero here
+and there along a branch (on the vertical branch without lubrication near B = 8256), where the
+continuation would otherwise wander off along it. ``sigma`` is the unfolding of that phase
+condition: zero for a continuous ring, and of the size of the slide's eigenvalue times the
+slide's offset from the nearest discrete equilibrium for the beads (reported as the observable
+``slide``). The parameter is ``p = ln B``: B spans decades, and ``dG/dp = B dv/dB =
+-mu(r) F_el(r)`` exactly, ``F_el`` the elastic forces (stretching and
 bending), the ones that depend on B: both scale with the bending stiffness ``A = N^3 / B``
 (the spring constant is ``k = 16 A / l0``), gravity and contact do not. Translating
 (vertical, tilted) and rotating (frozen rotating) states are zeros of the same system,
@@ -30,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tiloop.analysis.observables import polar_angle
+from tiloop.analysis.observables import polar_angle, shape_normal
 from tiloop.dynamics import jacobian as jac
 from tiloop.dynamics import spectrum as sp
 from tiloop.dynamics.continuation import POOLED, Problem
@@ -73,7 +82,7 @@ class SteadyStates:
     >>> states = SteadyStates(scene, ring(6, 1.01))
     >>> u = states.pack(ring(6, 1.01), np.array([0.0, 0.0, -1.0]), 0.0)
     >>> states.residual(u, parameter(100.0)).shape
-    (22,)
+    (23,)
     """
 
     scene: Scene
@@ -89,6 +98,12 @@ class SteadyStates:
             raise ValueError(f"reference: {len(r)} beads, the scene has {self.scene.fibre.beads}")
         self.reference = r - r.mean(axis=0)
         self._phase = rotation_generator(self.reference).ravel()
+        self._normal = shape_normal(self.reference)
+        self._slide_phase = self.slide_generator(self.reference).ravel()
+
+    def slide_generator(self, r: np.ndarray) -> np.ndarray:
+        """``s(r) = n_ref x (r_i - r_cm)``, shape (N, 3), float64 [d]."""
+        return np.cross(self._normal, r - r.mean(axis=0))
 
     @property
     def beads(self) -> int:
@@ -105,15 +120,21 @@ class SteadyStates:
             self._systems[p] = system_at(self.scene, elasto_gravitation(p), shared)
         return self._systems[p]
 
-    def pack(self, r: np.ndarray, velocity: np.ndarray, omega: float) -> np.ndarray:
-        """``u = (r, U, omega)``, shape (3N + 4,), from positions (N, 3) [d], the velocity (3,)
-        [d / tau_b] and the rotation rate [1 / tau_b]."""
-        return np.concatenate([np.ravel(r), np.ravel(velocity), [float(omega)]])
+    def pack(
+        self, r: np.ndarray, velocity: np.ndarray, omega: float, slide: float = 0.0
+    ) -> np.ndarray:
+        """``u = (r, U, omega, sigma)``, shape (3N + 5,), from positions (N, 3) [d], the
+        velocity (3,) [d / tau_b], the rotation rate and the slide rate [1 / tau_b]."""
+        return np.concatenate([np.ravel(r), np.ravel(velocity), [float(omega), float(slide)]])
 
     def unpack(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``(r (N, 3) [d], U (3,) [d / tau_b], omega [1 / tau_b])`` of ``u``."""
         n3 = 3 * self.beads
         return u[:n3].reshape(-1, 3), u[n3 : n3 + 3], float(u[n3 + 3])
+
+    def slide(self, u: np.ndarray) -> float:
+        """``sigma`` [1 / tau_b] of ``u``."""
+        return float(u[3 * self.beads + 4])
 
     def residual(self, u: np.ndarray, p: float) -> np.ndarray:
         """``G(u, p)``, shape (3N + 4,): velocities [d / tau_b], centre [d], phase [d^2]; NaN
@@ -125,9 +146,12 @@ class SteadyStates:
             v = system.mobility.velocities(r, system.total_forces(r))
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return np.full(len(u), np.nan)
-        moving = (v - velocity - omega * rotation_generator(r)).ravel()
-        phase = float(self._phase @ (r - self.reference).ravel())
-        return np.concatenate([moving, r.mean(axis=0), [phase]])
+        sigma = self.slide(u)
+        moving = v - velocity - omega * rotation_generator(r) - sigma * self.slide_generator(r)
+        dr = (r - self.reference).ravel()
+        return np.concatenate(
+            [moving.ravel(), r.mean(axis=0), [self._phase @ dr], [self._slide_phase @ dr]]
+        )
 
     def velocity_jacobian(self, u: np.ndarray, p: float) -> np.ndarray:
         """The exact Jacobian of the bead velocities at ``u``'s shape, shape (3N, 3N)
@@ -141,15 +165,23 @@ class SteadyStates:
         return self._jacobians[key]
 
     def jacobian(self, u: np.ndarray, p: float) -> np.ndarray:
-        """``G_u``, shape (3N + 4, 3N + 4)."""
+        """``G_u``, shape (3N + 5, 3N + 5)."""
         r, _, omega = self.unpack(u)
         n, n3 = self.beads, 3 * self.beads
-        m = np.zeros((n3 + 4, n3 + 4))
-        m[:n3, :n3] = self.velocity_jacobian(u, p) - omega * rotation_matrix(r)
+        skew = np.cross(self._normal, np.eye(3)).T  # column a: n x e_a, so skew @ x = n x x
+        centring = np.eye(n) - np.full((n, n), 1.0 / n)
+        m = np.zeros((n3 + 5, n3 + 5))
+        m[:n3, :n3] = (
+            self.velocity_jacobian(u, p)
+            - omega * rotation_matrix(r)
+            - self.slide(u) * np.kron(centring, skew)
+        )
         m[:n3, n3 : n3 + 3] = -np.tile(np.eye(3), (n, 1))
         m[:n3, n3 + 3] = -rotation_generator(r).ravel()
+        m[:n3, n3 + 4] = -self.slide_generator(r).ravel()
         m[n3 : n3 + 3, :n3] = np.tile(np.eye(3), n) / n
         m[n3 + 3, :n3] = self._phase
+        m[n3 + 4, :n3] = self._slide_phase
         return m
 
     def parameter_derivative(self, u: np.ndarray, p: float) -> np.ndarray:
@@ -157,7 +189,7 @@ class SteadyStates:
         r = self.unpack(u)[0]
         system = self.system(p)
         elastic = [force for force in system.forces if force.effect in ELASTIC]
-        out = np.zeros(3 * self.beads + 4)
+        out = np.zeros(3 * self.beads + 5)
         if elastic:
             out[: 3 * self.beads] = -system.mobility.velocities(r, F.total(elastic, r)).ravel()
         return out
@@ -181,8 +213,9 @@ class SteadyStates:
         return {k: np.array(v, dtype=np.complex128) for k, v in blocks.items()}
 
     def observables(self, u: np.ndarray, p: float) -> dict[str, float]:
-        """``B``, ``theta`` [degrees], ``v_z``, ``v_h`` [d / tau_b], ``omega`` [1 / tau_b] and
-        the rotation period ``period`` [tau_b] (NaN for a translating state)."""
+        """``B``, ``theta`` [degrees], ``v_z``, ``v_h`` [d / tau_b], ``omega`` [1 / tau_b], the
+        rotation period ``period`` [tau_b] (NaN for a translating state) and the slide rate
+        ``slide`` [1 / tau_b]."""
         r, velocity, omega = self.unpack(u)
         return {
             "B": elasto_gravitation(p),
@@ -191,6 +224,7 @@ class SteadyStates:
             "v_h": float(math.hypot(velocity[0], velocity[1])),
             "omega": omega,
             "period": 2.0 * math.pi / abs(omega) if abs(omega) > ROTATING else math.nan,
+            "slide": self.slide(u),
         }
 
     def problem(self) -> Problem:

@@ -12,6 +12,7 @@ differenced, so ``Phi`` is as smooth in ``x0`` as the path, whatever the integra
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -59,13 +60,17 @@ def variational(
     span: float,
     flow: FlowMap | None = None,
     steps: int | None = None,
+    forcing: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The flow map ``phi_span(x0)`` and its exact Jacobian ``d phi_span / d x0``.
+    """The flow map ``phi_span(x0)`` and its exact Jacobian ``d phi_span / d x0``, with the
+    map's derivative in a parameter where ``forcing`` gives the velocities' derivative.
 
     ``J`` is evaluated at the shapes of the path from ``x0`` (by ``flow``, one integration) at
     the stage times of ``steps`` equal steps, and the linear equations are integrated by the
     three-stage Radau IIA method: L-stable, so the stiff bonds' modes are damped as they are
-    (their multipliers near 0, not near 1), fifth order on the slow ones.
+    (their multipliers near 0, not near 1), fifth order on the slow ones. With ``forcing``
+    (``x -> dv/dp`` at shape ``x``, (3N,)), the sensitivity ``S = d phi_t / dp`` solves
+    ``dS/dt = J S + dv/dp``, ``S(0) = 0``, on the same steps.
 
     Parameters
     ----------
@@ -77,13 +82,16 @@ def variational(
         The path's integrator (default :class:`tiloop.dynamics.flow.FlowMap` of ``system``).
     steps : int, optional
         Default :func:`default_steps` of ``span``.
+    forcing : callable, optional
+        ``dv/dp`` at a shape (N, 3) [d], shape (3N,) [d / tau_b per unit of p].
 
     Returns
     -------
     end : ndarray, shape (N, 3), float64 [d]
         ``phi_span(x0)`` (the last stage time is the last step's end).
     phi : ndarray, shape (3N, 3N), float64, dimensionless
-        ``d phi_span / d x0``.
+        ``d phi_span / d x0``; with ``forcing``, shape (3N, 3N + 1), its last column ``S``
+        [d per unit of p].
 
     Raises
     ------
@@ -101,14 +109,19 @@ def variational(
     times = ((np.arange(steps)[:, None] + _RADAU_C[None, :]) * h).ravel()
     path = flow.path(x0, np.concatenate([[0.0], times]))[1:]
     n3 = x0.size
-    phi = np.eye(n3)
+    phi = np.eye(n3) if forcing is None else np.eye(n3, n3 + 1)
     for k in range(steps):
-        jac = [jacobian.jacobian(system, path[3 * k + i], check=False).matrix for i in range(3)]
-        # stages K_i = J_i (Phi + h sum_j a_ij K_j): (I - h [a_ij J_i]) K = [J_i Phi]
+        shapes = path[3 * k : 3 * k + 3]
+        jac = [jacobian.jacobian(system, x, check=False).matrix for x in shapes]
+        # stages K_i = J_i (Phi + h sum_j a_ij K_j) + F_i: (I - h [a_ij J_i]) K = [J_i Phi + F_i]
         big = np.eye(3 * n3)
         for a in range(3):
             for b in range(3):
                 big[a * n3 : (a + 1) * n3, b * n3 : (b + 1) * n3] -= h * _RADAU_A[a, b] * jac[a]
-        stages = np.linalg.solve(big, np.concatenate([j @ phi for j in jac]))
+        rhs = [j @ phi for j in jac]
+        if forcing is not None:
+            for i, x in enumerate(shapes):
+                rhs[i][:, -1] += forcing(x)
+        stages = np.linalg.solve(big, np.concatenate(rhs))
         phi = phi + h * sum(_RADAU_A[2, i] * stages[i * n3 : (i + 1) * n3] for i in range(3))
     return path[-1], phi
