@@ -673,9 +673,9 @@ class Multipole(Mobility):
 
         Without a correction the mobility is the Schur complement ``L_PP L_PP^T``. With one,
         the friction is ``zeta_M + dzeta`` with ``zeta_M = L_PP^-T L_PP^-1``, hence
-        ``mu = L_PP (I + L_PP^T dzeta L_PP)^-1 L_PP^T = X^T X`` with ``X = C^-1 L_PP^T`` and
-        ``C C^T = I + L_PP^T dzeta L_PP``: no friction matrix is ever inverted explicitly, and
-        only the ``rows`` columns of ``X`` are solved for.
+        ``mu = L_PP (I + L_PP^T dzeta L_PP)^-1 L_PP^T = X^T X`` with ``X = T^-1 L_PP^T`` and
+        ``T T^T = I + L_PP^T dzeta L_PP`` (:func:`_rows_factor`): no friction matrix is ever
+        inverted explicitly, and only the ``rows`` columns of ``X`` are solved for.
         """
         x, _ = _rows_factor(self._schur_factor(r), self._friction_correction(r), rows)
         return x.T @ x
@@ -785,14 +785,14 @@ def _rows_factor(
     schur: np.ndarray, dzeta: np.ndarray | None, rows: int | None
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """``X`` with ``mu_6 = X^T X`` restricted to its leading ``rows`` columns (all for None),
-    and the lower Cholesky factor ``C`` of ``I + L_PP^T dzeta L_PP`` (None without a
-    correction), from ``L_PP`` (Fortran-ordered lower triangle): ``X = C^-1 L_PP^T``
-    (:meth:`Multipole._mobility_rows`).
+    and the lower Cholesky factor ``T`` of ``I + L_PP^T dzeta L_PP`` (None without a
+    correction), from ``L_PP`` (Fortran-ordered lower triangle): ``X = T^-1 L_PP^T``
+    (:meth:`Multipole._mobility_rows`); ``dzeta`` is overwritten.
 
     Returns
     -------
     x : ndarray, shape (6N, rows), float64, Fortran-ordered
-    c : ndarray, shape (6N, 6N), float64, Fortran-ordered (lower triangle), or None
+    t : ndarray, shape (6N, 6N), float64, Fortran-ordered (lower triangle), or None
     """
     from scipy.linalg import blas, lapack
 
