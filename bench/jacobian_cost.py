@@ -13,7 +13,7 @@ without lubrication and for RPY, on one core, in one run, each model's rows:
 - the linearization alone (:meth:`tiloop.model.hydro.Mobility.linearization`: one evaluation,
   what it computed kept);
 - the directional derivative ``dv = mu dF + C dr`` along one random direction, matrix-free
-  (:meth:`tiloop.model.hydro.Linearization.jvp`, the linearization given), with the largest
+  (:meth:`tiloop.model.hydro.models.Linearization.jvp`, the linearization given), with the largest
   difference of its part ``C dr`` from ``C`` formed times ``dr``, relative to the largest
   entry of the latter.
 
