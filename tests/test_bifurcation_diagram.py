@@ -167,11 +167,15 @@ def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(t
     """Switched onto at RPY's Hopf point (B_c = 14336.14), the branch of rocking orbits lies
     on the side where the tilted state is unstable, its orbits stable (a supercritical
     Hopf bifurcation), their squared amplitude linear in B - B_c near it: a^2 / (B - B_c)
-    constant to 2 % over the first points, the period 2 pi / omega_H at B_c."""
+    constant to 2 % over the first points, the period 2 pi / omega_H at B_c (RPY's branch has
+    a fold of cycles near 14799, beyond the points tested)."""
     diagram = _diagram(tmp_path / "orbits", orbits=True)
     rows = [r for r in diagram.rows() if r["kind"] == "periodic"]
     assert len(rows) >= 4, [r["B"] for r in diagram.rows()]
-    hopf = next(p for p in diagram.points() if p["kind"] == "hopf")
+    assert {r["branch"] for r in rows} == {"s0+.hopf1"}  # the symmetric pair's Hopf point at
+    # 14475 is on the unstable branch: no orbit branch from there
+    hopf = next(p for p in diagram.points() if p["kind"] == "hopf" and "antisym" in p["block"])
+    assert hopf["B"] == pytest.approx(14336.14, rel=1e-6)
     near = [r for r in rows if 0 < r["B"] - hopf["B"] < 60.0]
     assert len(near) >= 3
     slopes = np.array([r["amplitude"] ** 2 / (r["B"] - hopf["B"]) for r in near])

@@ -46,9 +46,14 @@ ROWS = {
     (35993, "L2+lub"): ("state/symmetric/flat-p0_B035993.json", "flat-p0", "unseeded flat start"),
     (37244, "L2+lub"): ("state/flat_certified/flat_B037244.json", "flat", "seeded flat start"),
     (35993, "L2"): ("state/nolub/flat_B035993.json", "flat", "seeded flat start"),
+    (37244, "L2"): ("state/nolub/flat_B037244.json", "flat", "seeded flat start"),
 }
 """(B, model as results.csv names it): the state file, the results.csv start whose T_swing
 is the period guess, and the run the state comes from."""
+
+ASYMMETRIC = {(37244, "L2")}
+"""Rows whose run swings asymmetrically, as the paper's loop does at 37244 (its frame is far
+from any mirror plane): the orbit is shot from the frame as it is, its multipliers unsplit."""
 
 
 def symmetrized(positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -75,7 +80,11 @@ def row(b: int, model: str) -> dict:
     path, start, origin = ROWS[b, model]
     state = json.loads((HERE / path).read_text())
     system = build(scenes.loads(state["scene"]))
-    shape, asymmetry = symmetrized(np.array(state["positions"]))
+    if (b, model) in ASYMMETRIC:
+        shape = np.array(state["positions"]) - np.mean(state["positions"], axis=0)
+        asymmetry = float("nan")
+    else:
+        shape, asymmetry = symmetrized(np.array(state["positions"]))
     cpu = time.process_time()
     flow = FlowMap(system)
     accept = SCHEMA["run"]["certify_tolerance"].default  # as the certified stop keeps it
@@ -85,9 +94,11 @@ def row(b: int, model: str) -> dict:
     found, multipliers = shot.orbit, shot.multipliers
     rows = multipliers.rows(6)
     leading = {
-        parity: next(r for r in rows if r["parity"] == parity and not r["slide"])
-        for parity in ("symmetric", "antisymmetric")
+        parity: next((r for r in rows if r["parity"] == parity and not r["slide"]), None)
+        for parity in ("symmetric", "antisymmetric", None)
     }
+    if leading["antisymmetric"] is None:  # no mirror plane: the leading multiplier, unsplit
+        leading["antisymmetric"] = leading["symmetric"] = leading[None]
     anti = leading["antisymmetric"]["abs"]
     return {
         "B": b,

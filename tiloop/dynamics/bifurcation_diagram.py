@@ -33,7 +33,7 @@ from tiloop.dynamics.branches import ROTATING, SteadyStates, elasto_gravitation,
 from tiloop.dynamics.orbit_branches import PeriodicOrbits, hopf_start
 from tiloop.model.scene import Scene
 
-MAX_BRANCHES = 8
+MAX_BRANCHES = 16
 """Most branches of one diagram, the starts' and the switched ones together."""
 
 MAX_POINTS = 200
@@ -67,6 +67,10 @@ ORBIT_OPTIONS = ct.Options(
 ln B)``); closure tolerance 1e-8 d, a multiplier located where ``|mu| - 1`` is below 1e-8."""
 
 SWITCHED = ("pitchfork",)
+
+UNSTABLE = 1e-9
+"""Real part [1 / tau_b] above which an eigenvalue counts as unstable at a Hopf point (the
+crossing pair's is below 1e-10 there)."""
 
 JOIN_TOL = 1e-6
 """Largest ``|ln B|`` distance between a branch's fold and another branch's branch point taken
@@ -273,7 +277,7 @@ class Diagram:
         problem = self.problem(name)
         guess = bf.branch_point_guess(problem.problem(), special, SWITCH_AMPLITUDE)
         blocks = problem.stability(guess.u, guess.p)
-        return ct.start(
+        child = ct.start(
             problem.problem(),
             guess.u,
             guess.p,
@@ -282,13 +286,23 @@ class Diagram:
             tangent=guess.tangent,
             name=name,
         )
+        if child.points:  # a pitchfork's new branch has lost a mirror plane of the old one
+            mirrors = len(states.spectrum(special.u, special.p).mirrors)
+            first = child.points[0]
+            if len(problem.spectrum(first.u, first.p).mirrors) >= mirrors:
+                child.status = ct.JOINED
+                child.message = f"the switch fell back onto {branch.name}"
+        return child
 
     def _first_instability(self, branch: ct.Branch, special: ct.SpecialPoint) -> bool:
-        """Whether the Hopf point ``special`` is where ``branch`` goes from stable to unstable
-        (the orbit born there can be an attractor), not a further pair crossing."""
-        k = special.index
-        sides = [branch.points[k], branch.points[min(k + 1, len(branch.points) - 1)]]
-        return any(leading(point).real < 0.0 for point in sides)
+        """Whether the Hopf point ``special`` is where ``branch`` loses its stability (no
+        eigenvalue but the crossing pair has a positive real part there: the orbit born there
+        can be an attractor), not a further pair crossing on an unstable branch."""
+        blocks = self.problem(branch.name).stability(special.u, special.p)
+        values = np.concatenate(list(blocks.values()))
+        nearest = np.argsort(np.abs(values.real))[:2]  # the pair on the imaginary axis
+        others = np.delete(values, nearest)
+        return not bool(np.any(others.real > UNSTABLE))
 
     def _orbits_from(self, branch: ct.Branch, special: ct.SpecialPoint, name: str) -> ct.Branch:
         """The branch of periodic orbits born at the Hopf point ``special`` of ``branch``

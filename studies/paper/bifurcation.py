@@ -1,0 +1,253 @@
+"""The paper's bifurcation diagram, computed: every branch of steady states through the flat
+runs' vertical (B = 5000), tilted (13501) and frozen rotating (22497) states, continued over
+B = 1000 .. 40000 with ``tiloop bifurcation`` (pseudo-arclength, exact Jacobians), the branches
+switched onto at their pitchforks, and the orbits born where a branch loses its stability at a
+Hopf point; for the stated model (multipole L = 2 + lubrication) and the variant that
+reproduces the paper's numbers (L = 2 without lubrication).
+
+    python studies/paper/bifurcation.py            # compute (resumable) and write the tables
+    python studies/paper/bifurcation.py --render   # the tables from what is computed
+
+Each model's branches go to ``bifurcation/<model>/`` (``branches.csv``, ``points.csv``, its
+figure; the branch files themselves are not committed, a rerun recomputes them in minutes for
+the steady branches). ``bifurcation.csv`` and ``bifurcation.md`` beside this file hold one row
+for every boundary the paper names: the paper's B, and for each model the bifurcation computed
+there (kind, B, frequency), or where the flat start's choice is between coexisting attractors,
+the range over which they coexist and which one the committed runs (``results.csv``) reach;
+``bifurcation.png`` draws both models' branches beside the paper's boundaries and the runs'
+modes. Nothing is fitted: every number is the model's own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import sys
+from pathlib import Path
+
+from readme_table import into_readme, write_csv
+
+HERE = Path(__file__).resolve().parent
+STATES = HERE / "state" / "flat"
+STARTS = ("flat_B005000.json", "flat_B013501.json", "flat_B022497.json")
+"""The flat runs' end states the branches start from: vertical, tilted, frozen rotating."""
+
+MODELS = {
+    "L2+lub": (),
+    "L2": ("hydrodynamics.lubrication=false",),
+}
+"""The models (as results.csv names them) and the changes of the study's scene that make them."""
+
+B_RANGE = (1000.0, 40000.0)
+
+PAPER = [
+    ("vertical -> tilted", 6366.0, "pitchfork of the vertical branch"),
+    ("tilted -> rocking", 13877.0, "Hopf point of the tilted branch"),
+    ("rocking -> GRTT", 14218.0, "torus bifurcation of the rocking orbits"),
+    ("GRTT -> frozen rotating", 17450.0, "frozen rotating stable from its lower Hopf point"),
+    ("frozen rotating -> irregular (18622 .. 19634)", 18622.0, "frozen rotating still stable"),
+    ("frozen rotating -> irregular (33746)", 33746.0, "frozen rotating still stable"),
+    ("irregular -> tank-treading", 34843.0, "no steady state or orbit computed"),
+    ("tank-treading -> swinging", 35993.0, "swinging orbits: swinging.csv"),
+    ("swinging -> flapping", 40000.0, "flapping orbit: certified runs"),
+    ("non-planar start: tilted -> frozen rotating", 13167.0, "frozen rotating's lower Hopf point"),
+]
+"""(boundary, the paper's B, where in the computed diagram to look): the paper's B is its
+boundary (between its last B of one mode and the first of the next where it gives none)."""
+
+
+def read(path: Path) -> list[dict]:
+    with open(path) as fh:
+        return list(csv.DictReader(fh))
+
+
+def compute(model: str) -> Path:
+    """Run (or resume) ``tiloop bifurcation`` for ``model``; its output folder."""
+    from tiloop.cli import main
+
+    out = HERE / "bifurcation" / model
+    argv = ["bifurcation", *[str(STATES / s) for s in STARTS]]
+    for change in MODELS[model]:
+        argv += ["--set", change]
+    argv += ["--B", *(str(b) for b in B_RANGE), "-o", str(out)]
+    code = main(argv)
+    if code:
+        raise SystemExit(f"tiloop bifurcation for {model} exited with {code}")
+    return out
+
+
+def _float(value: str) -> float:
+    return float(value) if value not in ("", None) else math.nan
+
+
+def runs(model: str) -> list[tuple[float, str]]:
+    """``(B, mode)`` of the flat-start runs of ``model`` in results.csv."""
+    rows = read(HERE / "results.csv")
+    return [(float(r["B"]), r["mode"]) for r in rows if r["model"] == model and r["start"] == "flat"]
+
+
+def stable_range(rows: list[dict], branch_prefix: str, kind: str) -> tuple[float, float] | None:
+    """The range of B over which points of ``kind`` on the branches starting with
+    ``branch_prefix`` are stable."""
+    bs = [
+        float(r["B"])
+        for r in rows
+        if r["branch"].startswith(branch_prefix) and r["kind"] == kind and r["stable"] == "True"
+    ]
+    return (min(bs), max(bs)) if bs else None
+
+
+def first(points: list[dict], kind: str, branch_prefix: str) -> dict | None:
+    """The special point of ``kind`` on the branches starting with ``branch_prefix`` at which
+    the branch loses its stability first (lowest B for the vertical and tilted branches)."""
+    found = [p for p in points if p["kind"] == kind and p["branch"].startswith(branch_prefix)]
+    return min(found, key=lambda p: float(p["B"])) if found else None
+
+
+def describe(point: dict | None) -> str:
+    if point is None:
+        return "not found"
+    text = f"{point['kind']} at {float(point['B']):.6g}"
+    if point.get("frequency"):
+        text += f" (Im lambda {float(point['frequency']):.5g})"
+    if point.get("multiplier"):
+        text += f" (|mu| {float(point['multiplier']):.6g})"
+    return text
+
+
+def mode_range(model: str, mode: str) -> str:
+    bs = [b for b, m in runs(model) if m == mode]
+    return f"{min(bs):g} .. {max(bs):g}" if bs else "none"
+
+
+def model_cells(model: str, folder: Path) -> dict[str, str]:
+    """The computed answer for every boundary of :data:`PAPER`, for one model."""
+    rows, points = read(folder / "branches.csv"), read(folder / "points.csv")
+    pitchfork = first(points, "pitchfork", "s0")
+    tilted_hopf = first([p for p in points if "antisym" in p["block"]], "hopf", "s1")
+    fr_hopfs = [p for p in points if p["kind"] == "hopf" and p["branch"].startswith("s2")]
+    fr_lower = max(fr_hopfs, key=lambda p: float(p["B"])) if fr_hopfs else None
+    fr_stable = stable_range(rows, "s2", "rotating")
+    torus = first(points, "torus", "s1")
+    rocking = [r for r in rows if r["kind"] == "periodic" and r["branch"].startswith("s1")]
+    fr_text = (
+        f"stable {fr_stable[0]:.6g} .. {fr_stable[1]:.6g}" if fr_stable else "not stable"
+    )
+    rocking_text = ""
+    if rocking:
+        stable = [float(r["B"]) for r in rocking if r["stable"] == "True"]
+        rocking_text = (
+            f"; rocking orbits computed {min(float(r['B']) for r in rocking):.6g} .. "
+            f"{max(float(r['B']) for r in rocking):.6g}"
+            + (f", stable {min(stable):.6g} .. {max(stable):.6g}" if stable else ", unstable")
+        )
+    runs_fr = mode_range(model, "frozen_rotating")
+    return {
+        "vertical -> tilted": describe(pitchfork),
+        "tilted -> rocking": describe(tilted_hopf) + rocking_text,
+        "rocking -> GRTT": (
+            describe(torus)
+            if torus
+            else "no torus point located on the rocking orbits computed" + rocking_text
+        ),
+        "GRTT -> frozen rotating": (
+            f"frozen rotating {fr_text} (lower end: {describe(fr_lower)}); coexists with the "
+            f"rocking/GRTT attractor there; runs: GRTT {mode_range(model, 'grtt')}, frozen "
+            f"rotating {runs_fr}"
+        ),
+        "frozen rotating -> irregular (18622 .. 19634)": f"frozen rotating {fr_text}; runs: "
+        f"frozen rotating {runs_fr}, irregular {mode_range(model, 'irregular')}, rocking "
+        f"{mode_range(model, 'rocking')}",
+        "frozen rotating -> irregular (33746)": f"frozen rotating {fr_text}; runs: "
+        f"transient (folded into self-contact) {mode_range(model, 'transient')}",
+        "irregular -> tank-treading": f"frozen rotating {fr_text}; the tank-treading is not "
+        "a steady state or an orbit continued here",
+        "tank-treading -> swinging": f"frozen rotating {fr_text}; runs: swinging "
+        f"{mode_range(model, 'swinging')} (symmetric swings unstable to mirror breaking, "
+        "swinging.csv)",
+        "swinging -> flapping": f"runs: flapping {mode_range(model, 'flapping')}",
+        "non-planar start: tilted -> frozen rotating": f"frozen rotating's lower end: "
+        f"{describe(fr_lower)}",
+    }
+
+
+def table(cells: dict[str, dict[str, str]]) -> list[dict]:
+    out = []
+    for name, b, where in PAPER:
+        row = {"boundary": name, "paper_B": b, "where": where}
+        for model in MODELS:
+            row[model] = cells[model][name]
+        out.append(row)
+    return out
+
+
+def markdown(rows: list[dict]) -> str:
+    lines = [
+        "| boundary (paper's B) | " + " | ".join(MODELS) + " |",
+        "|---|" + "---|" * len(MODELS),
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['boundary']} ({r['paper_B']:g}) | "
+            + " | ".join(r[m] for m in MODELS)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def figure(folders: dict[str, Path]) -> None:
+    from tiloop.viz.bifurcation import figure as draw
+
+    boundaries = {f"paper: {name} {b:g}": b for name, b, _ in PAPER[:4]}
+    for model, folder in folders.items():
+        rows = [
+            {**r, "B": float(r["B"]), "stable": r["stable"] == "True",
+             "theta": _float(r["theta"]), "v_z": _float(r["v_z"])}
+            for r in read(folder / "branches.csv")
+        ]
+        points = [{**p, "B": float(p["B"])} for p in read(folder / "points.csv")]
+        draw(
+            rows,
+            points,
+            HERE / f"bifurcation_{model}.png",
+            title=f"{model}: branches in B (solid stable, dashed unstable), the paper's "
+            "boundaries, the flat runs' modes",
+            boundaries=boundaries,
+            modes=runs(model),
+        )
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--render", action="store_true", help="only the tables and figures")
+    parser.add_argument("--only", nargs="*", choices=list(MODELS), help="models to compute")
+    args = parser.parse_args(argv)
+    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "TILOOP_THREADS"):
+        os.environ.setdefault(name, "1")
+    folders = {model: HERE / "bifurcation" / model for model in MODELS}
+    if not args.render:
+        for model in args.only or MODELS:
+            compute(model)
+    missing = [m for m, f in folders.items() if not (f / "points.csv").exists()]
+    if missing:
+        print(f"not computed yet: {', '.join(missing)}", file=sys.stderr)
+        return 1
+    cells = {model: model_cells(model, folder) for model, folder in folders.items()}
+    rows = table(cells)
+    write_csv(HERE / "bifurcation.csv", rows)
+    text = markdown(rows)
+    (HERE / "bifurcation.md").write_text(
+        "# The paper's boundaries in the computed bifurcation diagram\n\n"
+        "Written by `python studies/paper/bifurcation.py` from `bifurcation/<model>/`.\n\n"
+        + text
+    )
+    into_readme({"bifurcation.py": text})
+    figure(folders)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
