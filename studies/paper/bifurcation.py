@@ -63,6 +63,18 @@ def read(path: Path) -> list[dict]:
         return list(csv.DictReader(fh))
 
 
+def written(model: str) -> Path:
+    """``branches.csv`` and ``points.csv`` of ``model``'s folder from its branch files as they
+    stand (a computation still running or stopped included); the folder."""
+    from tiloop.dynamics.bifurcation_diagram import Diagram
+    from tiloop.io import sources
+
+    out = HERE / "bifurcation" / model
+    scene = sources.load(STATES / STARTS[0], assignments=list(MODELS[model])).scene
+    Diagram(scene, out, B_RANGE).write()
+    return out
+
+
 def compute(model: str) -> Path:
     """Run (or resume) ``tiloop bifurcation`` for ``model``; its output folder."""
     from tiloop.cli import main
@@ -85,7 +97,9 @@ def _float(value: str) -> float:
 def runs(model: str) -> list[tuple[float, str]]:
     """``(B, mode)`` of the flat-start runs of ``model`` in results.csv."""
     rows = read(HERE / "results.csv")
-    return [(float(r["B"]), r["mode"]) for r in rows if r["model"] == model and r["start"] == "flat"]
+    return [
+        (float(r["B"]), r["mode"]) for r in rows if r["model"] == model and r["start"] == "flat"
+    ]
 
 
 def stable_range(rows: list[dict], branch_prefix: str, kind: str) -> tuple[float, float] | None:
@@ -132,9 +146,7 @@ def model_cells(model: str, folder: Path) -> dict[str, str]:
     fr_stable = stable_range(rows, "s2", "rotating")
     torus = first(points, "torus", "s1")
     rocking = [r for r in rows if r["kind"] == "periodic" and r["branch"].startswith("s1")]
-    fr_text = (
-        f"stable {fr_stable[0]:.6g} .. {fr_stable[1]:.6g}" if fr_stable else "not stable"
-    )
+    fr_text = f"stable {fr_stable[0]:.6g} .. {fr_stable[1]:.6g}" if fr_stable else "not stable"
     rocking_text = ""
     if rocking:
         stable = [float(r["B"]) for r in rocking if r["stable"] == "True"]
@@ -190,9 +202,7 @@ def markdown(rows: list[dict]) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['boundary']} ({r['paper_B']:g}) | "
-            + " | ".join(r[m] for m in MODELS)
-            + " |"
+            f"| {r['boundary']} ({r['paper_B']:g}) | " + " | ".join(r[m] for m in MODELS) + " |"
         )
     return "\n".join(lines) + "\n"
 
@@ -203,8 +213,13 @@ def figure(folders: dict[str, Path]) -> None:
     boundaries = {f"paper: {name} {b:g}": b for name, b, _ in PAPER[:4]}
     for model, folder in folders.items():
         rows = [
-            {**r, "B": float(r["B"]), "stable": r["stable"] == "True",
-             "theta": _float(r["theta"]), "v_z": _float(r["v_z"])}
+            {
+                **r,
+                "B": float(r["B"]),
+                "stable": r["stable"] == "True",
+                "theta": _float(r["theta"]),
+                "v_z": _float(r["v_z"]),
+            }
             for r in read(folder / "branches.csv")
         ]
         points = [{**p, "B": float(p["B"])} for p in read(folder / "points.csv")]
@@ -230,18 +245,19 @@ def main(argv: list[str] | None = None) -> int:
     if not args.render:
         for model in args.only or MODELS:
             compute(model)
-    missing = [m for m, f in folders.items() if not (f / "points.csv").exists()]
+    missing = [m for m, f in folders.items() if not (f / "diagram.json").exists()]
     if missing:
         print(f"not computed yet: {', '.join(missing)}", file=sys.stderr)
         return 1
+    for model in MODELS:
+        written(model)
     cells = {model: model_cells(model, folder) for model, folder in folders.items()}
     rows = table(cells)
     write_csv(HERE / "bifurcation.csv", rows)
     text = markdown(rows)
     (HERE / "bifurcation.md").write_text(
         "# The paper's boundaries in the computed bifurcation diagram\n\n"
-        "Written by `python studies/paper/bifurcation.py` from `bifurcation/<model>/`.\n\n"
-        + text
+        "Written by `python studies/paper/bifurcation.py` from `bifurcation/<model>/`.\n\n" + text
     )
     into_readme({"bifurcation.py": text})
     figure(folders)

@@ -24,7 +24,6 @@ on the same DIR goes on from where the first stopped. ``--json`` prints the spec
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
@@ -36,22 +35,6 @@ from tiloop.dynamics.bifurcation_diagram import Diagram
 from tiloop.dynamics.equilibrium import NewtonError
 from tiloop.io import sources
 from tiloop.model.scene import Scene
-
-BRANCH_COLUMNS = (
-    "B",
-    "branch",
-    "kind",
-    "stable",
-    "theta",
-    "v_z",
-    "v_h",
-    "omega",
-    "period",
-    "amplitude",
-    "leading_re",
-    "leading_im",
-)
-POINT_COLUMNS = ("B", "kind", "branch", "block", "frequency", "multiplier", "lyapunov", "located")
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
@@ -92,16 +75,6 @@ def _log(args: argparse.Namespace):
     return lambda line: print(f"tiloop bifurcation: {line}", file=sys.stderr)
 
 
-def _write_csv(path: Path, columns: tuple[str, ...], rows: list[dict]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: ("" if _missing(row[k]) else row[k]) for k in columns})
-    tmp.replace(path)
-
-
 def _physics(scene: Scene, b: float) -> Scene:
     """``scene`` at ``B = b``, without its title, text and source: what the starts share."""
     at_b = dataclasses.replace(scene, fibre=dataclasses.replace(scene.fibre, B=b))
@@ -128,11 +101,10 @@ def execute(args: argparse.Namespace) -> int:
             print(f"tiloop bifurcation: {args.starts[k]}: {exc}", file=sys.stderr)
             return 1
     diagram.run()
-    rows, points = diagram.rows(), diagram.points()
-    _write_csv(out / "branches.csv", BRANCH_COLUMNS, rows)
-    _write_csv(out / "points.csv", POINT_COLUMNS, points)
+    diagram.write()
     from tiloop.viz.bifurcation import figure  # matplotlib, only now
 
+    rows, points = diagram.rows(), diagram.points()
     figure(rows, points, out / "bifurcation.png", title=scene.title)
     if args.json:
         cleaned = [{k: (None if _missing(v) else v) for k, v in p.items()} for p in points]

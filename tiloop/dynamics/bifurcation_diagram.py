@@ -17,6 +17,7 @@ one.
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -385,11 +386,51 @@ class Diagram:
                 out.append(point_row(name, point, periodic))
         return out
 
+    def write(self) -> None:
+        """``branches.csv`` and ``points.csv`` in the folder, from the points computed so far
+        (each written to a temporary file and renamed)."""
+        for name, columns, rows in (
+            ("branches.csv", BRANCH_COLUMNS, self.rows()),
+            ("points.csv", POINT_COLUMNS, self.points()),
+        ):
+            path = self.folder / name
+            tmp = path.with_name(path.name + ".tmp")
+            with open(tmp, "w", newline="") as fh:
+                writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+                writer.writeheader()
+                for row in rows:
+                    writer.writerow({k: ("" if _missing(row[k]) else row[k]) for k in columns})
+            os.replace(tmp, path)
+
     def points(self) -> list[dict]:
         """One row per special point of every branch, as ``points.csv`` has them."""
         return [
             special_row(special) for branch in self.branches.values() for special in branch.specials
         ]
+
+
+BRANCH_COLUMNS = (
+    "B",
+    "branch",
+    "kind",
+    "stable",
+    "theta",
+    "v_z",
+    "v_h",
+    "omega",
+    "period",
+    "amplitude",
+    "leading_re",
+    "leading_im",
+)
+"""Columns of ``branches.csv``: one row a point (:func:`point_row`)."""
+
+POINT_COLUMNS = ("B", "kind", "branch", "block", "frequency", "multiplier", "lyapunov", "located")
+"""Columns of ``points.csv``: one row a special point (:func:`special_row`)."""
+
+
+def _missing(value: object) -> bool:
+    return isinstance(value, float) and math.isnan(value)
 
 
 def leading(point: ct.Point) -> complex:
