@@ -76,10 +76,19 @@ class Spectrum:
     slide: np.ndarray | None = None
 
     def quasi_neutral(self) -> np.ndarray:
-        """Which eigenvalues belong to the slide of the beads along the loop, shape (K,), bool."""
+        """Which eigenvalue belongs to the slide of the beads along the loop, shape (K,), bool:
+        of those whose eigenvector overlaps the slide above :data:`SLIDE_OVERLAP`, the one
+        nearest zero (the slide is quasi-neutral). Near a branch point, eigenvectors of other
+        modes tilt towards the slide too: on the frozen rotating branch at B = 12032 (L = 2 +
+        lubrication) two unstable real eigenvalues, 3.5e-3 and 2.3e-4, overlap it by 0.87 and
+        0.97 beside the slide's own -2.3e-7, and must not be taken for it."""
+        flags = np.zeros(len(self.eigenvalues), dtype=bool)
         if self.slide is None:
-            return np.zeros(len(self.eigenvalues), dtype=bool)
-        return self.slide > SLIDE_OVERLAP
+            return flags
+        candidates = np.flatnonzero(self.slide > SLIDE_OVERLAP)
+        if len(candidates):
+            flags[candidates[np.argmin(np.abs(self.eigenvalues[candidates]))]] = True
+        return flags
 
     def leading_index(self) -> int:
         """Index of the eigenvalue of largest real part that is not the beads' slide."""
