@@ -102,15 +102,20 @@ def runs(model: str) -> list[tuple[float, str]]:
     ]
 
 
-def stable_range(rows: list[dict], branch_prefix: str, kind: str) -> tuple[float, float] | None:
-    """The range of B over which points of ``kind`` on the branches starting with
-    ``branch_prefix`` are stable."""
-    bs = [
-        float(r["B"])
+def stable_stretch(rows: list[dict], prefix: str, kind: str, b0: float) -> tuple[float, float]:
+    """The stretch of B around ``b0`` over which the points of ``kind`` on the branches whose
+    names start with ``prefix`` are all stable: from the last unstable point below (or the
+    lowest point) to the first unstable one above (or the highest), as (lo, hi)."""
+    mine = sorted(
+        (float(r["B"]), r["stable"] == "True")
         for r in rows
-        if r["branch"].startswith(branch_prefix) and r["kind"] == kind and r["stable"] == "True"
-    ]
-    return (min(bs), max(bs)) if bs else None
+        if r["branch"].startswith(prefix) and r["kind"] == kind
+    )
+    below = [b for b, ok in mine if b <= b0 and not ok]
+    above = [b for b, ok in mine if b >= b0 and not ok]
+    lo = max(below) if below else mine[0][0]
+    hi = min(above) if above else mine[-1][0]
+    return lo, hi
 
 
 def first(points: list[dict], kind: str, branch_prefix: str) -> dict | None:
@@ -143,10 +148,11 @@ def model_cells(model: str, folder: Path) -> dict[str, str]:
     tilted_hopf = first([p for p in points if "antisym" in p["block"]], "hopf", "s1")
     fr_hopfs = [p for p in points if p["kind"] == "hopf" and p["branch"].startswith("s2")]
     fr_lower = max(fr_hopfs, key=lambda p: float(p["B"])) if fr_hopfs else None
-    fr_stable = stable_range(rows, "s2", "rotating")
+    fr_lo, fr_hi = stable_stretch(rows, "s2", "rotating", 22497.0)
     torus = first(points, "torus", "s1")
     rocking = [r for r in rows if r["kind"] == "periodic" and r["branch"].startswith("s1")]
-    fr_text = f"stable {fr_stable[0]:.6g} .. {fr_stable[1]:.6g}" if fr_stable else "not stable"
+    lower = f"{float(fr_lower['B']):.6g}" if fr_lower else f"{fr_lo:.6g}"
+    fr_text = f"stable from {lower} up to {fr_hi:.6g} (its last point below 40000)"
     rocking_text = ""
     if rocking:
         stable = [float(r["B"]) for r in rocking if r["stable"] == "True"]

@@ -87,7 +87,7 @@ def row(b: int, model: str) -> dict:
         shape, asymmetry = symmetrized(np.array(state["positions"]))
     cpu = time.process_time()
     flow = FlowMap(system)
-    accept = SCHEMA["run"]["certify_tolerance"].default  # as the certified stop keeps it
+    accept = 10 * SCHEMA["run"]["certify_tolerance"].default  # as tiloop stability starts Newton
     shot = linearized_orbit(
         system, shape, period_guess(b, model, start), accept, flow=flow, count=6
     )
