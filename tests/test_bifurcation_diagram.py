@@ -162,14 +162,20 @@ def test_command_writes_the_tables_and_the_figure(tmp_path):
     assert again.returncode == 0 and json.loads(again.stdout)["points"] == points
 
 
+@pytest.fixture(scope="module")
+def rpy_orbits(tmp_path_factory):
+    """RPY's diagram over B = 13000 .. 15000 with the rocking orbits born at its Hopf point."""
+    return _diagram(tmp_path_factory.mktemp("orbits") / "d", orbits=True)
+
+
 @pytest.mark.slow
-def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(tmp_path):
+def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(rpy_orbits):
     """Switched onto at RPY's Hopf point (B_c = 14336.14), the branch of rocking orbits lies
     on the side where the tilted state is unstable, its orbits stable (a supercritical
     Hopf bifurcation), their squared amplitude linear in B - B_c near it: a^2 / (B - B_c)
     constant to 2 % over the first points, the period 2 pi / omega_H at B_c (RPY's branch has
     a fold of cycles near 14799, beyond the points tested)."""
-    diagram = _diagram(tmp_path / "orbits", orbits=True)
+    diagram = rpy_orbits
     rows = [r for r in diagram.rows() if r["kind"] == "periodic"]
     assert len(rows) >= 4, [r["B"] for r in diagram.rows()]
     assert {r["branch"] for r in rows} == {"s0+.hopf1"}  # the symmetric pair's Hopf point at
@@ -183,3 +189,37 @@ def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(t
     assert all(r["stable"] for r in near)
     nearest = min(near, key=lambda r: r["B"])
     assert nearest["period"] == pytest.approx(2 * math.pi / hopf["frequency"], rel=1e-2)
+
+
+@pytest.mark.slow
+def test_leading_multiplier_of_an_unstable_orbit_is_a_perturbations_growth(rpy_orbits):
+    """Beyond the rocking branch's fold of cycles a real multiplier above 1 makes the orbits
+    unstable. On the last orbit computed, a 1e-5 d displacement along that multiplier's
+    eigenvector returns one period later in a tight run (rtol 1e-10), the orbit's drift and
+    turn undone, grown by mu - 1 to 1 % of mu - 1."""
+    from tiloop.dynamics.floquet import monodromy
+    from tiloop.dynamics.flow import FlowMap
+    from tiloop.dynamics.orbit import turn_matrix
+
+    diagram = rpy_orbits
+    assert any(p["kind"] == "fold_of_cycles" for p in diagram.points()), diagram.points()
+    branch = diagram.branches["s0+.hopf1"]
+    point = branch.points[-1]
+    orbits = diagram.problem("s0+.hopf1")
+    found = orbits.orbit(point.u, point.p)
+    system = orbits.system(point.p)
+    m = monodromy(system, found)
+    values, vectors = np.linalg.eig(m)
+    real = np.flatnonzero(np.abs(values.imag) < 1e-9)
+    k = real[np.argmax(values[real].real)]
+    mu = float(values[k].real)
+    assert mu > 1.01, values[real][:4]
+    v = np.real(vectors[:, k]).reshape(-1, 3)
+    v = v - v.mean(axis=0)
+    v *= 1e-5 / np.abs(v).max()
+    flow = FlowMap(system, rtol=1e-10, atol=1e-12)
+    base = flow(found.positions, found.period)
+    moved = flow(found.positions + v, found.period)
+    back = (moved - base) @ turn_matrix(-found.turn).T
+    growth = float(back.ravel() @ v.ravel() / (v.ravel() @ v.ravel()))
+    assert growth - 1.0 == pytest.approx(mu - 1.0, rel=1e-2)
