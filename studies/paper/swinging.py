@@ -52,8 +52,9 @@ ROWS = {
 is the period guess, and the run the state comes from."""
 
 ASYMMETRIC = {(37244, "L2")}
-"""Rows whose run swings asymmetrically, as the paper's loop does at 37244 (its frame is far
-from any mirror plane): the orbit is shot from the frame as it is, its multipliers unsplit."""
+"""Rows whose run swings asymmetrically, drifting about 2 d a cycle as the paper's loop does
+at 37244: the orbit is shot from the frame as it is, not made symmetric first (its multipliers
+are still split about the mirror plane its point has, the loop's own plane)."""
 
 
 def symmetrized(positions: np.ndarray) -> tuple[np.ndarray, float]:
@@ -128,7 +129,8 @@ def table(rows: list[dict]) -> str:
     ]
     for r in rows:
         lines.append(
-            f"| {r['B']} | {r['model']} | {r['frame']} | {r['asymmetry']:.1e} | "
+            f"| {r['B']} | {r['model']} | {r['frame']} | "
+            f"{'-' if math.isnan(r['asymmetry']) else format(r['asymmetry'], '.1e')} | "
             f"{r['period']:.6g} | "
             f"{r['closure']:.1e} | {r['drift_per_period']:.2g} | {r['mu_symmetric']:.5f} | "
             f"{r['mu_antisymmetric']:.5f} ({r['arg_antisymmetric']:+.3g}) | "
