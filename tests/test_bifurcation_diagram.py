@@ -187,6 +187,8 @@ def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(r
     slopes = np.array([r["amplitude"] ** 2 / (r["B"] - hopf["B"]) for r in near])
     assert slopes.max() < 1.02 * slopes.min(), slopes
     assert all(r["stable"] for r in near)
+    assert hopf["criticality"] == "supercritical"
+    assert hopf["amplitude_slope"] == pytest.approx(np.median(slopes[:3]), rel=1e-12)
     nearest = min(near, key=lambda r: r["B"])
     assert nearest["period"] == pytest.approx(2 * math.pi / hopf["frequency"], rel=1e-2)
 

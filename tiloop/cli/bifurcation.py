@@ -15,7 +15,9 @@ DIR (default ``bifurcation``) receives ``branches.csv`` (one row a point: B, bra
 ``translating|rotating|periodic``, stable, theta [degrees], v_z, v_h [d / tau_b], omega
 [1 / tau_b], period [tau_b], an orbit's amplitude [d], the leading eigenvalue [1 / tau_b] or
 Floquet multiplier, real and imaginary parts), ``points.csv`` (B, kind, branch, parity
-block, frequency [1 / tau_b], multiplier, Lyapunov coefficient, located) and
+block, frequency [1 / tau_b], multiplier; at a Hopf point with its orbits their criticality
+and ``a^2 / (B - B_c)`` [d^2]; the Lyapunov coefficient's column, left empty: its normal form
+needs second and third derivatives the package does not compute exactly; located) and
 ``bifurcation.png`` (theta and v_z against B, stable solid, unstable dashed, every point
 labelled), and the branches themselves (``branches/*.npz``, ``diagram.json``): a second call
 on the same DIR goes on from where the first stopped. ``--json`` prints the special points.

@@ -403,10 +403,18 @@ class Diagram:
             os.replace(tmp, path)
 
     def points(self) -> list[dict]:
-        """One row per special point of every branch, as ``points.csv`` has them."""
-        return [
-            special_row(special) for branch in self.branches.values() for special in branch.specials
-        ]
+        """One row per special point of every branch, as ``points.csv`` has them; a Hopf point
+        with its orbit branch also with the orbits' criticality and amplitude slope
+        (:func:`criticality`)."""
+        out = []
+        for branch in self.branches.values():
+            for k, special in enumerate(branch.specials):
+                row = special_row(special)
+                orbits = self.branches.get(f"{branch.name}.{special.kind}{k}")
+                if special.kind == "hopf" and orbits is not None:
+                    row.update(criticality(special, orbits))
+                out.append(row)
+        return out
 
 
 BRANCH_COLUMNS = (
@@ -425,8 +433,41 @@ BRANCH_COLUMNS = (
 )
 """Columns of ``branches.csv``: one row a point (:func:`point_row`)."""
 
-POINT_COLUMNS = ("B", "kind", "branch", "block", "frequency", "multiplier", "lyapunov", "located")
-"""Columns of ``points.csv``: one row a special point (:func:`special_row`)."""
+POINT_COLUMNS = (
+    "B",
+    "kind",
+    "branch",
+    "block",
+    "frequency",
+    "multiplier",
+    "criticality",
+    "amplitude_slope",
+    "lyapunov",
+    "located",
+)
+"""Columns of ``points.csv``: one row a special point (:func:`special_row`,
+:func:`criticality`)."""
+
+CRITICALITY_POINTS = 3
+"""Orbits nearest a Hopf point whose squared amplitude gives its slope in B."""
+
+
+def criticality(special: ct.SpecialPoint, orbits: ct.Branch) -> dict:
+    """How the orbits born at the Hopf point ``special`` grow: ``supercritical`` where they
+    are stable (born on the side where the steady state is unstable: the first Lyapunov
+    coefficient negative), ``subcritical`` where unstable, and ``amplitude_slope``, the median
+    of ``a^2 / (B - B_c)`` [d^2] over the first :data:`CRITICALITY_POINTS` orbits (``a`` their
+    root-mean-square bead amplitude; linear in ``B - B_c`` near the Hopf point). Kuznetsov's
+    normalised coefficient needs the second and third derivatives of the velocities, which the
+    package does not compute exactly: its column is left empty."""
+    b_c = elasto_gravitation(special.p)
+    rows = [point_row(orbits.name, point, periodic=True) for point in orbits.points]
+    near = [r for r in rows if abs(r["B"] - b_c) > 0][:CRITICALITY_POINTS]
+    if not near:
+        return {}
+    slope = float(np.median([r["amplitude"] ** 2 / (r["B"] - b_c) for r in near]))
+    stable = all(r["stable"] for r in near)
+    return {"criticality": "supercritical" if stable else "subcritical", "amplitude_slope": slope}
 
 
 def _missing(value: object) -> bool:
@@ -481,6 +522,8 @@ def special_row(special: ct.SpecialPoint) -> dict:
         "block": special.label,
         "frequency": special.frequency if special.frequency is not None else math.nan,
         "multiplier": abs(special.multiplier) if special.multiplier is not None else math.nan,
+        "criticality": "",
+        "amplitude_slope": math.nan,
         "lyapunov": math.nan,
         "located": special.located,
     }
