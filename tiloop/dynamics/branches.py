@@ -229,13 +229,7 @@ class SteadyStates:
 
     def problem(self) -> Problem:
         """The continuation problem of these states."""
-        return Problem(
-            residual=self.residual,
-            jacobian=self.jacobian,
-            parameter_derivative=self.parameter_derivative,
-            stability=self.stability,
-            observables=self.observables,
-        )
+        return Problem.of(self)
 
 
 ELASTIC = ("stretching", "bending")

@@ -134,6 +134,18 @@ class Problem:
     stability: Stability | None = None
     observables: Callable[[np.ndarray, float], dict[str, float]] | None = None
 
+    @classmethod
+    def of(cls, system: object) -> Problem:
+        """The problem whose callables are ``system``'s methods of the same names
+        (``stability`` and ``observables`` where it has them)."""
+        return cls(
+            residual=system.residual,
+            jacobian=system.jacobian,
+            parameter_derivative=system.parameter_derivative,
+            stability=getattr(system, "stability", None),
+            observables=getattr(system, "observables", None),
+        )
+
 
 @dataclass(frozen=True)
 class Options:

@@ -267,13 +267,7 @@ class PeriodicOrbits:
 
     def problem(self) -> Problem:
         """The continuation problem of these orbits."""
-        return Problem(
-            residual=self.residual,
-            jacobian=self.jacobian,
-            parameter_derivative=self.parameter_derivative,
-            stability=self.stability,
-            observables=self.observables,
-        )
+        return Problem.of(self)
 
 
 HOPF_AMPLITUDE = 0.02
