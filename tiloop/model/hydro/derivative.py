@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from functools import cache, cached_property
+from typing import NamedTuple
 
 import numpy as np
 from scipy import sparse
@@ -217,11 +218,23 @@ def block_gradients(d: np.ndarray, tables) -> np.ndarray:
     return entries.T.reshape(len(d), 3, size, size)
 
 
-PairSlopes = tuple[np.ndarray, np.ndarray, np.ndarray]
-"""The friction correction's pairs, as
-:func:`tiloop.model.hydro.lubrication.correction_slopes` gives them: bead pairs ``(i, j)``,
-``i < j``, shape (M, 2), int; their 12 rows of a 6N vector, shape (M, 12), int; and ``d
-(Delta_p W_p) / d (r_j - r_i)_c``, shape (M, 12, 3), float64."""
+class PairSlopes(NamedTuple):
+    """The friction correction's pairs, as
+    :func:`tiloop.model.hydro.lubrication.correction_slopes` gives them.
+
+    Attributes
+    ----------
+    pairs : ndarray, shape (M, 2), int
+        Bead pairs ``(i, j)``, ``i < j``.
+    rows : ndarray, shape (M, 12), int
+        Their 12 rows of a 6N vector.
+    slopes : ndarray, shape (M, 12, 3), float64
+        ``d (Delta_p W_p) / d (r_j - r_i)_c``.
+    """
+
+    pairs: np.ndarray
+    rows: np.ndarray
+    slopes: np.ndarray
 
 
 class MultipoleLinearization(Linearization):

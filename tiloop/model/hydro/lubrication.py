@@ -49,16 +49,14 @@ import tempfile
 from collections.abc import Callable
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from tiloop.model.hydro import resistance
+from tiloop.model.hydro.derivative import PairSlopes
 from tiloop.model.hydro.models import as_positions
 from tiloop.model.hydro.multipole import Multipole, check_order, check_separated
-
-if TYPE_CHECKING:
-    from tiloop.model.hydro.derivative import PairSlopes
 
 PIECES = 16
 """Number of equal intervals of t = 1/r in [0, 1] of the multipole table."""
@@ -753,7 +751,7 @@ def correction_slopes(
             change[:, row] += sign * term[:, col]
             if kind == "E":  # the forces from rotation: E^T w = -(E w)
                 change[:, col] -= sign * term[:, row]
-    return pairs, rows, change.reshape(len(i), 12, 3)
+    return PairSlopes(pairs, rows, change.reshape(len(i), 12, 3))
 
 
 @cache
