@@ -101,6 +101,7 @@ def test_a_resumed_diagram_has_the_points_of_an_uninterrupted_one(tmp_path):
     np.testing.assert_equal(resumed.points(), whole.points())
 
 
+@pytest.mark.slow
 def test_a_fold_is_passed_and_located():
     """RPY's vertical branch from B = 5000 turns back in B near 35360 (and again near 15367:
     an S): pseudo-arclength follows it through the fold (B rises, then falls) and locates the

@@ -387,6 +387,7 @@ def test_symmetry_breaking_of_an_orbit_and_the_switch():
     assert abs(other.points[0].u[2] - 0.1) < 1e-8
 
 
+@pytest.mark.slow
 def test_fold_of_cycles():
     """r' = r (p + 2 r^2 - r^4), theta' = 1: orbits r^2 = 1 +- sqrt(1 + p) meet at p = -1;
     continued from the outer one through the fold onto the inner one, the fold (tangent) and

@@ -198,7 +198,7 @@ def test_multipole_derivative_is_the_fourth_order_differences(name):
 @pytest.mark.parametrize(
     "state",
     [
-        "flat_B013501",
+        pytest.param("flat_B013501", marks=pytest.mark.slow),
         pytest.param("flat_B005000", marks=pytest.mark.slow),
         pytest.param("flat_B022497", marks=pytest.mark.slow),
     ],

@@ -320,6 +320,7 @@ def test_plot_bead_out_of_range_is_exit_2(ring_file, tmp_path, capsys):
 # --- the real viewer -------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_recording_in_the_web_viewer(tmp_path):
     """Serve a recording with gaps in Rerun's web viewer and check a headless-Chromium shot."""
     spec = importlib.util.spec_from_file_location("viewer_check", BENCH / "viewer_check.py")
