@@ -28,12 +28,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from pathlib import Path
 
-from tiloop.dynamics.bifurcation_diagram import Diagram
+from tiloop.dynamics.bifurcation_diagram import Diagram, missing
 from tiloop.dynamics.equilibrium import NewtonError
 from tiloop.io import sources
 from tiloop.model.scene import Scene
@@ -83,10 +82,6 @@ def _physics(scene: Scene, b: float) -> Scene:
     return dataclasses.replace(at_b, title="", text="", source=None)
 
 
-def _missing(value: object) -> bool:
-    return isinstance(value, float) and math.isnan(value)
-
-
 def execute(args: argparse.Namespace) -> int:
     start = time.process_time()
     loaded = [sources.load(path, frame=args.frame, assignments=args.set) for path in args.starts]
@@ -109,11 +104,11 @@ def execute(args: argparse.Namespace) -> int:
     rows, points = diagram.rows(), diagram.points()
     figure(rows, points, out / "bifurcation.png", title=scene.title)
     if args.json:
-        cleaned = [{k: (None if _missing(v) else v) for k, v in p.items()} for p in points]
+        cleaned = [{k: (None if missing(v) else v) for k, v in p.items()} for p in points]
         print(json.dumps({"points": cleaned, "cpu_seconds": time.process_time() - start}))
     elif getattr(args, "verbosity", 0) >= 0:
         for p in points:
-            extra = f", frequency {p['frequency']:.6g}" if not _missing(p["frequency"]) else ""
+            extra = f", frequency {p['frequency']:.6g}" if not missing(p["frequency"]) else ""
             print(f"{p['kind']:>10} at B = {p['B']:.6g} on {p['branch']} ({p['block']}){extra}")
         print(f"{len(rows)} points on {len(diagram.branches)} branches in {out}")
     return 0

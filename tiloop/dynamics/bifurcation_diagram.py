@@ -399,7 +399,7 @@ class Diagram:
                 writer = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
                 writer.writeheader()
                 for row in rows:
-                    writer.writerow({k: ("" if _missing(row[k]) else row[k]) for k in columns})
+                    writer.writerow({k: ("" if missing(row[k]) else row[k]) for k in columns})
             os.replace(tmp, path)
 
     def points(self) -> list[dict]:
@@ -470,7 +470,8 @@ def criticality(special: ct.SpecialPoint, orbits: ct.Branch) -> dict:
     return {"criticality": "supercritical" if stable else "subcritical", "amplitude_slope": slope}
 
 
-def _missing(value: object) -> bool:
+def missing(value: object) -> bool:
+    """Whether a table cell is NaN (written empty in the CSV files, null in JSON)."""
     return isinstance(value, float) and math.isnan(value)
 
 
