@@ -14,6 +14,12 @@ Taichi stays quiet: its start-up banner (``[Taichi] version ...``, printed when 
 its ``Starting on arch=...`` line and its log below warnings are shown only after
 :func:`show_taichi_log` (``tiloop -v``), or when ``ENABLE_TAICHI_HEADER_PRINT`` or
 ``TI_LOG_LEVEL`` are set in the environment.
+
+A kernel's first use in a process costs its translation from Python: Taichi 1.7 draws, for
+every node of the kernel's syntax tree, the source line with a caret underline wrapped to 80
+columns, kept for an error message. That drawing was half of the translation (1.1 of 2.3
+CPU-s of a cold ``tiloop stability``); :func:`_plain_source_positions` keeps the file, line,
+function and source line of each node and drops the underline.
 """
 
 from __future__ import annotations
@@ -187,10 +193,30 @@ def get() -> Backend:
         return _init()
 
 
+def _plain_source_positions() -> None:
+    """Taichi's position of a syntax-tree node for its error messages, without the underline
+    drawn beneath the source line (see the module's docstring); Taichi's own where its
+    translator is not the one this replaces."""
+    from taichi.lang.ast import ast_transformer_utils
+
+    context = getattr(ast_transformer_utils, "ASTTransformerContext", None)
+    if context is None or not hasattr(context, "get_pos_info"):
+        return
+
+    def position(self, node) -> str:
+        line = node.lineno + self.lineno_offset
+        where = f'File "{self.file}", line {line}, in {self.func.func.__name__}:\n'
+        return where + self.src[node.lineno - 1] + "\n"
+
+    context.get_pos_info = position
+
+
 def _init() -> Backend:
     global _backend
     os.environ.setdefault("TI_LOG_LEVEL", "info" if _show_log else "warn")
     import taichi as ti
+
+    _plain_source_positions()
 
     choice = _requested or _env_arch() or "auto"
     threads = _cpu_threads()

@@ -527,3 +527,23 @@ def test_sigterm_to_a_local_sweep_stops_its_workers_and_starts_no_queued_run(tmp
     assert "Traceback" not in err
     assert [p.name for p in out.glob("*.h5")] == [first.name]  # nothing queued started
     assert checkpoint_path(first).exists()
+
+
+def test_a_kernel_that_does_not_translate_names_its_source_line():
+    """Taichi's error for a kernel it cannot translate keeps the file, line and source line
+    with the backend's plain source positions."""
+    import taichi as ti
+
+    from tiloop.kernels import backend
+
+    backend.get()
+
+    @ti.kernel
+    def broken():
+        value = undefined_name  # noqa: F821, F841
+
+    with pytest.raises(ti.TaichiCompilationError) as raised:
+        broken()
+    text = str(raised.value)
+    assert f'File "{__file__}"' in text
+    assert "value = undefined_name" in text

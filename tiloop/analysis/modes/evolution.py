@@ -9,7 +9,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import find_peaks
 
 from tiloop.analysis import fitting
 from tiloop.analysis.modes.geometry import mirror_candidates, mirror_errors
@@ -65,6 +64,8 @@ def extrema(
     t : ndarray, shape (E,), float64 [tau_b]
     value : ndarray, shape (E,), float64 [degrees]
     """
+    from scipy.signal import find_peaks  # scipy.signal's import costs 0.4 s: used here only
+
     good = np.isfinite(theta)
     t, y = np.asarray(times, float)[good], np.asarray(theta, float)[good]
     if len(y) < 3:
