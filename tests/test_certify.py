@@ -622,7 +622,7 @@ def test_an_orbit_found_unstable_is_not_shot_again_while_the_run_stays_near_it(m
         accepts.append(kwargs["accept"])
         return orbit.PeriodicOrbit(start, guess, np.zeros(3), 0.0, 5e-4, 0, 3, 0.0)
 
-    def path(self, x, times):
+    def path(self, x, times, schedule=None):
         return np.array([on_orbit(s) for s in times])
 
     def floquet(*args, **kwargs):

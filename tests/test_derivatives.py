@@ -488,13 +488,19 @@ def rpy_flapping():
 @pytest.mark.slow
 def test_newton_shooting_closes_the_orbit_to_1e_9(rpy_flapping):
     """Newton on the shooting equations with the flow map's exact Jacobian (the variational
-    equations) closes the flapping orbit to 1e-9 d from the run's frame."""
+    equations), every map on the first one's steps, closes the flapping orbit to 1e-9 d from
+    the run's frame, each iteration at least squaring the closure's ratio to 1e-2 d."""
+    import re
+
     from tiloop.dynamics.orbit import NEWTON_ITERATIONS
 
     _, shot, lines = rpy_flapping
     history = "\n".join(lines)
     assert shot.orbit.residual < 1e-9, history
     assert 1 <= shot.orbit.iterations <= NEWTON_ITERATIONS, history
+    closures = [float(m) for m in re.findall(r"closure ([0-9.e+-]+) d", history)]
+    for before, after in zip(closures, closures[1:], strict=False):
+        assert after <= max(1e-10, 1e-2 * (before / 1e-2) ** 2), history
 
 
 @pytest.mark.slow

@@ -299,3 +299,46 @@ def test_an_undefined_state_gives_nan_velocities_a_zero_jacobian_and_its_cause(l
     ):
         assert jac.shape == (n3, n3) and not jac.any()
     assert system.freeze(9.0, y) is None and system.last_failure.time == 9.0
+
+
+def test_a_replayed_schedule_repeats_the_map_and_is_smooth_in_the_start_and_the_span(loop):
+    """A flow map recorded into a schedule and replayed from the same start gives the same
+    state to rounding; replayed from nearby starts its central differences at steps 1e-5 and
+    1e-7 d agree (a smooth function: an adaptive map's differences at 1e-7 d are its step
+    choices' jumps), and its derivative in the span is the velocity at the end."""
+    from tiloop.dynamics.flow import FlowMap
+    from tiloop.dynamics.integrate import Schedule
+
+    system, y0 = loop
+    x = y0.reshape(-1, 3)
+    flow, plan, span = FlowMap(system), Schedule(), 20.0
+    end = flow(x, span, plan)
+    assert plan.recorded and sum(plan.fractions) == pytest.approx(1.0, rel=1e-12)
+    assert len(plan.fractions) == len(plan.orders) > 10
+    assert np.abs(flow(x, span, plan) - end).max() < 1e-13 * np.abs(end).max()
+    d = np.random.default_rng(3).standard_normal(x.shape)
+    d /= np.abs(d).max()
+    slopes = [
+        (flow(x + e * d, span, plan) - flow(x - e * d, span, plan)) / (2 * e) for e in (1e-5, 1e-7)
+    ]
+    assert np.abs(slopes[0] - slopes[1]).max() < 1e-6 * np.abs(slopes[0]).max()
+    e = 1e-6 * span
+    in_span = (flow(x, span + e, plan) - flow(x, span - e, plan)) / (2 * e)
+    velocity = system.mobility.velocities(end, system.total_forces(end))
+    assert np.abs(in_span - velocity).max() < 1e-6 * np.abs(velocity).max()
+
+
+def test_a_schedule_is_the_stepwise_bdfs_only(loop):
+    from tiloop.dynamics.integrate import Schedule, State, integrate
+    from tiloop.model.methods import Integrator
+
+    system, y0 = loop
+    with pytest.raises(ValueError, match="stepwise BDF's, not 'radau'"):
+        integrate(
+            system,
+            Integrator("radau", 1e-6, 1e-8, 4),
+            State(0.0, y0.copy(), None, 1, {}),
+            np.array([0.0, 1.0]),
+            lambda *a: None,
+            schedule=Schedule(),
+        )

@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from tiloop.dynamics.integrate import State, integrate
+from tiloop.dynamics.integrate import Schedule, State, integrate
 from tiloop.model.methods import Integrator
 from tiloop.model.system import System
 
@@ -57,13 +57,21 @@ class FlowMap:
         self.maps = 0
         """Integrations started so far (a flow map or a path each)."""
 
-    def path(self, x: np.ndarray, times: np.ndarray) -> np.ndarray:
+    def path(
+        self, x: np.ndarray, times: np.ndarray, schedule: Schedule | None = None
+    ) -> np.ndarray:
         """The states at ``times`` of the run started from ``x``.
 
         Parameters
         ----------
         x : ndarray, shape (N, 3), float64 [d]
         times : ndarray, shape (S,), float64 [tau_b], increasing from 0
+        schedule : Schedule, optional
+            The integrator's steps over ``times[-1]``: recorded into an empty one, replayed from
+            a filled one (the path then a smooth function of ``x`` and of ``times[-1]``). Where
+            the replay fails (a step's Newton iteration that does not converge from this start:
+            a replayed step cannot be shortened), the path is integrated with steps of its own,
+            recorded into ``schedule`` in place of the old ones.
 
         Returns
         -------
@@ -75,17 +83,31 @@ class FlowMap:
             Where the integration fails.
         """
         self.maps += 1
-        frames: list[np.ndarray] = [np.asarray(x, dtype=np.float64).reshape(-1, 3)]
+        x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
+        if schedule is not None and schedule.recorded:
+            try:
+                return self._integrated(x, times, schedule)
+            except FlowError:
+                schedule.fractions.clear()
+                schedule.orders.clear()
+        return self._integrated(x, times, schedule)
+
+    def _integrated(
+        self, x: np.ndarray, times: np.ndarray, schedule: Schedule | None
+    ) -> np.ndarray:
+        frames: list[np.ndarray] = [x]
 
         def keep(block_times: np.ndarray, positions: np.ndarray, state: State | None) -> None:
             frames.extend(np.array(positions, dtype=np.float64))
 
-        start = State(0.0, frames[0].ravel().copy(), None, 1, {})
-        result = integrate(self.system, self.integrator, start, np.asarray(times), keep)
+        start = State(0.0, x.ravel().copy(), None, 1, {})
+        result = integrate(
+            self.system, self.integrator, start, np.asarray(times), keep, schedule=schedule
+        )
         if not result.success or len(frames) != len(times):
             raise FlowError(f"the flow map failed: {result.message}")
         return np.array(frames)
 
-    def __call__(self, x: np.ndarray, span: float) -> np.ndarray:
-        """``phi_span(x)``, shape (N, 3) [d]."""
-        return self.path(x, np.array([0.0, float(span)]))[-1]
+    def __call__(self, x: np.ndarray, span: float, schedule: Schedule | None = None) -> np.ndarray:
+        """``phi_span(x)``, shape (N, 3) [d] (``schedule`` as for :meth:`path`)."""
+        return self.path(x, np.array([0.0, float(span)]), schedule)[-1]

@@ -120,6 +120,34 @@ class State:
     """The solver's own state (``StepwiseBDF.export``); empty for the restarted methods."""
 
 
+@dataclass
+class Schedule:
+    """The accepted steps of one integration by :class:`StepwiseBDF`, to integrate again on
+    the same steps.
+
+    Empty, an integration records into it; filled, an integration replays it over its own
+    span (each step the same fraction of the span, of the same order, with no error test and
+    no choice of step or order). An adaptive integration's result jumps where a small change
+    of its start changes a choice of step or order (at rtol 1e-9 over a period of a swinging
+    loop, about 3e-7 d); on a replayed schedule the result is a smooth function of the start
+    and of the span, as Newton's method on it needs.
+
+    Attributes
+    ----------
+    fractions : list of float
+        Each step's length over the span (they sum to 1).
+    orders : list of int
+        Each step's BDF order.
+    """
+
+    fractions: list[float] = field(default_factory=list)
+    orders: list[int] = field(default_factory=list)
+
+    @property
+    def recorded(self) -> bool:
+        return bool(self.fractions)
+
+
 def _cross_z(z: np.ndarray) -> np.ndarray:
     """``e_z x z`` for every bead of a flat state (3N,)."""
     r = z.reshape(-1, 3)
@@ -225,6 +253,7 @@ def integrate(
     times: np.ndarray,
     on_block: Callable[[np.ndarray, np.ndarray, State | None], None],
     should_stop: Callable[[], bool] | None = None,
+    schedule: Schedule | None = None,
 ) -> RunResult:
     """Integrate from ``state`` through all output ``times`` not yet written.
 
@@ -250,6 +279,9 @@ def integrate(
         Asked before every solver step; when it returns True the frames of the unfinished
         segment are handed to ``on_block`` (state None: no checkpoint) and the result is
         :data:`Status.INTERRUPTED`, at the solver's time.
+    schedule : Schedule, optional
+        The stepwise BDF's steps from ``state.t`` to ``times[-1]``: recorded into an empty one,
+        replayed from a filled one (ValueError for another method).
     """
     method, rtol, atol, block = (
         integrator.method,
@@ -259,7 +291,9 @@ def integrate(
     )
     policy: _Stepwise | _Restarted
     if method == STEPWISE:
-        policy = _Stepwise(system, rtol, atol, float(times[-1]))
+        policy = _Stepwise(system, rtol, atol, float(times[-1]), schedule)
+    elif schedule is not None:
+        raise ValueError(f"a step schedule is the stepwise BDF's, not {method!r}'s")
     else:
         policy = _Restarted(system, method, rtol, atol)
     counters = dict(state.counters)
@@ -357,8 +391,16 @@ class _Stepwise:
 
     collects_first = True
 
-    def __init__(self, system: System, rtol: float, atol: float, t_end: float) -> None:
+    def __init__(
+        self,
+        system: System,
+        rtol: float,
+        atol: float,
+        t_end: float,
+        schedule: Schedule | None = None,
+    ) -> None:
         self.system, self.rtol, self.atol, self.t_end = system, rtol, atol, t_end
+        self.schedule = schedule
         self.solver: StepwiseBDF | None = None
 
     @property
@@ -388,6 +430,7 @@ class _Stepwise:
                 self.rtol,
                 self.atol,
                 first,
+                self.schedule,
             )
 
     def begin_block(self, t_bound: float) -> bool:
@@ -499,6 +542,8 @@ class StepwiseBDF(BDF):
     t_bound : float [tau_b]
     rtol, atol : float
     first_step : float, optional [tau_b]
+    schedule : Schedule, optional
+        Steps to record (empty) or to replay (filled) between ``t0`` and ``t_bound``.
 
     Attributes
     ----------
@@ -520,9 +565,14 @@ class StepwiseBDF(BDF):
         rtol: float,
         atol: float,
         first_step: float | None = None,
+        schedule: Schedule | None = None,
     ) -> None:
         self.system = system
         self.frame = frame
+        self.schedule = schedule
+        self._replaying = schedule is not None and schedule.recorded
+        self._span = t_bound - t0
+        self._replayed = 0
         self._frozen_t: float | None = None
         self._frozen: FrozenMobility | None = None
         self._pairs = system.non_bonded
@@ -561,6 +611,65 @@ class StepwiseBDF(BDF):
         return np.linalg.norm(r[self._pairs[:, 1]] - r[self._pairs[:, 0]], axis=1) - 2 * RADIUS
 
     def _step_impl(self) -> tuple[bool, str | None]:
+        """One step: of the schedule replayed, or chosen by the error estimate (and recorded
+        into an empty schedule)."""
+        if self._replaying:
+            return self._replayed_step()
+        t, order = self.t, self.order
+        success, message = self._adaptive_step()
+        if success and self.schedule is not None:
+            self.schedule.fractions.append((self.t - t) / self._span)
+            self.schedule.orders.append(order)
+        return success, message
+
+    def _replayed_step(self) -> tuple[bool, str | None]:
+        """The schedule's next step (:class:`Schedule`): its length and order as recorded,
+        scaled to this span, accepted without an error test; where its Newton iteration does
+        not converge, once more with a fresh Jacobian, then a failure (a replayed step cannot
+        be shortened)."""
+        k, schedule = self._replayed, self.schedule
+        if k >= len(schedule.fractions):
+            return False, "the replayed step schedule ended before the span's end"
+        last = k == len(schedule.fractions) - 1
+        h_abs = abs(self.t_bound - self.t) if last else schedule.fractions[k] * abs(self._span)
+        order = schedule.orders[k]
+        if order != self.order or h_abs != self.h_abs:
+            change_D(self.D, order, h_abs / self.h_abs)
+            self.order, self.h_abs, self.LU = order, h_abs, None
+        t_new = self.t_bound if last else self.t + self.direction * h_abs
+        D, alpha, gamma = self.D, self.alpha, self.gamma
+        y_predict = np.sum(D[: order + 1], axis=0)
+        scale = self.atol + self.rtol * np.abs(y_predict)
+        psi = np.dot(D[1 : order + 1].T, gamma[1 : order + 1]) / alpha[order]
+        c = (t_new - self.t) / alpha[order]
+        start, converged = y_predict, False
+        for rounds in range(REPLAY_NEWTON_ROUNDS):
+            if rounds:  # on from where the last round stopped, with the Jacobian there
+                self.J, self.LU = self.jac(t_new, start), None
+            if self.LU is None:
+                self.LU = self.lu(self.I - c * self.J)
+            shift = start - y_predict
+            converged, _, y_new, d = solve_bdf_system(
+                self.fun, t_new, start, c, psi + shift, self.LU, self.solve_lu, scale,
+                self.newton_tol,
+            )  # fmt: skip
+            d = d + shift
+            if converged:
+                break
+            if np.all(np.isfinite(y_new)):
+                start = y_new
+        if not converged:
+            self.newton_failures += 1
+            return False, f"the Newton iteration of replayed step {k} did not converge"
+        self.t, self.y = t_new, y_new
+        D[order + 2] = d - D[order + 1]
+        D[order + 1] = d
+        for i in reversed(range(order + 1)):
+            D[i] += D[i + 1]
+        self._replayed += 1
+        return True, None
+
+    def _adaptive_step(self) -> tuple[bool, str | None]:
         """One BDF step, rejected and retried with a smaller step while it would close a
         non-bonded gap by more than :data:`GAP_SHRINK`; a failure once a gap is below
         :data:`GAP_FLOOR`.
@@ -980,6 +1089,11 @@ class StepwiseBDF(BDF):
         solver.LU = (np.array(state["lu"]), np.array(state["piv"])) if "lu" in state else None
         return solver
 
+
+REPLAY_NEWTON_ROUNDS = 6
+"""Most rounds of the Newton iteration of a replayed step (:meth:`StepwiseBDF._replayed_step`),
+each of scipy's iterations with a Jacobian at the round's start: a replayed step cannot be
+shortened where its start moved the iteration's first guess away."""
 
 GAP_WATCH = 0.1
 """Non-bonded pairs with a surface gap below this [d] have their gap change watched per step."""

@@ -31,6 +31,7 @@ import numpy as np
 from tiloop.analysis.modes.geometry import align_about_z
 from tiloop.dynamics.equilibrium import rotation_generator
 from tiloop.dynamics.flow import FlowError, FlowMap
+from tiloop.dynamics.integrate import Schedule
 from tiloop.dynamics.spectrum import rigid_basis
 from tiloop.dynamics.variational import variational
 from tiloop.model.system import System
@@ -63,6 +64,9 @@ class PeriodicOrbit:
     cpu_seconds : float
     flow_jacobian : ndarray, shape (3N, 3N), float64, optional
         ``d phi_T / d x0`` at ``positions`` (the turn not removed), where shooting computed it.
+    schedule : Schedule, optional
+        The integrator's steps of the flow map the orbit closes on (Newton's method iterates
+        on one schedule, :class:`tiloop.dynamics.integrate.Schedule`), to sample it on.
     """
 
     positions: np.ndarray
@@ -74,6 +78,7 @@ class PeriodicOrbit:
     flows: int
     cpu_seconds: float
     flow_jacobian: np.ndarray | None = field(default=None, repr=False)
+    schedule: Schedule | None = field(default=None, repr=False)
 
 
 def turn_matrix(theta: float) -> np.ndarray:
@@ -197,7 +202,11 @@ def shoot(
     turn and the section (in ``(x0, T, d, theta)``) with ``Phi = d phi_T / d x0`` of the
     variational equations (:func:`tiloop.dynamics.variational.variational`, one integration
     that also gives the map); the beads' slide along the loop (a multiplier near 1) is left out
-    by the least-squares cutoff :data:`NEWTON_RCOND`. A step is limited to :data:`MAX_STEP`
+    by the least-squares cutoff :data:`NEWTON_RCOND`. Every map after the first replays the
+    first one's steps (:class:`tiloop.dynamics.integrate.Schedule`): an adaptive map jumps by
+    up to its global error (about 3e-7 d over a swinging loop's period at rtol 1e-9) where a
+    step changes, which stalled the closure there; on one schedule it closes to 1e-11 d in
+    two iterations. A step is limited to :data:`MAX_STEP`
     and halved (at most :data:`HALVINGS` times, a flow map each) until the closure decreases;
     where no halving does, the best point is kept.
 
@@ -249,8 +258,9 @@ def shoot(
             "of the run, closes better"
         )
     x, phi, done = ref, None, 0
+    plan = Schedule()
     if iterations > 0:
-        end, phi = variational(system, x, t, flow)
+        end, phi = variational(system, x, t, flow, schedule=plan)
     n, n3 = len(ref), ref.size
     g_ref = rotation_generator(ref).ravel()
     g_ref /= np.linalg.norm(g_ref)
@@ -282,9 +292,9 @@ def shoot(
             tn, dn, thn = t + delta[n3], d + delta[n3 + 1 : n3 + 4], theta + delta[n3 + 4]
             try:
                 if halving == 0:
-                    endn, phin = variational(system, xn, tn, flow)
+                    endn, phin = variational(system, xn, tn, flow, schedule=plan)
                 else:  # a flow map only, the Jacobian taken once a halving is kept
-                    endn, phin = flow(xn, tn), None
+                    endn, phin = flow(xn, tn, plan), None
                 gn = float(np.abs(_closure(endn, xn, dn, thn)).max())
             except (ValueError, FloatingPointError, np.linalg.LinAlgError, FlowError):
                 gn = np.inf
@@ -298,7 +308,7 @@ def shoot(
             break
         x, t, d, theta, end, phi, norm = trial
         if phi is None:
-            end, phi = variational(system, x, t, flow)
+            end, phi = variational(system, x, t, flow, schedule=plan)
         done = iteration
         if log is not None:
             log(f"shooting Newton iteration {iteration}: closure {norm:.3g} d, period {t:.9g}")
@@ -312,4 +322,5 @@ def shoot(
         flows=flow.maps - maps,
         cpu_seconds=time.process_time() - t0,
         flow_jacobian=phi,
+        schedule=plan if plan.recorded else None,
     )

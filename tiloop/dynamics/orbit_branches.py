@@ -42,6 +42,7 @@ from tiloop.dynamics.continuation import POOLED, Problem
 from tiloop.dynamics.critical import system_at
 from tiloop.dynamics.equilibrium import rotation_generator
 from tiloop.dynamics.flow import FlowError, FlowMap
+from tiloop.dynamics.integrate import Schedule
 from tiloop.dynamics.orbit import PeriodicOrbit, shape_velocity, turn_matrix
 from tiloop.dynamics.variational import variational
 from tiloop.model import forces as F
@@ -54,6 +55,12 @@ positions' changes along a branch."""
 
 SAMPLES = 32
 """Shapes of an orbit over one period for its observables (one flow map)."""
+
+SCHEDULE_REACH = 1e-2
+"""Largest bead displacement [d], and change of ``ln B``, from the start where the flow maps'
+steps were recorded at which they are replayed (:class:`tiloop.dynamics.integrate.Schedule`):
+Newton's corrections of one point stay within it, on one smooth map; the next point's
+predictor leaves it and records anew."""
 
 
 def elastic_velocity(system: System, r: np.ndarray) -> np.ndarray:
@@ -85,6 +92,8 @@ class PeriodicOrbits:
     _maps: dict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = field(
         default_factory=dict, repr=False
     )
+    _schedule: Schedule = field(default_factory=Schedule, repr=False)
+    _recorded_at: tuple[np.ndarray, float] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         r = np.array(self.reference, dtype=np.float64).reshape(-1, 3)
@@ -133,6 +142,16 @@ class PeriodicOrbits:
         n3 = 3 * self.beads
         return u[:n3].reshape(-1, 3), float(u[n3]) * T_SCALE, u[n3 + 1 : n3 + 4], float(u[n3 + 4])
 
+    def _plan(self, x0: np.ndarray, p: float) -> Schedule:
+        """The steps of the maps from ``x0`` at ``p``: those recorded within
+        :data:`SCHEDULE_REACH`, else an empty schedule that the coming map records."""
+        if self._recorded_at is not None and self._schedule.recorded:
+            x_rec, p_rec = self._recorded_at
+            if np.abs(x0 - x_rec).max() <= SCHEDULE_REACH and abs(p - p_rec) <= SCHEDULE_REACH:
+                return self._schedule
+        self._schedule, self._recorded_at = Schedule(), (np.array(x0, dtype=np.float64), p)
+        return self._schedule
+
     def _map(self, u: np.ndarray, p: float) -> tuple[np.ndarray, np.ndarray] | None:
         """``phi_T(x0)`` and ``[d phi_T / d x0 | d phi_T / dp]``, one variational integration
         (kept for the point's other calls); None where the flow map fails."""
@@ -144,7 +163,12 @@ class PeriodicOrbits:
             system, flow = self._at(p)
             try:
                 found = variational(
-                    system, x0, period, flow, forcing=lambda x: elastic_velocity(system, x)
+                    system,
+                    x0,
+                    period,
+                    flow,
+                    forcing=lambda x: elastic_velocity(system, x),
+                    schedule=self._plan(x0, p),
                 )
             except (FlowError, ValueError, FloatingPointError, np.linalg.LinAlgError):
                 return None
@@ -243,12 +267,13 @@ class PeriodicOrbits:
         [d] (from :data:`SAMPLES` shapes of one flow map)."""
         x0, period, velocity, omega = self.unpack(u)
         system, flow = self._at(p)
-        times = np.linspace(0.0, period, SAMPLES, endpoint=False)
+        times = np.linspace(0.0, period, SAMPLES + 1)
         try:
-            path = flow.path(x0, times)
+            path = flow.path(x0, times, self._plan(x0, p))[:-1]
         except FlowError:
             path = np.full((SAMPLES, *x0.shape), np.nan)
         shapes = path - path.mean(axis=1, keepdims=True)
+        times = times[:-1]
         undo = np.array([turn_matrix(-omega * t) for t in times])
         shapes = np.einsum("sij,snj->sni", undo, shapes)
         angles = np.array([polar_angle(s) for s in shapes])

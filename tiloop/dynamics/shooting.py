@@ -56,8 +56,8 @@ def linearized_orbit(
     certified stop takes them (:mod:`tiloop.run.certify`, steps 5 and 6): shooting on
     :class:`~tiloop.dynamics.flow.FlowMap` maps (:func:`tiloop.dynamics.orbit.shoot`: the
     period corrected along the flow, then Newton's method with the flow map's exact Jacobian),
-    the path sampled at :data:`ORBIT_SAMPLES` steps, and the multipliers from the monodromy
-    matrix of the converged orbit's own variational equations
+    the path sampled at :data:`ORBIT_SAMPLES` steps on the map it closes on, and the
+    multipliers from the monodromy matrix of the converged orbit's own variational equations
     (:func:`tiloop.dynamics.floquet.monodromy`), split by parity.
 
     Parameters
@@ -85,7 +85,7 @@ def linearized_orbit(
     flow = flow or FlowMap(system)
     found = orbit.shoot(system, start, period, flow=flow, accept=accept, log=log)
     samples = np.linspace(0.0, found.period, ORBIT_SAMPLES + 1)
-    path = flow.path(found.positions, samples)
+    path = flow.path(found.positions, samples, found.schedule)
     multipliers = floquet.floquet(system, found, count=count, flow=flow)
     return LinearizedOrbit(found, samples, path, multipliers)
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from tiloop.dynamics import jacobian
 from tiloop.dynamics.flow import FlowMap
+from tiloop.dynamics.integrate import Schedule
 from tiloop.model.system import System
 
 VARIATIONAL_STEPS = 64
@@ -61,6 +62,7 @@ def variational(
     flow: FlowMap | None = None,
     steps: int | None = None,
     forcing: Callable[[np.ndarray], np.ndarray] | None = None,
+    schedule: Schedule | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The flow map ``phi_span(x0)`` and its exact Jacobian ``d phi_span / d x0``, with the
     map's derivative in a parameter where ``forcing`` gives the velocities' derivative.
@@ -84,6 +86,8 @@ def variational(
         Default :func:`default_steps` of ``span``.
     forcing : callable, optional
         ``dv/dp`` at a shape (N, 3) [d], shape (3N,) [d / tau_b per unit of p].
+    schedule : Schedule, optional
+        The path's integrator steps, recorded or replayed (:meth:`FlowMap.path`).
 
     Returns
     -------
@@ -107,7 +111,7 @@ def variational(
     steps = default_steps(span) if steps is None else int(steps)
     h = span / steps
     times = ((np.arange(steps)[:, None] + _RADAU_C[None, :]) * h).ravel()
-    path = flow.path(x0, np.concatenate([[0.0], times]))[1:]
+    path = flow.path(x0, np.concatenate([[0.0], times]), schedule)[1:]
     n3 = x0.size
     phi = np.eye(n3) if forcing is None else np.eye(n3, n3 + 1)
     for k in range(steps):
