@@ -99,6 +99,10 @@ def test_a_resumed_diagram_has_the_points_of_an_uninterrupted_one(tmp_path):
     resumed = _diagram(tmp_path / "part")
     np.testing.assert_equal(resumed.rows(), whole.rows())  # NaN periods equal too
     np.testing.assert_equal(resumed.points(), whole.points())
+    # the CPU account counts every point once, across the interruption
+    steps = {name: n for name, (_, n) in whole.cost().items()}
+    assert steps == {name: n for name, (_, n) in resumed.cost().items()}
+    assert sum(steps.values()) > 5 and all(cpu > 0 for cpu, _ in resumed.cost().values())
 
 
 @pytest.mark.slow

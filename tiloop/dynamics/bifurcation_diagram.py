@@ -21,6 +21,7 @@ import csv
 import json
 import math
 import os
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -345,8 +346,10 @@ class Diagram:
             branch = self.branches[name]
             problem = self.problem(name).problem()
             before = len(branch.specials)
+            cpu = time.process_time()
             ct.extend(problem, branch, steps=1)
             branch.save(self._path(name))
+            self._spent(name, time.process_time() - cpu)
             if branch.points:
                 self._say(_line(branch, self.parents[name].get("kind") == "periodic"))
             for special in branch.specials[before:]:
@@ -361,6 +364,24 @@ class Diagram:
                     branch.save(self._path(name))
             if branch.status != ct.RUNNING:
                 self._say(f"{name}: ended ({branch.message})")
+
+    def _spent(self, name: str, seconds: float) -> None:
+        """Add ``seconds`` of CPU to branch ``name``'s account in ``diagram.json``
+        (``cpu_seconds``, with ``cpu_points`` the points they computed, special points'
+        locations included in the point they end)."""
+        info = self.parents[name]
+        info["cpu_seconds"] = info.get("cpu_seconds", 0.0) + seconds
+        info["cpu_points"] = info.get("cpu_points", 0) + 1
+        self._save_index()
+
+    def cost(self) -> dict[str, tuple[float, int]]:
+        """CPU seconds and points computed of each branch, as far as they were counted (a
+        folder computed before the count began counts only what came after)."""
+        return {
+            name: (info["cpu_seconds"], info["cpu_points"])
+            for name, info in self.parents.items()
+            if "cpu_seconds" in info
+        }
 
     def _branch_point_at(self, special: ct.SpecialPoint, name: str) -> ct.SpecialPoint | None:
         """The branch point of another branch where ``special`` (a fold of branch ``name``)
