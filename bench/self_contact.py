@@ -35,11 +35,11 @@ import argparse
 import json
 import os
 import platform
-import subprocess
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import trees
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -92,24 +92,6 @@ CASES = (
     ),
     Case("variant free", "L2 no-lub", "nolub/flat_B035993.json", 200.0, False),
 )
-
-IMPORT_FROM = """
-import importlib.abc, importlib.machinery, importlib.util, runpy, sys
-roots = {"tiloop": "tiloop", "tiloop.kernels": "kernels", "tiloop.viz": "viz"}
-base, sys.argv = sys.argv[1], sys.argv[2:]
-class FromBase(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name in roots:
-            folder = f"{base}/{roots[name]}"
-            return importlib.util.spec_from_file_location(
-                name, f"{folder}/__init__.py", submodule_search_locations=[folder])
-        if name.startswith("tiloop."):
-            return importlib.machinery.PathFinder.find_spec(name, path)
-        return None
-sys.meta_path.insert(0, FromBase())
-runpy.run_path(sys.argv[0], run_name="__main__")
-"""
-"""Runs a script (argv[2]) with tiloop imported from the tree argv[1]."""
 
 
 def measure(case: Case, scale: float) -> dict[str, object]:
@@ -208,37 +190,8 @@ def measure(case: Case, scale: float) -> dict[str, object]:
 
 def run_in(tree: Path, case: Case, scale: float) -> dict[str, object]:
     """:func:`measure` in a fresh process with tiloop imported from ``tree``."""
-    command = [sys.executable, "-c", IMPORT_FROM, str(tree), __file__, "--case", case.name]
-    out = subprocess.run(
-        [*command, "--scale", repr(scale)],
-        capture_output=True,
-        text=True,
-        check=True,
-        cwd=REPO,
-        env={**os.environ, "TILOOP_ARCH": os.environ.get("TILOOP_ARCH", "cpu")},
-    )
-    return json.loads(out.stdout.strip().splitlines()[-1])
-
-
-def commit(tree: Path) -> str:
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"],
-            capture_output=True,
-            text=True,
-            cwd=tree,
-            check=True,
-        )
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--", "tiloop", "kernels"],
-            capture_output=True,
-            text=True,
-            cwd=tree,
-            check=True,
-        )
-        return out.stdout.strip() + ("+" if dirty.stdout.strip() else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "?"
+    out = trees.run_in(tree, __file__, "--case", case.name, "--scale", repr(scale))
+    return json.loads(out.strip().splitlines()[-1])
 
 
 EARLIER = "## Earlier measurements"
@@ -278,7 +231,7 @@ def main() -> None:
         return
     if args.base is None:
         parser.error("--base is required")
-    codes = {args.base: f"base {commit(args.base)}", REPO: f"this {commit(REPO)}"}
+    codes = {args.base: f"base {trees.commit(args.base)}", REPO: f"this {trees.commit(REPO)}"}
     load = os.getloadavg()
     lines, free, contact = [], {}, []
     for case in CASES:

@@ -167,6 +167,24 @@ def test_command_writes_the_tables_and_the_figure(tmp_path):
     assert again.returncode == 0 and json.loads(again.stdout)["points"] == points
 
 
+@pytest.mark.parametrize(
+    ("orbit", "said"),
+    [
+        ([str(TILTED)], "a state file; give its period guess after it"),
+        ([str(TILTED), "long"], "PERIOD is not a number"),
+        ([str(TILTED), "-3"], "PERIOD must be positive"),
+        ([str(TILTED), "300", str(TILTED)], "START and at most one PERIOD"),
+    ],
+)
+def test_an_orbit_start_without_a_usable_period_is_an_input_error(tmp_path, capsys, orbit, said):
+    from tiloop.cli import main
+
+    argv = ["bifurcation", str(TILTED), "--B", "13000", "15000", "-o", str(tmp_path / "d")]
+    assert main([*argv, "--orbit", *orbit]) == 2
+    assert said in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()  # nothing computed, nothing written
+
+
 @pytest.fixture(scope="module")
 def rpy_orbits(tmp_path_factory):
     """RPY's diagram over B = 13000 .. 15000 with the rocking orbits born at its Hopf point."""
@@ -230,3 +248,31 @@ def test_leading_multiplier_of_an_unstable_orbit_is_a_perturbations_growth(rpy_o
     back = (moved - base) @ turn_matrix(-found.turn).T
     growth = float(back.ravel() @ v.ravel() / (v.ravel() @ v.ravel()))
     assert growth - 1.0 == pytest.approx(mu - 1.0, rel=1e-2)
+
+
+@pytest.mark.slow
+def test_an_orbit_branch_starts_from_a_frame_on_the_orbit(rpy_orbits, tmp_path):
+    """A branch of orbits started from a point of the rocking branch (as a run's frame would
+    be, its period 1 % off) shoots the same orbit: its first point has that orbit's B and its
+    period to 1e-7, its multipliers' verdict, and the branch goes on both ways in B."""
+    branch = rpy_orbits.branches["s0+.hopf1"]
+    point = branch.points[2]
+    orbits = rpy_orbits.problem("s0+.hopf1")
+    x0, period, _, _ = orbits.unpack(point.u)
+    b = math.exp(point.p)
+    src = sources.load(TILTED, assignments=list(RPY))
+    diagram = Diagram(src.scene, tmp_path / "d", (13000.0, 15000.0))
+    names = diagram.add_orbit_start("o0", x0, b, 1.01 * period)
+    diagram.run(points=2)
+    rows: dict[str, dict] = {}
+    for r in diagram.rows():
+        rows.setdefault(r["branch"], r)  # each branch's first point
+    assert set(rows) == set(names) == {"o0+", "o0-"}
+    first = [diagram.branches[name].points[0] for name in names]
+    for start in first:
+        assert math.exp(start.p) == pytest.approx(b, rel=1e-9)
+        assert orbits.unpack(start.u)[1] == pytest.approx(period, rel=1e-7)
+    source = [r for r in rpy_orbits.rows() if r["branch"] == "s0+.hopf1"][2]
+    assert source["B"] == pytest.approx(b, rel=1e-12)
+    assert rows["o0+"]["stable"] == rows["o0-"]["stable"] == source["stable"]
+    assert len(diagram.branches["o0+"].points) + len(diagram.branches["o0-"].points) >= 3

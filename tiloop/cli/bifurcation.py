@@ -9,7 +9,10 @@ continued in turn, and at every Hopf point where a branch loses its stability th
 periodic orbits born there (shooting with the variational equations,
 :mod:`tiloop.dynamics.orbit_branches`), whose Floquet multipliers locate its folds of cycles,
 period doublings, torus bifurcations and symmetry breakings
-(:mod:`tiloop.dynamics.bifurcation_diagram`). Every START must share one scene apart from B.
+(:mod:`tiloop.dynamics.bifurcation_diagram`). ``--orbit START [PERIOD]`` (repeatable) starts
+a branch of periodic orbits from a frame on one (a swinging or flapping run's): shot with the
+period guess PERIOD [tau_b], or for a trajectory without it the period of the frames' returns
+up to the frame. Every START must share one scene apart from B.
 
 DIR (default ``bifurcation``) receives ``branches.csv`` (one row a point: B, branch, kind
 ``translating|rotating|periodic``, stable, theta [degrees], v_z, v_h [d / tau_b], omega
@@ -34,6 +37,9 @@ from pathlib import Path
 
 from tiloop.dynamics.bifurcation_diagram import Diagram, missing
 from tiloop.dynamics.equilibrium import NewtonError
+from tiloop.dynamics.flow import FlowError
+from tiloop.dynamics.orbit import OrbitError
+from tiloop.dynamics.recurrence import recurrence
 from tiloop.io import sources
 from tiloop.model.scene import Scene
 
@@ -53,6 +59,16 @@ def configure(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--frame", type=int, default=-1, help="trajectory frame to start from (default: last)"
+    )
+    parser.add_argument(
+        "--orbit",
+        dest="orbits",
+        action="append",
+        nargs="+",
+        default=[],
+        metavar=("START", "PERIOD"),
+        help="start a branch of periodic orbits from START's frame, with a period guess "
+        "[tau_b] (default for a trajectory: the period of its frames' returns); repeatable",
     )
     parser.add_argument(
         "--set",
@@ -82,11 +98,41 @@ def _physics(scene: Scene, b: float) -> Scene:
     return dataclasses.replace(at_b, title="", text="", source=None)
 
 
+def _orbit_starts(args: argparse.Namespace) -> list[tuple[str, object, float]]:
+    """``(path, source, period guess)`` of every ``--orbit``."""
+    out = []
+    for given in args.orbits:
+        if len(given) > 2:
+            raise ValueError(f"--orbit {' '.join(given)}: START and at most one PERIOD")
+        path = given[0]
+        src = sources.load(path, frame=args.frame, assignments=args.set)
+        if len(given) == 2:
+            try:
+                period = float(given[1])
+            except ValueError:
+                raise ValueError(f"--orbit {path} {given[1]}: PERIOD is not a number") from None
+            if not period > 0:
+                raise ValueError(f"--orbit {path} {given[1]}: PERIOD must be positive [tau_b]")
+        elif src.frames is None:
+            raise ValueError(f"--orbit {path}: a state file; give its period guess after it")
+        else:
+            try:
+                period = recurrence(src.times, src.frames).period
+            except OrbitError as exc:
+                raise ValueError(
+                    f"--orbit {path}: no period from its frames ({exc}); give one after it"
+                ) from None
+        out.append((path, src, period))
+    return out
+
+
 def execute(args: argparse.Namespace) -> int:
     start = time.process_time()
     loaded = [sources.load(path, frame=args.frame, assignments=args.set) for path in args.starts]
+    orbit_starts = _orbit_starts(args)
     scene = loaded[0].scene
-    for path, src in zip(args.starts[1:], loaded[1:], strict=True):
+    others = list(zip(args.starts[1:], loaded[1:], strict=True))
+    for path, src in others + [(path, src) for path, src, _ in orbit_starts]:
         if _physics(src.scene, scene.fibre.B) != _physics(scene, scene.fibre.B):
             raise ValueError(f"{path}: its scene differs from {args.starts[0]}'s other than in B")
     out = Path(args.out)
@@ -96,6 +142,12 @@ def execute(args: argparse.Namespace) -> int:
             diagram.add_start(f"s{k}", src.positions, src.scene.fibre.B)
         except NewtonError as exc:
             print(f"tiloop bifurcation: {args.starts[k]}: {exc}", file=sys.stderr)
+            return 1
+    for k, (path, src, period) in enumerate(orbit_starts):
+        try:
+            diagram.add_orbit_start(f"o{k}", src.positions, src.scene.fibre.B, period)
+        except (OrbitError, FlowError) as exc:
+            print(f"tiloop bifurcation: --orbit {path}: {exc}", file=sys.stderr)
             return 1
     diagram.run()
     diagram.write()

@@ -32,6 +32,7 @@ from tiloop.dynamics import bifurcation as bf
 from tiloop.dynamics import continuation as ct
 from tiloop.dynamics import equilibrium
 from tiloop.dynamics.branches import ROTATING, SteadyStates, elasto_gravitation, parameter
+from tiloop.dynamics.orbit import OrbitError, shoot
 from tiloop.dynamics.orbit_branches import PeriodicOrbits, hopf_start
 from tiloop.model.scene import Scene
 
@@ -73,6 +74,14 @@ SWITCHED = ("pitchfork",)
 UNSTABLE = 1e-9
 """Real part [1 / tau_b] above which an eigenvalue counts as unstable at a Hopf point (the
 crossing pair's is below 1e-10 there)."""
+
+ORBIT_START_ACCEPT = 1e-2
+"""Largest closure [d] of a run's frame, its period corrected along the flow, that shooting
+goes on from to start a branch of orbits."""
+
+ORBIT_START_CLOSURE = 1e-6
+"""Largest closure [d] of a shot orbit that a branch of orbits starts from (the branch's own
+Newton corrections close it to :data:`ORBIT_OPTIONS`' tolerance)."""
 
 JOIN_TOL = 1e-6
 """Largest ``|ln B|`` distance between a branch's fold and another branch's branch point taken
@@ -221,6 +230,62 @@ class Diagram:
                 parameter(b),
                 self.options(),
                 detectors=detectors(symmetric),
+                direction=direction,
+                name=name,
+            )
+            self.branches[name] = branch
+            branch.save(self._path(name))
+        self._save_index()
+        return names
+
+    def add_orbit_start(
+        self, label: str, positions: np.ndarray, b: float, period: float
+    ) -> list[str]:
+        """Branches ``label+`` and ``label-`` of periodic orbits through the orbit that
+        shooting finds from ``positions`` (N, 3) [d] at ``B = b`` with the period guess
+        ``period`` [tau_b] (:func:`tiloop.dynamics.orbit.shoot`: a swinging or flapping
+        run's frame); nothing is computed for a start already in the folder.
+
+        Raises
+        ------
+        OrbitError
+            Where the frame closes worse than :data:`ORBIT_START_ACCEPT`, or shooting does not
+            close the orbit to :data:`ORBIT_START_CLOSURE`.
+        """
+        names = [f"{label}+", f"{label}-"]
+        if all(name in self.parents for name in names):
+            return names
+        orbits = PeriodicOrbits(self.scene, positions, b)
+        p = parameter(b)
+        system = orbits.system(p)
+        found = shoot(system, positions, period, accept=ORBIT_START_ACCEPT)
+        if not found.residual < ORBIT_START_CLOSURE:
+            raise OrbitError(
+                f"start {label}: shooting closed the orbit to {found.residual:.3g} d only"
+            )
+        self._say(
+            f"start {label}: periodic orbit at B = {b:g}, period {found.period:.9g}, closure "
+            f"{found.residual:.2g} d, {found.iterations} Newton iterations"
+        )
+        u = orbits.pack(
+            found.positions, found.period, found.drift / found.period, found.turn / found.period
+        )
+        for name, direction in zip(names, (1, -1), strict=True):
+            self.parents[name] = {
+                "start": label,
+                "parent": None,
+                "kind": "periodic",
+                "reference": orbits.reference.tolist(),
+                "b": b,
+            }
+            problem = self.problem(name)
+            blocks = problem.stability(u, p)
+            branch = ct.start(
+                problem.problem(),
+                u,
+                p,
+                self.options(periodic=True),
+                detectors=orbit_detectors(symmetric=ct.POOLED not in blocks),
                 direction=direction,
                 name=name,
             )

@@ -1,0 +1,74 @@
+"""Run a bench script with the tiloop of another tree (an older commit's worktree), for the
+baseline rows that benches measure beside this checkout, and name a tree's commit."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+IMPORT_FROM = """
+import importlib.abc, importlib.machinery, importlib.util, runpy, sys
+roots = {"tiloop": "tiloop", "tiloop.kernels": "kernels", "tiloop.viz": "viz"}
+base, sys.argv = sys.argv[1], sys.argv[2:]
+class FromBase(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name in roots:
+            folder = f"{base}/{roots[name]}"
+            return importlib.util.spec_from_file_location(
+                name, f"{folder}/__init__.py", submodule_search_locations=[folder])
+        if name.startswith("tiloop."):
+            return importlib.machinery.PathFinder.find_spec(name, path)
+        return None
+sys.meta_path.insert(0, FromBase())
+sys.path.insert(0, str(__import__("pathlib").Path(sys.argv[0]).parent))
+runpy.run_path(sys.argv[0], run_name="__main__")
+"""
+"""Runs a script (argv[2], its further arguments after it) with tiloop imported from the tree
+argv[1]."""
+
+
+def run_in(tree: Path, script: str | Path, *args: str) -> str:
+    """The standard output of ``script args`` in a fresh process with tiloop imported from
+    ``tree``, on the CPU unless ``TILOOP_ARCH`` says otherwise.
+
+    Raises
+    ------
+    subprocess.CalledProcessError
+        Where the script fails (its standard error in the exception's ``stderr``).
+    """
+    out = subprocess.run(
+        [sys.executable, "-c", IMPORT_FROM, str(tree), str(script), *args],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=REPO,
+        env={**os.environ, "TILOOP_ARCH": os.environ.get("TILOOP_ARCH", "cpu")},
+    )
+    return out.stdout
+
+
+def commit(tree: Path) -> str:
+    """``tree``'s short commit, with ``+`` where tiloop/ or kernels/ have uncommitted
+    changes; ``?`` where it is not a git tree."""
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=tree,
+            check=True,
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--", "tiloop", "kernels"],
+            capture_output=True,
+            text=True,
+            cwd=tree,
+            check=True,
+        )
+        return out.stdout.strip() + ("+" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
