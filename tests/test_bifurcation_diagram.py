@@ -185,6 +185,35 @@ def test_an_orbit_start_without_a_usable_period_is_an_input_error(tmp_path, caps
     assert not (tmp_path / "d").exists()  # nothing computed, nothing written
 
 
+def test_starts_of_other_physics_are_an_input_error_and_other_run_settings_are_not(
+    tmp_path, capsys
+):
+    """Starts must share the fibre (apart from B), effects and hydrodynamics: another
+    hydrodynamic model is refused before anything is computed; another run section is not
+    (a certified run's state beside a t = 88000 run's)."""
+    from tiloop.cli import main
+
+    state = json.loads(TILTED.read_text())
+    other = dict(state, scene=state["scene"].replace("lubrication = true", "lubrication = false"))
+    assert other["scene"] != state["scene"]
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    argv = ["bifurcation", str(TILTED), str(tmp_path / "other.json"), "--B", "13000", "15000"]
+    assert main([*argv, "-o", str(tmp_path / "d")]) == 2
+    assert "fibre, effects or hydrodynamics differ" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+    settled = dict(
+        state,
+        scene=state["scene"].replace('method = "auto"', 'method = "auto"\nstop = "attractor"'),
+    )
+    assert settled["scene"] != state["scene"]
+    (tmp_path / "settled.json").write_text(json.dumps(settled))
+    from tiloop.cli.bifurcation import _physics
+
+    a = sources.load(TILTED).scene
+    b = sources.load(tmp_path / "settled.json").scene
+    assert a.run != b.run and _physics(a, 1.0) == _physics(b, 1.0)
+
+
 @pytest.fixture(scope="module")
 def rpy_orbits(tmp_path_factory):
     """RPY's diagram over B = 13000 .. 15000 with the rocking orbits born at its Hopf point."""

@@ -12,7 +12,8 @@ period doublings, torus bifurcations and symmetry breakings
 (:mod:`tiloop.dynamics.bifurcation_diagram`). ``--orbit START [PERIOD]`` (repeatable) starts
 a branch of periodic orbits from a frame on one (a swinging or flapping run's): shot with the
 period guess PERIOD [tau_b], or for a trajectory without it the period of the frames' returns
-up to the frame. Every START must share one scene apart from B.
+up to the frame. Every START must share one fibre (apart from B), effects and hydrodynamics
+(their ``[initial]`` and ``[run]`` sections do not enter the diagram).
 
 DIR (default ``bifurcation``) receives ``branches.csv`` (one row a point: B, branch, kind
 ``translating|rotating|periodic``, stable, theta [degrees], v_z, v_h [d / tau_b], omega
@@ -92,10 +93,10 @@ def _log(args: argparse.Namespace):
     return lambda line: print(f"tiloop bifurcation: {line}", file=sys.stderr)
 
 
-def _physics(scene: Scene, b: float) -> Scene:
-    """``scene`` at ``B = b``, without its title, text and source: what the starts share."""
-    at_b = dataclasses.replace(scene, fibre=dataclasses.replace(scene.fibre, B=b))
-    return dataclasses.replace(at_b, title="", text="", source=None)
+def _physics(scene: Scene, b: float) -> tuple:
+    """What the starts must share: ``scene``'s fibre at ``B = b``, its effects and its
+    hydrodynamics (their initial shapes and run settings do not enter the diagram)."""
+    return (dataclasses.replace(scene.fibre, B=b), scene.effects, scene.hydrodynamics)
 
 
 def _orbit_starts(args: argparse.Namespace) -> list[tuple[str, object, float]]:
@@ -134,7 +135,10 @@ def execute(args: argparse.Namespace) -> int:
     others = list(zip(args.starts[1:], loaded[1:], strict=True))
     for path, src in others + [(path, src) for path, src, _ in orbit_starts]:
         if _physics(src.scene, scene.fibre.B) != _physics(scene, scene.fibre.B):
-            raise ValueError(f"{path}: its scene differs from {args.starts[0]}'s other than in B")
+            raise ValueError(
+                f"{path}: its fibre, effects or hydrodynamics differ from {args.starts[0]}'s "
+                "other than in B"
+            )
     out = Path(args.out)
     diagram = Diagram(scene, out, tuple(args.b_range), log=_log(args), orbits=not args.steady_only)
     for k, src in enumerate(loaded):
