@@ -34,6 +34,14 @@ STATES = HERE / "state" / "flat"
 STARTS = ("flat_B005000.json", "flat_B013501.json", "flat_B022497.json")
 """The flat runs' end states the branches start from: vertical, tilted, frozen rotating."""
 
+ORBIT_STARTS = {
+    "L2+lub": (("flat/flat_B037244.json", 326.787), ("flat/flat_B040000.json", 160.927)),
+    "L2": (("nolub/flat_B035993.json", 301.758), ("nolub_rest/flat_B040000.json", 157.425)),
+}
+"""Each model's swinging and flapping runs' end states (``state/``) that branches of orbits
+start from (``--orbit``: ``o0`` the swinging, ``o1`` the flapping), with the runs' periods
+(results.csv, ``T_swing`` and ``T_flap``) as the guesses."""
+
 MODELS = {
     "L2+lub": (),
     "L2": ("hydrodynamics.lubrication=false",),
@@ -50,8 +58,8 @@ PAPER = [
     ("frozen rotating -> irregular (18622 .. 19634)", 18622.0, "frozen rotating still stable"),
     ("frozen rotating -> irregular (33746)", 33746.0, "frozen rotating still stable"),
     ("irregular -> tank-treading", 34843.0, "no steady state or orbit computed"),
-    ("tank-treading -> swinging", 35993.0, "swinging orbits: swinging.csv"),
-    ("swinging -> flapping", 40000.0, "flapping orbit: certified runs"),
+    ("tank-treading -> swinging", 35993.0, "the swinging run's orbit continued; swinging.csv"),
+    ("swinging -> flapping", 40000.0, "the flapping run's orbit continued"),
     ("non-planar start: tilted -> frozen rotating", 13167.0, "frozen rotating's lower Hopf point"),
 ]
 """(boundary, the paper's B, where in the computed diagram to look): the paper's B is its
@@ -81,6 +89,8 @@ def compute(model: str) -> Path:
 
     out = HERE / "bifurcation" / model
     argv = ["bifurcation", *[str(STATES / s) for s in STARTS]]
+    for state, period in ORBIT_STARTS[model]:
+        argv += ["--orbit", str(HERE / "state" / state), str(period)]
     for change in MODELS[model]:
         argv += ["--set", change]
     argv += ["--B", *(str(b) for b in B_RANGE), "-o", str(out)]
@@ -141,6 +151,22 @@ def mode_range(model: str, mode: str) -> str:
     return f"{min(bs):g} .. {max(bs):g}" if bs else "none"
 
 
+def orbit_family(rows: list[dict], points: list[dict], prefix: str, name: str) -> str:
+    """The branches of orbits started from a run (``prefix`` ``o0`` or ``o1``): the range of
+    B computed, where their orbits are stable, their special points; or that none is yet."""
+    mine = [r for r in rows if r["branch"].startswith(prefix)]
+    if not mine:
+        return f"{name} orbits: not computed yet (a resumed run continues them)"
+    bs = [float(r["B"]) for r in mine]
+    stable = [float(r["B"]) for r in mine if r["stable"] == "True"]
+    text = f"{name} orbits computed {min(bs):.6g} .. {max(bs):.6g}"
+    text += f", stable {min(stable):.6g} .. {max(stable):.6g}" if stable else ", all unstable"
+    specials = [p for p in points if p["branch"].startswith(prefix)]
+    if specials:
+        text += "; " + ", ".join(describe(p) for p in sorted(specials, key=lambda p: p["B"]))
+    return text
+
+
 def model_cells(model: str, folder: Path) -> dict[str, str]:
     """The computed answer for every boundary of :data:`PAPER`, for one model."""
     rows, points = read(folder / "branches.csv"), read(folder / "points.csv")
@@ -182,10 +208,12 @@ def model_cells(model: str, folder: Path) -> dict[str, str]:
         f"transient (folded into self-contact) {mode_range(model, 'transient')}",
         "irregular -> tank-treading": f"frozen rotating {fr_text}; the tank-treading is not "
         "a steady state or an orbit continued here",
-        "tank-treading -> swinging": f"frozen rotating {fr_text}; runs: swinging "
+        "tank-treading -> swinging": orbit_family(rows, points, "o0", "swinging")
+        + f"; frozen rotating {fr_text}; runs: swinging "
         f"{mode_range(model, 'swinging')} (symmetric swings unstable to mirror breaking, "
         "swinging.csv)",
-        "swinging -> flapping": f"runs: flapping {mode_range(model, 'flapping')}",
+        "swinging -> flapping": orbit_family(rows, points, "o1", "flapping")
+        + f"; runs: flapping {mode_range(model, 'flapping')}",
         "non-planar start: tilted -> frozen rotating": f"frozen rotating's lower end: "
         f"{describe(fr_lower)}",
     }
