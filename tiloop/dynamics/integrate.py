@@ -618,15 +618,16 @@ class StepwiseBDF(BDF):
         t, order = self.t, self.order
         success, message = self._adaptive_step()
         if success and self.schedule is not None:
-            self.schedule.fractions.append((self.t - t) / self._span)
-            self.schedule.orders.append(order)
+            self.schedule.fractions.append(float((self.t - t) / self._span))
+            self.schedule.orders.append(int(order))
         return success, message
 
     def _replayed_step(self) -> tuple[bool, str | None]:
         """The schedule's next step (:class:`Schedule`): its length and order as recorded,
         scaled to this span, accepted without an error test; where its Newton iteration does
-        not converge, once more with a fresh Jacobian, then a failure (a replayed step cannot
-        be shortened)."""
+        not converge, on from its last iterate with a Jacobian there, up to
+        :data:`REPLAY_NEWTON_ROUNDS` rounds, then a failure (a replayed step cannot be
+        shortened)."""
         k, schedule = self._replayed, self.schedule
         if k >= len(schedule.fractions):
             return False, "the replayed step schedule ended before the span's end"
