@@ -24,11 +24,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import trees
-
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("TILOOP_THREADS", "1")
+
 
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "bench" / "results" / "certify_cost.md"
@@ -107,6 +106,8 @@ def main() -> None:
         start, b = args.row.split(":")
         print(json.dumps(measure(start, float(b), args.t_max)))
         return
+    from tiloop.bench import trees  # the parent only: a base tree's child has none
+
     for row in args.rows:
         start, _, b = row.partition(":")
         if start not in SWEEPS or not b.replace(".", "", 1).isdigit():

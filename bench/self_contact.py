@@ -39,11 +39,10 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import trees
-
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("TILOOP_THREADS", "1")
+
 
 REPO = Path(__file__).resolve().parents[1]
 STATES = REPO / "studies" / "paper" / "state"
@@ -190,6 +189,8 @@ def measure(case: Case, scale: float) -> dict[str, object]:
 
 def run_in(tree: Path, case: Case, scale: float) -> dict[str, object]:
     """:func:`measure` in a fresh process with tiloop imported from ``tree``."""
+    from tiloop.bench import trees
+
     out = trees.run_in(tree, __file__, "--case", case.name, "--scale", repr(scale))
     return json.loads(out.strip().splitlines()[-1])
 
@@ -229,6 +230,8 @@ def main() -> None:
         case = next(c for c in CASES if c.name == args.case)
         print(json.dumps(measure(case, args.scale)))
         return
+    from tiloop.bench import trees  # the parent only: a base tree's child has none
+
     if args.base is None:
         parser.error("--base is required")
     codes = {args.base: f"base {trees.commit(args.base)}", REPO: f"this {trees.commit(REPO)}"}

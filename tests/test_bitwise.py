@@ -36,6 +36,8 @@ import numpy as np
 import pytest
 from conftest import DATA, REPO, small_loop
 
+from tiloop.bench.trees import IMPORT_FROM
+
 CASES = {
     "rpy-auto": ({"model": "rpy"}, 50.0, "auto"),
     "rpy-bdf": ({"model": "rpy"}, 50.0, "bdf"),
@@ -65,29 +67,6 @@ PINNED = {
 }
 """The environment each case runs in: one thread everywhere, OpenBLAS and NumPy held to the
 AVX2 level where the CPU has it (a CPU without it ignores the pin)."""
-
-IMPORT_FROM = """
-import importlib.abc, importlib.machinery, importlib.util, runpy, sys
-roots = {"tiloop": "tiloop", "tiloop.kernels": "kernels", "tiloop.viz": "viz"}
-base, sys.argv = sys.argv[1], sys.argv[2:]
-class FromBase(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name in roots:
-            folder = f"{base}/{roots[name]}"
-            return importlib.util.spec_from_file_location(
-                name, f"{folder}/__init__.py", submodule_search_locations=[folder])
-        if name.startswith("tiloop."):
-            return importlib.machinery.PathFinder.find_spec(name, path)
-        return None
-sys.meta_path.insert(0, FromBase())
-sys.path.insert(0, f"{base}/tests")
-runpy.run_path(sys.argv[0], run_name="__main__")
-import tiloop.kernels, tiloop.viz
-for module in (tiloop, tiloop.kernels, tiloop.viz):
-    assert module.__file__.startswith(base), f"{module.__name__} from {module.__file__}"
-"""
-"""Runs a test script with every ``tiloop`` module taken from the folder given first (and
-fails where one came from elsewhere)."""
 
 
 def scene_text(case: str) -> str:

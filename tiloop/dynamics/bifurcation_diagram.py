@@ -217,26 +217,9 @@ class Diagram:
             f"{state.iterations} Newton iterations"
         )
         u = states.pack(state.positions, state.velocity, state.omega)
-        for name, direction in zip(names, (1, -1), strict=True):
-            self.parents[name] = {
-                "start": label,
-                "parent": None,
-                "reference": state.positions.tolist(),
-            }
-            symmetric = state.kind == "translating"
-            branch = ct.start(
-                self.problem(name).problem(),
-                u,
-                parameter(b),
-                self.options(),
-                detectors=detectors(symmetric),
-                direction=direction,
-                name=name,
-            )
-            self.branches[name] = branch
-            branch.save(self._path(name))
-        self._save_index()
-        return names
+        info = {"reference": state.positions.tolist()}
+        watched = detectors(symmetric=state.kind == "translating")
+        return self._both_ways(label, u, parameter(b), info, watched)
 
     def add_orbit_start(
         self, label: str, positions: np.ndarray, b: float, period: float
@@ -270,22 +253,26 @@ class Diagram:
         u = orbits.pack(
             found.positions, found.period, found.drift / found.period, found.turn / found.period
         )
+        info = {"kind": "periodic", "reference": orbits.reference.tolist(), "b": b}
+        watched = orbit_detectors(symmetric=ct.POOLED not in orbits.stability(u, p))
+        return self._both_ways(label, u, p, info, watched)
+
+    def _both_ways(
+        self, label: str, u: np.ndarray, p: float, info: dict, watched: tuple[ct.Detector, ...]
+    ) -> list[str]:
+        """Branches ``label+`` and ``label-`` through the point ``u`` at ``p`` (increasing and
+        decreasing B), with the detectors ``watched``; ``info`` their entry in ``diagram.json``
+        (``kind`` ``periodic`` for orbits) besides their start."""
+        names = [f"{label}+", f"{label}-"]
+        periodic = info.get("kind") == "periodic"
         for name, direction in zip(names, (1, -1), strict=True):
-            self.parents[name] = {
-                "start": label,
-                "parent": None,
-                "kind": "periodic",
-                "reference": orbits.reference.tolist(),
-                "b": b,
-            }
-            problem = self.problem(name)
-            blocks = problem.stability(u, p)
+            self.parents[name] = {"start": label, "parent": None, **info}
             branch = ct.start(
-                problem.problem(),
+                self.problem(name).problem(),
                 u,
                 p,
-                self.options(periodic=True),
-                detectors=orbit_detectors(symmetric=ct.POOLED not in blocks),
+                self.options(periodic=periodic),
+                detectors=watched,
                 direction=direction,
                 name=name,
             )

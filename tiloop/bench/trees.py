@@ -1,5 +1,6 @@
-"""Run a bench script with the tiloop of another tree (an older commit's worktree), for the
-baseline rows that benches measure beside this checkout, and name a tree's commit."""
+"""Run a script with the tiloop of another tree (an older commit's worktree or archive), for
+the baseline rows that benches measure beside this checkout and the bitwise fingerprints of
+the suite, and name a tree's commit."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 IMPORT_FROM = """
 import importlib.abc, importlib.machinery, importlib.util, runpy, sys
@@ -26,9 +27,13 @@ class FromBase(importlib.abc.MetaPathFinder):
 sys.meta_path.insert(0, FromBase())
 sys.path.insert(0, str(__import__("pathlib").Path(sys.argv[0]).parent))
 runpy.run_path(sys.argv[0], run_name="__main__")
+import tiloop.kernels, tiloop.viz
+for module in (tiloop, tiloop.kernels, tiloop.viz):
+    assert module.__file__.startswith(base), f"{module.__name__} from {module.__file__}"
 """
-"""Runs a script (argv[2], its further arguments after it) with tiloop imported from the tree
-argv[1]."""
+"""For ``python -c``: runs a script (argv[2], its further arguments after it, its folder on the
+path) with every ``tiloop`` module taken from the tree argv[1], and fails where one came from
+elsewhere."""
 
 
 def run_in(tree: Path, script: str | Path, *args: str) -> str:
