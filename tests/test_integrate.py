@@ -342,3 +342,38 @@ def test_a_schedule_is_the_stepwise_bdfs_only(loop):
             lambda *a: None,
             schedule=Schedule(),
         )
+
+
+@pytest.mark.parametrize("contact", [True, False], ids=["contact", "lubrication-only"])
+def test_a_step_into_touching_beads_is_shortened_not_a_failure(loop, contact, monkeypatch):
+    """A step that ends with two non-bonded beads touching, where none was within the
+    watched gap at its start (a fold closing in one step) or with a contact model (whose force
+    diverges there: the step overshot), is rejected and retried shorter, counted as a gap
+    rejection; the run goes on."""
+    from tiloop.dynamics import integrate as integ
+
+    effects = {"contact": True, "contact_strength": 1.0, "contact_range": 1e-4}
+    text = small_loop(run={"t_end": 20.0}, effects=effects if contact else {})
+    system = build(S.loads(text))
+    y0 = initial_positions(S.loads(text)).ravel()
+    frame = MovingFrame.at(system, 0.0, y0)
+    solver = StepwiseBDF(system, frame, 0.0, frame.local(y0), 20.0, 1e-6, 1e-8)
+    solver.step()
+    real, calls = solver._bdf_step, []
+
+    def overshooting(in_contact: bool):
+        calls.append(solver.h_abs)
+        success, message = real(in_contact)
+        if len(calls) == 1:  # bead 6 laid onto bead 0 (a non-bonded pair of the ring)
+            r = solver.y.reshape(-1, 3).copy()
+            r[6] = r[0] + [2.0 * integ.RADIUS - 1e-9, 0.0, 0.0]
+            solver.y = r.ravel()
+        return success, message
+
+    monkeypatch.setattr(solver, "_bdf_step", overshooting)
+    assert solver._gaps(solver.y).min() > integ.GAP_WATCH
+    success, message = solver._step_impl()
+    assert success, message
+    assert solver.gap_rejections == 1 and len(calls) == 2
+    assert calls[1] == pytest.approx(0.45 * calls[0], rel=1e-12)
+    assert solver._gaps(solver.y).min() > integ.GAP_FLOOR

@@ -683,14 +683,19 @@ class StepwiseBDF(BDF):
         so. A contact model (``[effects] contact``) sets a physical floor: inside its range the
         gap is held by the contact force, whose stiffness is in the Jacobian, and only the
         approach down to that range is controlled (the shrink of ``max(gap, contact_range)``).
+
+        A step that ends with a gap below :data:`GAP_FLOOR` where no pair was within
+        :data:`GAP_WATCH` (a pair that went from beyond it to touching in one step), or with a
+        contact model at all (its force diverges at touching: such a gap is the step
+        overshooting the contact, as the certified row at B = 33746 did at t = 7567), is
+        rejected and shortened, not taken for an approach the model cannot resolve.
         """
         gaps = self._gaps(self.y)
         close = gaps < GAP_WATCH
-        if not np.any(close):
-            return self._bdf_step(contact=False)
+        watched = bool(np.any(close))
         floor = self.system.contact_range
-        contact = floor > 0.0
-        held = np.maximum(gaps[close], floor) if contact else gaps[close]
+        contact = floor > 0.0 and watched
+        held = np.maximum(gaps[close], floor) if floor > 0.0 else gaps[close]
         saved = self._save()
         while True:
             if contact:
@@ -699,11 +704,16 @@ class StepwiseBDF(BDF):
             if not success:
                 return success, message
             new = self._gaps(self.y)
-            if contact:
+            touching = bool(new.size) and np.min(new) < GAP_FLOOR
+            if not watched and not touching:
+                return success, message
+            if not watched or (touching and floor > 0.0):
+                shrink = 0.0
+            elif floor > 0.0:
                 shrink = np.min(np.maximum(new[close], floor) / held)
             else:
                 shrink = np.min(new[close] / held)
-            if shrink >= GAP_SHRINK and np.min(new) >= GAP_FLOOR:
+            if shrink >= GAP_SHRINK and not touching:
                 return success, message
             if shrink >= GAP_SHRINK:
                 k = int(np.argmin(new))
