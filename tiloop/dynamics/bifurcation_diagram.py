@@ -64,10 +64,13 @@ ORBIT_OPTIONS = ct.Options(
     max_points=ORBIT_POINTS,
     tol=1e-8,
     max_iterations=6,
-    locate_tol=1e-8,
+    locate_tol=1e-6,
 )
 """Continuation settings of orbit branches (arclength in ``(x0, T / 100, v, omega, sigma,
-ln B)``); closure tolerance 1e-8 d, a multiplier located where ``|mu| - 1`` is below 1e-8."""
+ln B)``); closure tolerance 1e-8 d, a multiplier located where ``|mu| - 1`` is below 1e-6.
+The flow maps behind a multiplier hold it to about 1e-7 (their global error at rtol 1e-9):
+with 1e-8 the location of the study's rocking orbits bisected on, a variational integration
+and the multipliers a trial, for over 40 CPU-minutes."""
 
 SWITCHED = ("pitchfork",)
 
