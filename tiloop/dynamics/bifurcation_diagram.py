@@ -18,6 +18,7 @@ one.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import os
@@ -168,7 +169,12 @@ class Diagram:
         for name in self.parents:
             path = self._path(name)
             if path.exists():
-                self.branches[name] = ct.Branch.load(path)
+                branch = ct.Branch.load(path)
+                # the location tolerance is the diagram's, as it is now, not the branch's past
+                periodic = self.parents[name].get("kind") == "periodic"
+                tol = self.options(periodic).locate_tol
+                branch.options = dataclasses.replace(branch.options, locate_tol=tol)
+                self.branches[name] = branch
 
     def _say(self, line: str) -> None:
         if self.log is not None:
