@@ -167,6 +167,29 @@ def orbit_family(rows: list[dict], points: list[dict], prefix: str, name: str) -
     return text
 
 
+def rocking_end(torus: dict | None, points: list[dict], rocking: list[dict]) -> str:
+    """Where the rocking orbits lose their stability: a torus point, or a multiplier leaving
+    the unit circle near +1 (``fold_of_cycles`` on the pooled block), which is no fold where
+    the branch goes on increasing in B through it, or nothing yet."""
+    if torus:
+        return describe(torus)
+    crossing = first(points, "fold_of_cycles", "s1")
+    if crossing is None:
+        return "no torus point or multiplier through +1 on the rocking orbits computed"
+    b = float(crossing["B"])
+    below = [float(r["B"]) for r in rocking if float(r["B"]) < b]
+    above = [float(r["B"]) for r in rocking if float(r["B"]) > b]
+    if below and above:
+        mu = float(crossing["multiplier"]) if crossing.get("multiplier") else math.nan
+        return (
+            f"the rocking orbits lose their stability at {b:.6g}: a multiplier leaves the unit "
+            f"circle near +1 ({mu:.6g} at the located point, where the count of unstable "
+            f"multipliers changes), and the branch goes on in B through it ({max(below):.6g} "
+            f"to {min(above):.6g}): not a fold; the orbits beyond are unstable"
+        )
+    return describe(crossing)
+
+
 def model_cells(model: str, folder: Path) -> dict[str, str]:
     """The computed answer for every boundary of :data:`PAPER`, for one model."""
     rows, points = read(folder / "branches.csv"), read(folder / "points.csv")
@@ -191,11 +214,7 @@ def model_cells(model: str, folder: Path) -> dict[str, str]:
     return {
         "vertical -> tilted": describe(pitchfork),
         "tilted -> rocking": describe(tilted_hopf) + rocking_text,
-        "rocking -> GRTT": (
-            describe(torus)
-            if torus
-            else "no torus point located on the rocking orbits computed" + rocking_text
-        ),
+        "rocking -> GRTT": rocking_end(torus, points, rocking) + rocking_text,
         "GRTT -> frozen rotating": (
             f"frozen rotating {fr_text} (lower end: {describe(fr_lower)}); coexists with the "
             f"rocking/GRTT attractor there; runs: GRTT {mode_range(model, 'grtt')}, frozen "
