@@ -82,7 +82,6 @@ class FlowMap:
         FlowError
             Where the integration fails.
         """
-        self.maps += 1
         x = np.asarray(x, dtype=np.float64).reshape(-1, 3)
         if schedule is not None and schedule.recorded:
             try:
@@ -95,6 +94,7 @@ class FlowMap:
     def _integrated(
         self, x: np.ndarray, times: np.ndarray, schedule: Schedule | None
     ) -> np.ndarray:
+        self.maps += 1
         frames: list[np.ndarray] = [x]
 
         def keep(block_times: np.ndarray, positions: np.ndarray, state: State | None) -> None:

@@ -206,9 +206,9 @@ def shoot(
     first one's steps (:class:`tiloop.dynamics.integrate.Schedule`): an adaptive map jumps by
     up to its global error (about 3e-7 d over a swinging loop's period at rtol 1e-9) where a
     step changes, which stalled the closure there; on one schedule it closes to 1e-11 d in
-    two iterations. A step is limited to :data:`MAX_STEP`
-    and halved (at most :data:`HALVINGS` times, a flow map each) until the closure decreases;
-    where no halving does, the best point is kept.
+    two iterations. A step is limited to :data:`MAX_STEP` and halved (at most
+    :data:`HALVINGS` times, a flow map each) until the closure decreases; where no halving
+    does, the best point is kept.
 
     Parameters
     ----------
