@@ -225,8 +225,8 @@ def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(r
     """Switched onto at RPY's Hopf point (B_c = 14336.14), the branch of rocking orbits lies
     on the side where the tilted state is unstable, its orbits stable (a supercritical
     Hopf bifurcation), their squared amplitude linear in B - B_c near it: a^2 / (B - B_c)
-    constant to 2 % over the first points, the period 2 pi / omega_H at B_c (RPY's branch has
-    a fold of cycles near 14799, beyond the points tested)."""
+    constant to 2 % over the first points, the period 2 pi / omega_H at B_c (on RPY's branch a
+    real multiplier passes +1 near 14799, beyond the points tested, the branch going on)."""
     diagram = rpy_orbits
     rows = [r for r in diagram.rows() if r["kind"] == "periodic"]
     assert len(rows) >= 4, [r["B"] for r in diagram.rows()]
@@ -247,16 +247,20 @@ def test_orbits_born_at_the_hopf_point_grow_as_the_square_root_of_the_distance(r
 
 @pytest.mark.slow
 def test_leading_multiplier_of_an_unstable_orbit_is_a_perturbations_growth(rpy_orbits):
-    """Beyond the rocking branch's fold of cycles a real multiplier above 1 makes the orbits
-    unstable. On the last orbit computed, a 1e-5 d displacement along that multiplier's
-    eigenvector returns one period later in a tight run (rtol 1e-10), the orbit's drift and
-    turn undone, grown by mu - 1 to 1 % of mu - 1."""
+    """Beyond 14799 a real multiplier above 1 makes the rocking orbits unstable (located
+    as the pooled block's ``fold_of_cycles``; the fold test does not fire: no fold in B). On
+    the last orbit computed, a 1e-5 d displacement along that multiplier's eigenvector returns
+    one period later in a tight run (rtol 1e-10), the orbit's drift and turn undone, grown by
+    mu - 1 to 1 % of mu - 1."""
     from tiloop.dynamics.floquet import monodromy
     from tiloop.dynamics.flow import FlowMap
     from tiloop.dynamics.orbit import turn_matrix
 
     diagram = rpy_orbits
-    assert any(p["kind"] == "fold_of_cycles" for p in diagram.points()), diagram.points()
+    crossing = [p for p in diagram.points() if p["kind"] == "fold_of_cycles"]
+    assert len(crossing) == 1, diagram.points()
+    assert crossing[0]["B"] == pytest.approx(14798.54, abs=0.05)
+    assert not any(p["kind"] == "fold" for p in diagram.points() if p["branch"] == "s0+.hopf1")
     branch = diagram.branches["s0+.hopf1"]
     point = branch.points[-1]
     orbits = diagram.problem("s0+.hopf1")

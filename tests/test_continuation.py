@@ -19,12 +19,7 @@ from tiloop.dynamics import continuation as cont
 LOCATE = 1e-6
 """Tolerance of every location (the engine's default ``locate_tol``)."""
 
-ORBIT_DETECTORS = (
-    bif.Fold(),
-    bif.FoldOfCycles(trivial=1),
-    bif.PeriodDoubling(trivial=1),
-    bif.Torus(trivial=1),
-)
+ORBIT_DETECTORS = (bif.Fold(), bif.UnitCircle(trivial=1))
 """The detectors of an orbit branch whose multipliers include the trivial one."""
 
 STEADY_DETECTORS = (bif.Fold(), bif.Hopf(), bif.Pitchfork())
@@ -367,10 +362,8 @@ def test_symmetry_breaking_of_an_orbit_and_the_switch():
     )
     blocks = {"symmetric": [0, 1], "antisymmetric": [2, 3]}
     detectors = (
-        bif.SymmetryBreaking(),
-        bif.FoldOfCycles(block="symmetric", trivial=1),
-        bif.PeriodDoubling(trivial=1),
-        bif.Torus(),
+        bif.UnitCircle(block="antisymmetric", positive="symmetry_breaking"),
+        bif.UnitCircle(block="symmetric", trivial=1),
     )
     branch, shooting = orbit_branch(field, detectors, blocks=blocks)
     assert kinds(branch) == ["symmetry_breaking"]
@@ -408,7 +401,7 @@ def test_fold_of_cycles():
 
     shooting = Shooting(f, f_x, lambda x, p: x.copy(), 2, section=1, project=True)
     problem = shooting.problem()
-    detectors = (bif.Fold(), bif.FoldOfCycles(), bif.PeriodDoubling(), bif.Torus())
+    detectors = (bif.Fold(), bif.UnitCircle())
     options = cont.Options(step=0.05, max_step=0.2, p_max=-0.6, tol=1e-9)
     r0 = math.sqrt(1.0 + math.sqrt(0.4))
     u0 = np.array([r0, 0.0, 2 * math.pi])
@@ -497,13 +490,10 @@ CROSSINGS = {
     "hopf": ({"all": [-0.1 + 1j, -0.1 - 1j, -2.0]}, {"all": [0.1 + 1j, 0.1 - 1j, -2.0]}, 1, 1),
     "pitchfork": ({"antisymmetric": [-0.2], "symmetric": [0.5]},
                   {"antisymmetric": [0.2], "symmetric": [0.5]}, 1, 1),
-    "fold_of_cycles": ({"all": [0.9, 0.1, -3.0]}, {"all": [1.1, 0.1, -3.0]}, 1, 1),
-    "period_doubling": ({"all": [-0.9, 0.1, 3.0]}, {"all": [-1.1, 0.1, 3.0]}, 1, 1),
-    "torus": ({"all": [0.9j, -0.9j, 0.5]}, {"all": [1.1j, -1.1j, 0.5]}, 1, 1),
-    "symmetry_breaking": ({"antisymmetric": [0.9], "symmetric": [1.2]},
-                          {"antisymmetric": [1.1], "symmetric": [1.2]}, 1, 1),
+    "multiplier": ({"all": [0.9, 0.1, -3.0]}, {"all": [1.1, 0.1, -3.0]}, 1, 1),
 }  # fmt: skip
-"""Per kind: stability before and after a crossing, and the tangent's p component at each."""
+"""Per detector kind: stability before and after a crossing, and the tangent's p component at
+each."""
 
 
 @pytest.mark.parametrize("kind", sorted(bif.DETECTORS))
@@ -513,19 +503,100 @@ def test_every_detector_reads_its_crossing(kind):
     assert set(CROSSINGS) == set(bif.DETECTORS)
     detector = bif.DETECTORS[kind]()
     before, after, t0, t1 = CROSSINGS[kind]
-    readings = []
-    for stability, tp in ((before, t0), (after, t1)):
-        point = cont.Point(
-            np.zeros(1),
-            0.0,
-            np.array([math.sqrt(1 - tp**2), tp]),
-            stability={k: np.array(v, dtype=complex) for k, v in stability.items()},
-        )
-        readings.append(detector.evaluate(point))
+    readings = [detector.evaluate(stability_point(s, tp)) for s, tp in ((before, t0), (after, t1))]
     assert readings[0].count != readings[1].count
     assert readings[0].value * readings[1].value < 0.0
     assert cont.detector_from_spec(detector.spec()) == detector
     assert detector.label.startswith(kind)
+
+
+def stability_point(stability, tp=1.0):
+    """A point with the given stability blocks and the tangent's p component ``tp``."""
+    return cont.Point(
+        np.zeros(1),
+        0.0,
+        np.array([math.sqrt(1 - tp**2), tp]),
+        stability={k: np.array(v, dtype=complex) for k, v in stability.items()},
+    )
+
+
+MULTIPLIER_CROSSINGS = {
+    "fold_of_cycles": ("all", [0.9, 0.1], [1.1, 0.1], 1),
+    "period_doubling": ("all", [-0.9, 0.1], [-1.1, 0.1], 1),
+    "torus": ("all", [0.6 + 0.7j, 0.6 - 0.7j], [0.7 + 0.8j, 0.7 - 0.8j], 2),
+    "symmetry_breaking": ("antisymmetric", [0.9], [1.1], 1),
+}  # fmt: skip
+"""Per kind: the block, its multipliers before and after the crossing, the change of count."""
+
+
+@pytest.mark.parametrize("kind", sorted(MULTIPLIER_CROSSINGS))
+def test_the_crossing_multiplier_names_the_point(kind):
+    """UnitCircle: the count changes by the multipliers that leave the circle (two for a
+    pair), the value changes sign, and the crossing multiplier gives the kind."""
+    block, before, after, change = MULTIPLIER_CROSSINGS[kind]
+    positive = "symmetry_breaking" if block == "antisymmetric" else "fold_of_cycles"
+    detector = bif.UnitCircle(block=block, positive=positive)
+    lo, hi = (detector.evaluate(stability_point({block: v})) for v in (before, after))
+    assert hi.count - lo.count == change and lo.value * hi.value < 0.0
+    assert detector.kind_of(lo.eigenvalue) == detector.kind_of(hi.eigenvalue) == kind
+
+
+def test_a_pair_meeting_the_real_axis_changes_no_count():
+    """Two multipliers outside the circle stay two when the complex pair they were becomes
+    two real ones (a test by type saw a pair vanish and real ones appear there)."""
+    detector = bif.UnitCircle()
+    pair = detector.evaluate(stability_point({"all": [1.01 + 0.01j, 1.01 - 0.01j, 0.5]}))
+    real = detector.evaluate(stability_point({"all": [1.03, 1.005, 0.5]}))
+    assert pair.count == real.count == 2
+    with pytest.raises(ValueError, match="positive must be"):
+        bif.UnitCircle(positive="torus")
+
+
+def test_a_torus_just_before_the_pair_turns_real():
+    """v' = A(p) v, A = [[p, 1], [p - q, p]] beside the cycle (q = 0.01): multipliers
+    exp(2 pi (p +- sqrt(p - q))). The complex pair leaves the circle at p = 0 (a torus,
+    arg mu = 2 pi sqrt(q)), meets the real axis outside it at p = q, and the smaller real
+    multiplier comes back through +1 at p = (1 - sqrt(1 - 4 q)) / 2: two crossings in one
+    step of the branch, both located (to LOCATE), the first named a torus."""
+    q = 0.01
+
+    def plane(p):
+        return np.array([[p, 1.0], [p - q, p]])
+
+    field = cycle_with_plane(
+        lambda xy, v, p: plane(p) @ v,
+        lambda xy, v, p: (np.zeros((2, 2)), plane(p)),
+        lambda xy, v, p: np.array([v[0], v[0] + v[1]]),
+    )
+    branch, _ = orbit_branch(field, ORBIT_DETECTORS)
+    assert kinds(branch) == ["torus", "fold_of_cycles"], kinds(branch)
+    torus, back = branch.specials
+    assert torus.located and abs(torus.p) < LOCATE
+    assert abs(abs(torus.multiplier) - 1.0) < LOCATE
+    assert abs(abs(np.angle(torus.multiplier)) - 2 * math.pi * math.sqrt(q)) < 1e-5
+    assert back.located and abs(back.p - (1 - math.sqrt(1 - 4 * q)) / 2) < LOCATE
+    assert abs(back.multiplier - 1.0) < LOCATE
+
+
+def test_redetect_locates_what_new_test_functions_see():
+    """A branch continued with the fold test only, then watched by UnitCircle: the torus of
+    the toy above is located between its stored points as if it had been watched all along."""
+    q = 0.01
+
+    def plane(p):
+        return np.array([[p, 1.0], [p - q, p]])
+
+    field = cycle_with_plane(
+        lambda xy, v, p: plane(p) @ v,
+        lambda xy, v, p: (np.zeros((2, 2)), plane(p)),
+        lambda xy, v, p: np.array([v[0], v[0] + v[1]]),
+    )
+    branch, shooting = orbit_branch(field, (bif.Fold(),))
+    assert not branch.specials
+    cont.redetect(shooting.problem(), branch, ORBIT_DETECTORS)
+    assert kinds(branch) == ["torus", "fold_of_cycles"]
+    assert abs(branch.specials[0].p) < LOCATE
+    assert all("multiplier" in point.counts for point in branch.points)
 
 
 def test_misuse_raises():
@@ -557,3 +628,13 @@ def test_a_start_off_the_branch_is_a_result():
     assert branch.status == cont.NOT_STARTED and not branch.points
     with pytest.raises(ValueError, match="no point"):
         cont.extend(problem, branch)
+
+
+def test_a_pair_split_at_plus_one_is_a_real_crossing():
+    """A crossing multiplier within ``resonance_tol`` of 1 is named as a real one through +1
+    (the split pair of a real multiplier meeting the trivial one), a pair farther out a
+    torus."""
+    assert bif.UnitCircle().kind_of(0.99999977 - 6.8e-4j) == "fold_of_cycles"
+    broken = bif.UnitCircle(block="antisymmetric", positive="symmetry_breaking")
+    assert broken.kind_of(1.0 + 6.8e-4j) == "symmetry_breaking"
+    assert bif.UnitCircle().kind_of(np.exp(0.05j)) == "torus"

@@ -182,10 +182,12 @@ def rocking_end(torus: dict | None, points: list[dict], rocking: list[dict]) -> 
     if below and above:
         mu = float(crossing["multiplier"]) if crossing.get("multiplier") else math.nan
         return (
-            f"the rocking orbits lose their stability at {b:.6g}: a multiplier leaves the unit "
-            f"circle near +1 ({mu:.6g} at the located point, where the count of unstable "
-            f"multipliers changes), and the branch goes on in B through it ({max(below):.6g} "
-            f"to {min(above):.6g}): not a fold; the orbits beyond are unstable"
+            f"the rocking orbits lose their stability at {b:.6g}: a real multiplier passes +1 "
+            f"({mu:.6g} at the located point: it meets the trivial multiplier there), no "
+            "complex pair left the circle before it (no torus), and the branch goes on in B "
+            f"through it ({max(below):.6g} to {min(above):.6g}): not a fold but a branch point "
+            "of the rocking orbits (a break of their symmetry, mirror and half a period, is the "
+            "likely kind; the branch it starts is not computed); the orbits beyond are unstable"
         )
     return describe(crossing)
 

@@ -5,10 +5,10 @@ The detectors (:class:`tiloop.dynamics.continuation.Detector`) read a point of a
 - steady states: :class:`Fold` (the ``p`` component of the tangent changes sign), :class:`Hopf`
   (a complex pair of eigenvalues crosses the imaginary axis), :class:`Pitchfork` (a real
   eigenvalue of the antisymmetric block crosses zero: the mirror breaks);
-- periodic orbits, from their Floquet multipliers: :class:`FoldOfCycles` (a real multiplier
-  through +1), :class:`PeriodDoubling` (a real multiplier through -1), :class:`Torus`
-  (a complex pair through ``|mu| = 1``, Neimark-Sacker), :class:`SymmetryBreaking` (a real
-  multiplier of the antisymmetric block through +1). The trivial multiplier 1 of the flow
+- periodic orbits, from their Floquet multipliers: :class:`UnitCircle` (a multiplier through
+  ``|mu| = 1``, named by the crossing one: a complex pair a torus (Neimark-Sacker), a real one
+  through -1 a period doubling, through +1 a fold of cycles, or in the antisymmetric block the
+  symmetry breaking of a mirror-symmetric orbit). The trivial multiplier 1 of the flow
   direction is excluded by the caller, or by ``trivial``: that many multipliers nearest 1 are
   dropped before testing.
 
@@ -163,84 +163,66 @@ class Pitchfork(_Spectral):
 
 
 @dataclass(frozen=True)
-class FoldOfCycles(_Multipliers):
-    """A real positive multiplier through +1 (pass ``block="symmetric"`` where the
-    multipliers come per parity block, so that a symmetry breaking is not taken for one).
+class UnitCircle(_Multipliers):
+    """Floquet multipliers through the unit circle; the crossing one names the point.
+
+    Every multiplier is a candidate, each of a complex pair on its own, with the coordinate
+    ``|mu| - 1``: the count (multipliers outside the circle) changes only where one crosses
+    it, not where a complex pair meets the real axis and goes on as two real multipliers (a
+    test by type would see a pair vanish there and two real ones appear, already outside the
+    circle where the pair left it just before). The kind is read off the crossing multiplier:
+    a complex pair (``|Im| > imag_tol``) is a torus (Neimark-Sacker) bifurcation, a real
+    negative one a period doubling, a real positive one a fold of cycles, or in the
+    antisymmetric block of a mirror-symmetric orbit its symmetry breaking (``positive``).
+    A real multiplier through +1 meets the flow direction's trivial one there: the two split
+    as ``1 +- sqrt(delta)`` or ``1 +- i sqrt(delta)`` for a perturbation ``delta`` of the
+    monodromy, so the value jumps across zero by about 1e-3 at the crossing (the loop's
+    orbits, rtol 1e-9), or a pair crosses close to 1, while the count locates it in ``p`` to
+    the bracket's width (or to the width in ``p`` of the split).
+
+    Parameters
+    ----------
+    positive : str
+        The kind of a real positive multiplier through +1: ``fold_of_cycles`` or
+        ``symmetry_breaking``.
+    resonance_tol : float
+        ``|mu - 1|`` below which a crossing multiplier is named as a real one through +1
+        even where it comes as a complex pair: the split pair ``1 +- i sqrt(delta)`` of a
+        real multiplier meeting the trivial one (the loop's rocking orbits cross as
+        ``1 +- 6.8e-4 i``), whose torus would have a second period of 1e4 periods.
 
     Examples
     --------
-    >>> FoldOfCycles(trivial=1).trivial
-    1
+    >>> UnitCircle(block="antisymmetric", positive="symmetry_breaking").label
+    'multiplier[antisymmetric]'
+    >>> UnitCircle().kind_of(-1.0 + 0j), UnitCircle().kind_of(0.8 + 0.6j)
+    ('period_doubling', 'torus')
     """
 
-    kind = "fold_of_cycles"
+    kind = "multiplier"
+    counts_crossings = True
+    positive: str = "fold_of_cycles"
+    resonance_tol: float = 1e-2
+
+    def __post_init__(self) -> None:
+        if self.positive not in ("fold_of_cycles", "symmetry_breaking"):
+            raise ValueError(
+                f"positive must be 'fold_of_cycles' or 'symmetry_breaking', got {self.positive!r}"
+            )
 
     def _candidates(self, point: Point) -> tuple[np.ndarray, np.ndarray]:
         values = self._values(point)
-        real = values[(np.abs(values.imag) <= self.imag_tol) & (values.real > 0.0)]
-        return real.real - 1.0, real
+        return np.abs(values) - 1.0, values
 
-
-@dataclass(frozen=True)
-class PeriodDoubling(_Multipliers):
-    """A real negative multiplier through -1 (flip); its coordinate is ``|mu| - 1``.
-
-    Examples
-    --------
-    >>> PeriodDoubling().kind
-    'period_doubling'
-    """
-
-    kind = "period_doubling"
-
-    def _candidates(self, point: Point) -> tuple[np.ndarray, np.ndarray]:
-        values = self._values(point)
-        real = values[(np.abs(values.imag) <= self.imag_tol) & (values.real < 0.0)]
-        return -real.real - 1.0, real
-
-
-@dataclass(frozen=True)
-class Torus(_Multipliers):
-    """A complex pair of multipliers (``Im > imag_tol``) through the unit circle
-    (Neimark-Sacker); its coordinate is ``|mu| - 1``.
-
-    Examples
-    --------
-    >>> Torus().kind
-    'torus'
-    """
-
-    kind = "torus"
-
-    def _candidates(self, point: Point) -> tuple[np.ndarray, np.ndarray]:
-        values = self._values(point)
-        pairs = values[values.imag > self.imag_tol]
-        return np.abs(pairs) - 1.0, pairs
-
-
-@dataclass(frozen=True)
-class SymmetryBreaking(_Multipliers):
-    """A real positive multiplier of the antisymmetric block (``block``) through +1: a
-    symmetric orbit loses its mirror.
-
-    Examples
-    --------
-    >>> SymmetryBreaking().label
-    'symmetry_breaking[antisymmetric]'
-    """
-
-    kind = "symmetry_breaking"
-    block: str | None = "antisymmetric"
-
-    def _candidates(self, point: Point) -> tuple[np.ndarray, np.ndarray]:
-        values = self._values(point)
-        real = values[(np.abs(values.imag) <= self.imag_tol) & (values.real > 0.0)]
-        return real.real - 1.0, real
+    def kind_of(self, eigenvalue: complex) -> str:
+        """``torus``, ``period_doubling`` or :attr:`positive` for the crossing multiplier."""
+        if abs(eigenvalue.imag) > self.imag_tol and abs(eigenvalue - 1.0) >= self.resonance_tol:
+            return "torus"
+        return self.positive if eigenvalue.real > 0.0 else "period_doubling"
 
 
 DETECTORS: dict[str, type[Detector]] = {
-    cls.kind: cls
-    for cls in (Fold, Hopf, Pitchfork, FoldOfCycles, PeriodDoubling, Torus, SymmetryBreaking)
+    cls.kind: cls for cls in (Fold, Hopf, Pitchfork, UnitCircle)
 }
 """Every detector, by the kind of special point it detects."""
 

@@ -94,26 +94,16 @@ as the same point (both located to about 1e-9)."""
 
 
 def orbit_detectors(symmetric: bool) -> tuple[ct.Detector, ...]:
-    """The test functions of a branch of periodic orbits: per parity block for an orbit
-    through a mirror-symmetric point (its symmetry breaking in the antisymmetric one), pooled
-    otherwise."""
+    """The test functions of a branch of periodic orbits: the multipliers through the unit
+    circle per parity block for an orbit through a mirror-symmetric point (a real one of the
+    antisymmetric block through +1 its symmetry breaking), pooled otherwise."""
     if symmetric:
         return (
             bf.Fold(),
-            bf.FoldOfCycles(block="symmetric"),
-            bf.PeriodDoubling(block="symmetric"),
-            bf.PeriodDoubling(block="antisymmetric"),
-            bf.Torus(block="symmetric"),
-            bf.Torus(block="antisymmetric"),
-            bf.SymmetryBreaking(block="antisymmetric"),
+            bf.UnitCircle(block="symmetric"),
+            bf.UnitCircle(block="antisymmetric", positive="symmetry_breaking"),
         )
-    pooled = ct.POOLED
-    return (
-        bf.Fold(),
-        bf.FoldOfCycles(block=pooled),
-        bf.PeriodDoubling(block=pooled),
-        bf.Torus(block=pooled),
-    )
+    return (bf.Fold(), bf.UnitCircle(block=ct.POOLED))
 
 
 def detectors(symmetric: bool) -> tuple[ct.Detector, ...]:
@@ -395,6 +385,7 @@ class Diagram:
         """Continue every branch that can go on, then switch at the branch points and first
         Hopf points found and continue the new branches, until none can go on (or ``points``
         more points are computed: the folder then resumes from there)."""
+        self._watch_as_now()
         while points is None or points > 0:
             open_ = [n for n, b in self.branches.items() if b.status == ct.RUNNING and b.points]
             if not open_:
@@ -426,13 +417,31 @@ class Diagram:
             if branch.status != ct.RUNNING:
                 self._say(f"{name}: ended ({branch.message})")
 
-    def _spent(self, name: str, seconds: float) -> None:
+    def _watch_as_now(self) -> None:
+        """Give every loaded branch of orbits the test functions :func:`orbit_detectors`
+        gives it now (:func:`tiloop.dynamics.continuation.redetect`: the crossings of those
+        it did not have located between its points; a folder written by an older version)."""
+        for name, branch in self.branches.items():
+            if self.parents[name].get("kind") != "periodic" or not branch.points:
+                continue
+            watched = orbit_detectors(symmetric=ct.POOLED not in branch.points[0].stability)
+            if [d.spec() for d in watched] == [d.spec() for d in branch.detectors]:
+                continue
+            cpu = time.process_time()
+            ct.redetect(self.problem(name).problem(), branch, watched)
+            branch.save(self._path(name))
+            self._spent(name, time.process_time() - cpu, points=0)
+            self._say(f"{name}: watched by {', '.join(d.label for d in watched)}")
+            for special in branch.specials:
+                self._say(f"{name}: {_special_line(special)}")
+
+    def _spent(self, name: str, seconds: float, points: int = 1) -> None:
         """Add ``seconds`` of CPU to branch ``name``'s account in ``diagram.json``
         (``cpu_seconds``, with ``cpu_points`` the points they computed, special points'
         locations included in the point they end)."""
         info = self.parents[name]
         info["cpu_seconds"] = info.get("cpu_seconds", 0.0) + seconds
-        info["cpu_points"] = info.get("cpu_points", 0) + 1
+        info["cpu_points"] = info.get("cpu_points", 0) + points
         self._save_index()
 
     def cost(self) -> dict[str, tuple[float, int]]:

@@ -274,7 +274,8 @@ class Detector(ABC):
 
     What a subclass provides:
 
-    1. ``kind``, a class attribute: the kind of special point (``fold``, ``hopf``, ...).
+    1. ``kind``, a class attribute: the kind of special point (``fold``, ``hopf``, ...), or
+       with ``kind_of(eigenvalue)`` the name of a family whose crossing value tells the kind.
     2. ``_candidates(point) -> (coordinates, values)``: for every eigenvalue (or multiplier,
        or the tangent) that can cross, its crossing coordinate (ndarray, shape (K,), float64:
        positive on the unstable side, zero at the special point, continuous along the branch)
@@ -288,6 +289,10 @@ class Detector(ABC):
     """
 
     kind: ClassVar[str] = ""
+    counts_crossings: ClassVar[bool] = False
+    """Whether the count changes only where a candidate crosses (no candidate appears or
+    vanishes along a branch): a location whose bracket closes on a jump of the value is then
+    still the crossing, the jump that of the candidates' own numerics there."""
 
     @property
     def label(self) -> str:
@@ -300,6 +305,11 @@ class Detector(ABC):
 
     def _describe(self, eigenvalue: complex) -> dict[str, float | complex]:
         return {}
+
+    def kind_of(self, eigenvalue: complex) -> str:
+        """The kind of the special point whose crossing value is ``eigenvalue`` (the
+        detector's ``kind``, unless the detector names several)."""
+        return self.kind
 
     def evaluate(self, point: Point) -> Reading:
         """The detector's reading at ``point``.
@@ -720,16 +730,60 @@ def extend(problem: Problem, branch: Branch, steps: int | None = None) -> Branch
             break
         index = len(branch.points) - 1
         for detector in branch.detectors:
-            before = last.counts.get(detector.label)
-            if before is not None and before != readings[detector.label].count:
-                special = _locate(calls, branch, detector, last, point, ds, index)
-                if special is not None:
-                    branch.specials.append(special)
+            branch.specials.extend(_crossings(calls, branch, detector, last, point, ds, index))
         branch.points.append(point)
         taken += 1
         if point.iterations <= options.fast_iterations:
             ds = min(ds * options.grow, options.max_step)
         branch.step = ds
+    return branch
+
+
+def redetect(problem: Problem, branch: Branch, detectors: Sequence[Detector]) -> Branch:
+    """Watch ``branch`` (in place) with ``detectors`` instead of its own.
+
+    Every point's readings are recomputed from its stored stability and tangent (no call of
+    the problem); the special points of detectors no longer watched are dropped, and those of
+    the new ones located between consecutive points where their counts change (the problem's
+    calls, as :func:`extend` makes them). A branch already watched by ``detectors`` is left
+    as it is.
+
+    Parameters
+    ----------
+    problem : Problem
+        The problem the branch was started on.
+    branch : Branch
+    detectors : sequence of Detector
+
+    Returns
+    -------
+    Branch
+        ``branch``.
+    """
+    detectors = _check_labels(detectors)
+    if [d.spec() for d in detectors] == [d.spec() for d in branch.detectors]:
+        return branch
+    old = {d.label: d.spec() for d in branch.detectors}
+    new = [d for d in detectors if old.get(d.label) != d.spec()]
+    kept = {d.label for d in detectors} - {d.label for d in new}
+    points = []
+    for point in branch.points:
+        readings = {d.label: d.evaluate(point) for d in detectors}
+        points.append(
+            dataclasses.replace(
+                point,
+                tests={k: r.value for k, r in readings.items()},
+                counts={k: r.count for k, r in readings.items()},
+            )
+        )
+    branch.points, branch.detectors = points, detectors
+    specials = [s for s in branch.specials if s.label in kept]
+    calls = _Calls(problem, branch.counters)
+    for k, (before, after) in enumerate(zip(points[:-1], points[1:], strict=True)):
+        ds = float(before.tangent @ (after.x - before.x))  # the hyperplane through `after`
+        for detector in new:
+            specials.extend(_crossings(calls, branch, detector, before, after, ds, k))
+    branch.specials = sorted(specials, key=lambda s: s.index)
     return branch
 
 
@@ -754,6 +808,39 @@ class _Trial(NamedTuple):
     reading: Reading
 
 
+CROSSINGS_PER_STEP = 4
+"""Most special points of one detector located between two consecutive points."""
+
+
+def _crossings(
+    calls: _Calls,
+    branch: Branch,
+    detector: Detector,
+    before: Point,
+    after: Point,
+    ds: float,
+    index: int,
+) -> list[SpecialPoint]:
+    """The special points of ``detector`` between consecutive points ``before`` and
+    ``after`` (at arclength ``ds`` along ``before``'s tangent), where its count differs at the
+    two. Where a located crossing leaves a count that still differs from ``after``'s (two
+    crossings in one step: a complex pair leaving the circle and one of the two real
+    multipliers it becomes coming back), the rest of the step is searched again."""
+    found: list[SpecialPoint] = []
+    count = before.counts.get(detector.label)
+    target = after.counts.get(detector.label)
+    for _ in range(CROSSINGS_PER_STEP):
+        if count is None or count == target or not ds > 0.0:
+            break
+        special, rest = _locate(calls, branch, detector, before, after, ds, index)
+        if special is not None:
+            found.append(special)
+        if rest is None:
+            break
+        before, ds, count = rest.point, ds - rest.sigma, rest.reading.count
+    return found
+
+
 def _locate(
     calls: _Calls,
     branch: Branch,
@@ -762,10 +849,12 @@ def _locate(
     after: Point,
     ds: float,
     index: int,
-) -> SpecialPoint | None:
+) -> tuple[SpecialPoint | None, _Trial | None]:
     """The zero of ``detector``'s value between consecutive points ``before`` and ``after``
     (at arclength ``ds`` along ``before``'s tangent), None where the value does not change
-    sign there (its count changed otherwise: two eigenvalues meeting on the real axis)."""
+    sign there (its count changed otherwise: two eigenvalues meeting on the real axis); and
+    the trial at the far side of the crossing where its count is not yet ``after``'s (a
+    further crossing lies beyond it), else None."""
     options = branch.options
     x0, t0 = before.x, before.tangent
 
@@ -782,7 +871,7 @@ def _locate(
 
     def found(end: _Trial, located: bool) -> SpecialPoint:
         return SpecialPoint(
-            kind=detector.kind,
+            kind=detector.kind_of(end.reading.eigenvalue),
             label=detector.label,
             p=end.point.p,
             u=end.point.u,
@@ -797,47 +886,52 @@ def _locate(
 
     lo = _Trial(0.0, before, detector.evaluate(before))
     hi = _Trial(ds, after, detector.evaluate(after))
+    final = hi.reading.count
     width = options.locate_tol * max(1.0, abs(before.p))
 
     def changes_sign(a: _Trial, b: _Trial) -> bool:
         return bool(a.reading.value * b.reading.value <= 0.0)  # False with a NaN
 
+    def one_kind(a: _Trial, b: _Trial) -> bool:  # the nearest candidates of one kind
+        return detector.kind_of(a.reading.eigenvalue) == detector.kind_of(b.reading.eigenvalue)
+
     for _ in range(options.max_locate):  # bisection on the count until the value changes sign
-        if changes_sign(lo, hi) or hi.sigma - lo.sigma <= width:
+        if (changes_sign(lo, hi) and one_kind(lo, hi)) or hi.sigma - lo.sigma <= width:
             break
         mid = trial(0.5 * (lo.sigma + hi.sigma))
         if mid is None:
-            return found(min(lo, hi, key=lambda e: abs(e.reading.value)), located=False)
+            return found(min(lo, hi, key=lambda e: abs(e.reading.value)), located=False), None
         if mid.reading.count != lo.reading.count:
             hi = mid
         else:
             lo = mid
+    rest = hi if hi.sigma < ds and hi.reading.count != final else None
     if not changes_sign(lo, hi):
-        return None
+        return None, rest
     scale = max(abs(lo.reading.value), abs(hi.reading.value))
     a, b = lo, hi  # regula falsi, Illinois: f(a) f(b) <= 0
     fa, fb = a.reading.value, b.reading.value
     for _ in range(options.max_locate):
         best = min(a, b, key=lambda e: abs(e.reading.value))
         if abs(best.reading.value) <= options.locate_tol:
-            return found(best, located=True)
+            return found(best, located=True), rest
         if abs(b.sigma - a.sigma) <= width:
             # a bracket closed on a jump of the value, not on a zero: the nearest candidate
             # changed (a complex pair turned into two real eigenvalues), nothing crossed
-            if abs(best.reading.value) > JUMP * scale:
-                return None
-            return found(best, located=True)
+            if abs(best.reading.value) > JUMP * scale and not detector.counts_crossings:
+                return None, rest
+            return found(best, located=True), rest
         sigma = (a.sigma * fb - b.sigma * fa) / (fb - fa)
         c = trial(sigma)
         if c is None:
-            return found(best, located=False)
+            return found(best, located=False), None
         fc = c.reading.value
         if fc * fb < 0.0:
             a, fa = b, fb
         else:
             fa *= 0.5
         b, fb = c, fc
-    return found(min(a, b, key=lambda e: abs(e.reading.value)), located=False)
+    return found(min(a, b, key=lambda e: abs(e.reading.value)), located=False), None
 
 
 def _arrays(branch: Branch) -> dict[str, np.ndarray]:
