@@ -183,13 +183,29 @@ def rocking_end(torus: dict | None, points: list[dict], rocking: list[dict]) -> 
         mu = float(crossing["multiplier"]) if crossing.get("multiplier") else math.nan
         return (
             f"the rocking orbits lose their stability at {b:.6g}: a real multiplier passes +1 "
-            f"({mu:.6g} at the located point: it meets the trivial multiplier there), no "
-            "complex pair left the circle before it (no torus), and the branch goes on in B "
-            f"through it ({max(below):.6g} to {min(above):.6g}): not a fold but a branch point "
-            "of the rocking orbits (a break of their symmetry, mirror and half a period, is the "
-            "likely kind; the branch it starts is not computed); the orbits beyond are unstable"
+            f"({mu:.6g} at the located point: it meets the multipliers 1 of the drift and "
+            "turn there), no complex pair left the circle before it (no torus), and the branch "
+            f"goes on in B through it ({max(below):.6g} to {min(above):.6g}): not a fold; the "
+            "orbits beyond are unstable"
         )
     return describe(crossing)
+
+
+def grtt(model: str) -> str:
+    """What the unstable rocking orbit past the crossing turns into (``grtt_onset.csv``, by
+    ``grtt_onset.py``), beside the runs' GRTT rows; empty where not computed."""
+    path = HERE / "grtt_onset.csv"
+    row = next((r for r in read(path) if r["model"] == model), None) if path.exists() else None
+    if row is None:
+        return ""
+    return (
+        f"; pushed off its unstable orbit at {float(row['B']):.6g} along the unstable vector "
+        f"(multiplier {float(row['unstable_multiplier']):.6g}), the loop's horizontal drift "
+        f"turns at a steady {float(row['turn_per_period_run']):.4g} rad a period after "
+        f"{row['periods_run']} periods (gyration period {float(row['gyration_period_run']):.6g}"
+        f"; runs: GRTT {mode_range(model, 'grtt')}); Newton's method on the orbit equations "
+        f"from there: {row['closure_from_the_run']} (grtt_onset.md)"
+    )
 
 
 def model_cells(model: str, folder: Path) -> dict[str, str]:
@@ -216,7 +232,7 @@ def model_cells(model: str, folder: Path) -> dict[str, str]:
     return {
         "vertical -> tilted": describe(pitchfork),
         "tilted -> rocking": describe(tilted_hopf) + rocking_text,
-        "rocking -> GRTT": rocking_end(torus, points, rocking) + rocking_text,
+        "rocking -> GRTT": rocking_end(torus, points, rocking) + rocking_text + grtt(model),
         "GRTT -> frozen rotating": (
             f"frozen rotating {fr_text} (lower end: {describe(fr_lower)}); coexists with the "
             f"rocking/GRTT attractor there; runs: GRTT {mode_range(model, 'grtt')}, frozen "
