@@ -552,6 +552,20 @@ def test_a_pair_meeting_the_real_axis_changes_no_count():
         bif.UnitCircle(positive="torus")
 
 
+def pair_turning_real(q):
+    """The cycle with the plane ``v' = A(p) v``, ``A = [[p, 1], [p - q, p]]``: multipliers
+    ``exp(2 pi (p +- sqrt(p - q)))``, a complex pair for ``p < q``, two real ones beyond."""
+
+    def plane(p):
+        return np.array([[p, 1.0], [p - q, p]])
+
+    return cycle_with_plane(
+        lambda xy, v, p: plane(p) @ v,
+        lambda xy, v, p: (np.zeros((2, 2)), plane(p)),
+        lambda xy, v, p: np.array([v[0], v[0] + v[1]]),
+    )
+
+
 def test_a_torus_just_before_the_pair_turns_real():
     """v' = A(p) v, A = [[p, 1], [p - q, p]] beside the cycle (q = 0.01): multipliers
     exp(2 pi (p +- sqrt(p - q))). The complex pair leaves the circle at p = 0 (a torus,
@@ -559,15 +573,7 @@ def test_a_torus_just_before_the_pair_turns_real():
     multiplier comes back through +1 at p = (1 - sqrt(1 - 4 q)) / 2: two crossings in one
     step of the branch, both located (to LOCATE), the first named a torus."""
     q = 0.01
-
-    def plane(p):
-        return np.array([[p, 1.0], [p - q, p]])
-
-    field = cycle_with_plane(
-        lambda xy, v, p: plane(p) @ v,
-        lambda xy, v, p: (np.zeros((2, 2)), plane(p)),
-        lambda xy, v, p: np.array([v[0], v[0] + v[1]]),
-    )
+    field = pair_turning_real(q)
     branch, _ = orbit_branch(field, ORBIT_DETECTORS)
     assert kinds(branch) == ["torus", "fold_of_cycles"], kinds(branch)
     torus, back = branch.specials
@@ -582,15 +588,7 @@ def test_redetect_locates_what_new_test_functions_see():
     """A branch continued with the fold test only, then watched by UnitCircle: the torus of
     the toy above is located between its stored points as if it had been watched all along."""
     q = 0.01
-
-    def plane(p):
-        return np.array([[p, 1.0], [p - q, p]])
-
-    field = cycle_with_plane(
-        lambda xy, v, p: plane(p) @ v,
-        lambda xy, v, p: (np.zeros((2, 2)), plane(p)),
-        lambda xy, v, p: np.array([v[0], v[0] + v[1]]),
-    )
+    field = pair_turning_real(q)
     branch, shooting = orbit_branch(field, (bif.Fold(),))
     assert not branch.specials
     cont.redetect(shooting.problem(), branch, ORBIT_DETECTORS)

@@ -123,12 +123,12 @@ def onset(model: str, periods: int) -> dict:
     found = closed(orbits, x, period, point.p, flow)
     closure_cpu = time.process_time() - cpu - run_cpu
     if found is None:
-        verdict, x_orbit, t_orbit, omega, lead = "not closed", x, math.nan, math.nan, math.nan
+        verdict, t_orbit, omega, lead = "not closed", math.nan, math.nan, math.nan
     else:
-        iterations, u, turn_orbits = found
+        u, turn_orbits = found
         blocks = turn_orbits.stability(u, point.p)
         lead = float(abs(max(np.concatenate(list(blocks.values())), key=abs)))
-        x_orbit, t_orbit, _, omega = turn_orbits.unpack(u)
+        _, t_orbit, _, omega = turn_orbits.unpack(u)
         turning = abs(omega * t_orbit) > 0.5 * abs(turn_run)
         verdict = "a turning orbit" if turning else "back to the rocking orbit"
     state = write_state(
@@ -173,7 +173,7 @@ def closed(orbits, x: np.ndarray, period: float, p: float, flow, iterations: int
     """Newton's method on the orbit equations of :class:`PeriodicOrbits` (the drift, the
     turn and the beads' slide along the loop per period as unknowns, the phase conditions
     about ``x`` itself) from the run's frame ``x`` (N, 3) [d] with the period guess
-    [tau_b]: ``(iterations, u, problem)`` once the closure is below :data:`CLOSURE`, None
+    [tau_b]: ``(u, problem)`` once the closure is below :data:`CLOSURE`, None
     where it does not get there (steps limited to :data:`MAX_STEP` [d])."""
     from tiloop.dynamics.branches import elasto_gravitation
     from tiloop.dynamics.orbit import rigid_fit, shape_velocity, turn_matrix
@@ -199,7 +199,7 @@ def closed(orbits, x: np.ndarray, period: float, p: float, flow, iterations: int
         if not np.isfinite(norm):
             return None
         if norm < CLOSURE:
-            return k, u, problem
+            return u, problem
         step = np.linalg.lstsq(problem.jacobian(u, p), -g, rcond=1e-9)[0]
         longest = float(np.linalg.norm(step[:n3].reshape(-1, 3), axis=1).max())
         u = u + step * min(1.0, MAX_STEP / max(longest, 1e-300))

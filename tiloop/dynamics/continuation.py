@@ -745,8 +745,8 @@ def redetect(problem: Problem, branch: Branch, detectors: Sequence[Detector]) ->
     Every point's readings are recomputed from its stored stability and tangent (no call of
     the problem); the special points of detectors no longer watched are dropped, and those of
     the new ones located between consecutive points where their counts change (the problem's
-    calls, as :func:`extend` makes them). A branch already watched by ``detectors`` is left
-    as it is.
+    calls, as :func:`extend` makes them). A branch already watched by ``detectors`` keeps its
+    special points.
 
     Parameters
     ----------
@@ -761,8 +761,6 @@ def redetect(problem: Problem, branch: Branch, detectors: Sequence[Detector]) ->
         ``branch``.
     """
     detectors = _check_labels(detectors)
-    if [d.spec() for d in detectors] == [d.spec() for d in branch.detectors]:
-        return branch
     old = {d.label: d.spec() for d in branch.detectors}
     new = [d for d in detectors if old.get(d.label) != d.spec()]
     kept = {d.label for d in detectors} - {d.label for d in new}
