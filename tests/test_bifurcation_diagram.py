@@ -58,6 +58,51 @@ def test_derivatives_are_the_central_differences(changes):
     assert np.abs(g_u - exact_u).max() < 1e-6 * np.abs(exact_u).max()
 
 
+def test_orbit_derivatives_are_the_central_differences():
+    """The orbit equations' G_p (the variational equations forced by B dF/dB = -F_el) and G_u
+    (the flow map's exact Jacobian) against central differences, on RPY's tilted state turned
+    by 0.1 rad about x and taken as an orbit of 20 tau_b (its shape relaxing under gravity
+    over the span). G_p: against differences of tight flow maps (rtol 1e-12, Richardson in
+    the step), converging with the Radau steps (8e-6 at 64, 1.2e-7 at 256, of the largest
+    entry); G_u: against differences of the residual (its maps replay one step schedule, so
+    they are smooth in u), to the default steps' truncation error."""
+    from tiloop.dynamics.flow import FlowMap
+    from tiloop.dynamics.orbit_branches import PeriodicOrbits, elastic_force_derivative
+    from tiloop.dynamics.variational import variational
+
+    states, u_s, p = _states(*RPY)
+    r, velocity, omega = states.unpack(u_s)
+    c, a = r.mean(axis=0), 0.1
+    tilt = np.array(
+        [[1.0, 0.0, 0.0], [0.0, math.cos(a), -math.sin(a)], [0.0, math.sin(a), math.cos(a)]]
+    )
+    x0, span = (r - c) @ tilt.T + c, 20.0
+    orbits = PeriodicOrbits(states.scene, r, math.exp(p))
+    u = orbits.pack(x0, span, velocity, omega)
+
+    def difference(h: float) -> np.ndarray:
+        ends = [FlowMap(orbits.system(q), rtol=1e-12, atol=1e-14)(x0, span) for q in (p + h, p - h)]
+        return ((ends[0] - ends[1]) / (2 * h)).ravel()
+
+    reference = (4 * difference(1e-3) - difference(2e-3)) / 3
+    system = orbits.system(p)
+    errors = []
+    for steps in (64, 256):
+        found = variational(
+            system, x0, span, steps=steps, forcing=lambda x: elastic_force_derivative(system, x)
+        )
+        errors.append(np.abs(found.phi[:, -1] - reference).max() / np.abs(reference).max())
+    assert errors[1] < 3e-7 and errors[0] > 20 * errors[1], errors
+    exact_p = orbits.parameter_derivative(u, p)[: x0.size]
+    assert np.abs(exact_p - reference).max() < 2e-5 * np.abs(reference).max()
+
+    direction = np.random.default_rng(2).standard_normal(u.size) * 1e-2
+    h = 1e-4
+    g_u = (orbits.residual(u + h * direction, p) - orbits.residual(u - h * direction, p)) / (2 * h)
+    exact_u = orbits.jacobian(u, p) @ direction
+    assert np.abs(g_u - exact_u).max() < 1e-5 * np.abs(exact_u).max()  # 1.4e-6 measured
+
+
 def test_residual_is_nan_where_the_model_is_undefined():
     """A shape with a bond beyond the FENE range gives NaN, the continuation's failed step."""
     states, u, p = _states(*RPY)

@@ -116,7 +116,7 @@ def monodromy(
     """
     phi = orbit.flow_jacobian
     if phi is None or steps is not None:
-        _, phi = variational(system, orbit.positions, orbit.period, flow, steps)
+        phi = variational(system, orbit.positions, orbit.period, flow, steps).phi
     back = np.kron(np.eye(len(orbit.positions)), turn_matrix(-orbit.turn))
     return back @ phi
 

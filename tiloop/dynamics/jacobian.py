@@ -59,6 +59,9 @@ class Jacobian:
         Process CPU time spent [s].
     method : str
         ``exact`` (the mobility's closed form) or ``differences``.
+    mobility : ndarray, shape (3N, 3N), float64 [d / tau_b per G/N]
+        ``mu`` at the configuration (velocities of other forces held there are ``mu @ f``
+        without another evaluation).
     """
 
     matrix: np.ndarray
@@ -68,6 +71,7 @@ class Jacobian:
     mobility_evaluations: int
     cpu_seconds: float
     method: str = "differences"
+    mobility: np.ndarray | None = None
 
 
 def _column(system: System, r: np.ndarray, f: np.ndarray, k: int, h: float) -> np.ndarray:
@@ -253,6 +257,7 @@ def jacobian(
         mobility_evaluations=system.mobility.evaluations - counted,
         cpu_seconds=time.process_time() - start,
         method=method,
+        mobility=mu,
     )
 
 

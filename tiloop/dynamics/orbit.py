@@ -260,7 +260,8 @@ def shoot(
     x, phi, done = ref, None, 0
     plan = Schedule()
     if iterations > 0:
-        end, phi = variational(system, x, t, flow, schedule=plan)
+        found = variational(system, x, t, flow, schedule=plan)
+        end, phi = found.end, found.phi
     n, n3 = len(ref), ref.size
     g_ref = rotation_generator(ref).ravel()
     g_ref /= np.linalg.norm(g_ref)
@@ -292,7 +293,8 @@ def shoot(
             tn, dn, thn = t + delta[n3], d + delta[n3 + 1 : n3 + 4], theta + delta[n3 + 4]
             try:
                 if halving == 0:
-                    endn, phin = variational(system, xn, tn, flow, schedule=plan)
+                    found = variational(system, xn, tn, flow, schedule=plan)
+                    endn, phin = found.end, found.phi
                 else:  # a flow map only, the Jacobian taken once a halving is kept
                     endn, phin = flow(xn, tn, plan), None
                 gn = float(np.abs(_closure(endn, xn, dn, thn)).max())
@@ -308,7 +310,8 @@ def shoot(
             break
         x, t, d, theta, end, phi, norm = trial
         if phi is None:
-            end, phi = variational(system, x, t, flow, schedule=plan)
+            found = variational(system, x, t, flow, schedule=plan)
+            end, phi = found.end, found.phi
         done = iteration
         if log is not None:
             log(f"shooting Newton iteration {iteration}: closure {norm:.3g} d, period {t:.9g}")

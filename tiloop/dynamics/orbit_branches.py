@@ -17,7 +17,7 @@ its phase condition and unfolding ``sigma`` as for the steady states
 (:mod:`tiloop.dynamics.branches`: the slide's multiplier is 1 to about 1e-9), and
 ``p = ln B``. Its exact derivatives come from one
 integration of the variational equations (:func:`tiloop.dynamics.variational.variational`):
-``d phi_T / d x0`` and, forced by ``dv/dp = -mu F_el``, ``d phi_T / dp``. The stability of a
+``d phi_T / d x0`` and, forced by ``dF/dp = -F_el``, ``d phi_T / dp``. The stability of a
 point is its Floquet multipliers (:func:`tiloop.dynamics.floquet.floquet` of that monodromy),
 per parity block about a mirror plane of ``x0`` where it has one, the slide left out.
 
@@ -44,7 +44,7 @@ from tiloop.dynamics.equilibrium import rotation_generator
 from tiloop.dynamics.flow import FlowError, FlowMap
 from tiloop.dynamics.integrate import Schedule
 from tiloop.dynamics.orbit import PeriodicOrbit, shape_velocity, turn_matrix
-from tiloop.dynamics.variational import variational
+from tiloop.dynamics.variational import Variation, variational
 from tiloop.model import forces as F
 from tiloop.model.scene import Scene
 from tiloop.model.system import System
@@ -53,9 +53,6 @@ T_SCALE = 100.0
 """The period's scale in ``u`` [tau_b]: the unknown is ``T / T_SCALE``, of the size of the bead
 positions' changes along a branch."""
 
-SAMPLES = 32
-"""Shapes of an orbit over one period for its observables (one flow map)."""
-
 SCHEDULE_REACH = 1e-2
 """Largest bead displacement [d], and change of ``ln B``, from the start where the flow maps'
 steps were recorded at which they are replayed (:class:`tiloop.dynamics.integrate.Schedule`):
@@ -63,13 +60,14 @@ Newton's corrections of one point stay within it, on one smooth map; the next po
 predictor leaves it and records anew."""
 
 
-def elastic_velocity(system: System, r: np.ndarray) -> np.ndarray:
-    """``B dv/dB = -mu(r) F_el(r)`` at shape ``r`` (N, 3) [d], shape (3N,) [d / tau_b]: the
-    elastic forces scale with ``1 / B`` (:data:`tiloop.dynamics.branches.ELASTIC`)."""
+def elastic_force_derivative(system: System, r: np.ndarray) -> np.ndarray:
+    """``B dF/dB = -F_el(r)`` at shape ``r`` (N, 3) [d], shape (N, 3) [G/N]: the elastic
+    forces scale with ``1 / B`` (:data:`tiloop.dynamics.branches.ELASTIC`), the mobility not
+    at all."""
     elastic = [force for force in system.forces if force.effect in ELASTIC]
     if not elastic:
-        return np.zeros(r.size)
-    return -system.mobility.velocities(r, F.total(elastic, r)).ravel()
+        return np.zeros_like(r)
+    return -F.total(elastic, r)
 
 
 @dataclass
@@ -89,9 +87,7 @@ class PeriodicOrbits:
     reference: np.ndarray
     b: float
     _systems: dict[float, tuple[System, FlowMap]] = field(default_factory=dict, repr=False)
-    _maps: dict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = field(
-        default_factory=dict, repr=False
-    )
+    _maps: dict[tuple[bytes, float], Variation] = field(default_factory=dict, repr=False)
     _schedule: Schedule = field(default_factory=Schedule, repr=False)
     _recorded_at: tuple[np.ndarray, float] | None = field(default=None, repr=False)
 
@@ -152,9 +148,10 @@ class PeriodicOrbits:
         self._schedule, self._recorded_at = Schedule(), (np.array(x0, dtype=np.float64), p)
         return self._schedule
 
-    def _map(self, u: np.ndarray, p: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """``phi_T(x0)`` and ``[d phi_T / d x0 | d phi_T / dp]``, one variational integration
-        (kept for the point's other calls); None where the flow map fails."""
+    def _map(self, u: np.ndarray, p: float) -> Variation | None:
+        """``phi_T(x0)``, ``[d phi_T / d x0 | d phi_T / dp]`` and the path over the period, one
+        variational integration (kept for the point's other calls); None where the flow map
+        fails."""
         key = (u.tobytes(), float(p))
         if key not in self._maps:
             x0, period, _, _ = self.unpack(u)
@@ -167,7 +164,7 @@ class PeriodicOrbits:
                     x0,
                     period,
                     flow,
-                    forcing=lambda x: elastic_velocity(system, x),
+                    forcing=lambda x: elastic_force_derivative(system, x),
                     schedule=self._plan(x0, p),
                 )
             except (FlowError, ValueError, FloatingPointError, np.linalg.LinAlgError):
@@ -186,7 +183,7 @@ class PeriodicOrbits:
         c = x0.mean(axis=0)
         turned = (x0 - c) @ turn_matrix(omega * period).T
         sigma = float(u[-1])
-        closure = found[0] - turned - c - velocity * period - sigma * self.slide_generator(x0)
+        closure = found.end - turned - c - velocity * period - sigma * self.slide_generator(x0)
         dx = (x0 - self.reference).ravel()
         phases = [self._turn @ dx, self._section @ dx, self._slide @ dx]
         return np.concatenate([closure.ravel(), c, phases])
@@ -196,7 +193,7 @@ class PeriodicOrbits:
         found = self._map(u, p)
         if found is None:
             return np.full((len(u), len(u)), np.nan)
-        end, phi = found
+        end, phi = found.end, found.phi
         x0, period, velocity, omega = self.unpack(u)
         n, n3 = self.beads, 3 * self.beads
         system = self.system(p)
@@ -227,7 +224,7 @@ class PeriodicOrbits:
         if found is None:
             return np.full(len(u), np.nan)
         out = np.zeros(len(u))
-        out[: 3 * self.beads] = found[1][:, -1]
+        out[: 3 * self.beads] = found.phi[:, -1]
         return out
 
     def orbit(self, u: np.ndarray, p: float) -> PeriodicOrbit:
@@ -245,7 +242,7 @@ class PeriodicOrbits:
             iterations=0,
             flows=0,
             cpu_seconds=0.0,
-            flow_jacobian=None if found is None else found[1][:, : 3 * self.beads],
+            flow_jacobian=None if found is None else found.phi[:, : 3 * self.beads],
         )
 
     def stability(self, u: np.ndarray, p: float) -> dict[str, np.ndarray]:
@@ -262,30 +259,32 @@ class PeriodicOrbits:
 
     def observables(self, u: np.ndarray, p: float) -> dict[str, float]:
         """``B``; ``period`` [tau_b]; ``v_z``, ``v_h`` [d / tau_b]; ``omega`` [1 / tau_b];
-        ``theta`` (the mean polar angle over the orbit) and ``theta_range`` [degrees];
-        ``amplitude``, the root mean square of the beads' distance from the orbit's mean shape
-        [d] (from :data:`SAMPLES` shapes of one flow map)."""
+        ``theta`` (the polar angle's time average over the orbit) and ``theta_range``
+        [degrees]; ``amplitude``, the root mean square over the period of the beads' distance
+        from the orbit's mean shape [d]. Taken on the path of the point's variational
+        integration (its stage times, averaged with the method's quadrature weights): no
+        further flow map."""
         x0, period, velocity, omega = self.unpack(u)
-        system, flow = self._at(p)
-        times = np.linspace(0.0, period, SAMPLES + 1)
-        try:
-            path = flow.path(x0, times, self._plan(x0, p))[:-1]
-        except FlowError:
-            path = np.full((SAMPLES, *x0.shape), np.nan)
-        shapes = path - path.mean(axis=1, keepdims=True)
-        times = times[:-1]
-        undo = np.array([turn_matrix(-omega * t) for t in times])
-        shapes = np.einsum("sij,snj->sni", undo, shapes)
-        angles = np.array([polar_angle(s) for s in shapes])
-        amplitude = float(np.sqrt(np.mean(np.sum((shapes - shapes.mean(axis=0)) ** 2, axis=2))))
+        theta = theta_range = amplitude = math.nan
+        found = self._map(u, p)
+        if found is not None:
+            shapes = found.path - found.path.mean(axis=1, keepdims=True)
+            undo = np.array([turn_matrix(-omega * t) for t in found.times])
+            shapes = np.einsum("sij,snj->sni", undo, shapes)
+            w = found.weights / found.weights.sum()
+            angles = np.array([polar_angle(s) for s in shapes])
+            theta, theta_range = float(w @ angles), float(angles.max() - angles.min())
+            mean_shape = np.einsum("s,sni->ni", w, shapes)
+            spread = np.mean(np.sum((shapes - mean_shape) ** 2, axis=2), axis=1)
+            amplitude = float(np.sqrt(w @ spread))
         return {
             "B": elasto_gravitation(p),
             "period": period,
             "v_z": float(velocity[2]),
             "v_h": float(math.hypot(velocity[0], velocity[1])),
             "omega": omega,
-            "theta": float(angles.mean()),
-            "theta_range": float(angles.max() - angles.min()),
+            "theta": theta,
+            "theta_range": theta_range,
             "amplitude": amplitude,
             "slide": float(u[-1]),
         }

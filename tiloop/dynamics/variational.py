@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -55,6 +56,33 @@ _RADAU_A = np.array(
 weights)."""
 
 
+@dataclass(frozen=True)
+class Variation:
+    """The flow map over a span with its exact Jacobian, and the path they were taken along.
+
+    Attributes
+    ----------
+    end : ndarray, shape (N, 3), float64 [d]
+        ``phi_span(x0)``.
+    phi : ndarray, shape (3N, 3N) or (3N, 3N + 1), float64
+        ``d phi_span / d x0`` (dimensionless), with the parameter sensitivity ``S`` [d per
+        unit of p] as a last column where forced.
+    times : ndarray, shape (3 steps,), float64 [tau_b]
+        The Radau stage times of the steps, the last the span.
+    path : ndarray, shape (3 steps, N, 3), float64 [d]
+        The shapes at ``times``.
+    weights : ndarray, shape (3 steps,), float64 [tau_b]
+        The method's quadrature weights at ``times`` (``h b_i``): ``weights @ f(path)`` is
+        the integral of ``f`` over the span to fifth order.
+    """
+
+    end: np.ndarray
+    phi: np.ndarray
+    times: np.ndarray
+    path: np.ndarray
+    weights: np.ndarray
+
+
 def variational(
     system: System,
     x0: np.ndarray,
@@ -63,16 +91,18 @@ def variational(
     steps: int | None = None,
     forcing: Callable[[np.ndarray], np.ndarray] | None = None,
     schedule: Schedule | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> Variation:
     """The flow map ``phi_span(x0)`` and its exact Jacobian ``d phi_span / d x0``, with the
-    map's derivative in a parameter where ``forcing`` gives the velocities' derivative.
+    map's derivative in a parameter where ``forcing`` gives the forces' derivative.
 
     ``J`` is evaluated at the shapes of the path from ``x0`` (by ``flow``, one integration) at
     the stage times of ``steps`` equal steps, and the linear equations are integrated by the
     three-stage Radau IIA method: L-stable, so the stiff bonds' modes are damped as they are
     (their multipliers near 0, not near 1), fifth order on the slow ones. With ``forcing``
-    (``x -> dv/dp`` at shape ``x``, (3N,)), the sensitivity ``S = d phi_t / dp`` solves
-    ``dS/dt = J S + dv/dp``, ``S(0) = 0``, on the same steps.
+    (``x -> dF/dp`` at shape ``x``, the forces' derivative in a parameter that the mobility
+    does not depend on), the sensitivity ``S = d phi_t / dp`` solves
+    ``dS/dt = J S + mu dF/dp``, ``S(0) = 0``, on the same steps (``mu`` the one the
+    Jacobian's linearization evaluated).
 
     Parameters
     ----------
@@ -85,17 +115,16 @@ def variational(
     steps : int, optional
         Default :func:`default_steps` of ``span``.
     forcing : callable, optional
-        ``dv/dp`` at a shape (N, 3) [d], shape (3N,) [d / tau_b per unit of p].
+        ``dF/dp`` at a shape (N, 3) [d], shape (N, 3) or (3N,) [G/N per unit of p].
     schedule : Schedule, optional
         The path's integrator steps, recorded or replayed (:meth:`FlowMap.path`).
 
     Returns
     -------
-    end : ndarray, shape (N, 3), float64 [d]
-        ``phi_span(x0)`` (the last stage time is the last step's end).
-    phi : ndarray, shape (3N, 3N), float64, dimensionless
-        ``d phi_span / d x0``; with ``forcing``, shape (3N, 3N + 1), its last column ``S``
-        [d per unit of p].
+    Variation
+        ``end = phi_span(x0)`` (the last stage time is the last step's end), ``phi =
+        d phi_span / d x0`` (with ``forcing``, shape (3N, 3N + 1), its last column ``S``), and
+        the path at the stage times.
 
     Raises
     ------
@@ -116,7 +145,8 @@ def variational(
     phi = np.eye(n3) if forcing is None else np.eye(n3, n3 + 1)
     for k in range(steps):
         shapes = path[3 * k : 3 * k + 3]
-        jac = [jacobian.jacobian(system, x, check=False).matrix for x in shapes]
+        linear = [jacobian.jacobian(system, x, check=False) for x in shapes]
+        jac = [lin.matrix for lin in linear]
         # stages K_i = J_i (Phi + h sum_j a_ij K_j) + F_i: (I - h [a_ij J_i]) K = [J_i Phi + F_i]
         big = np.eye(3 * n3)
         for a in range(3):
@@ -124,8 +154,9 @@ def variational(
                 big[a * n3 : (a + 1) * n3, b * n3 : (b + 1) * n3] -= h * _RADAU_A[a, b] * jac[a]
         rhs = [j @ phi for j in jac]
         if forcing is not None:
-            for i, x in enumerate(shapes):
-                rhs[i][:, -1] += forcing(x)
+            for i, (x, lin) in enumerate(zip(shapes, linear, strict=True)):
+                rhs[i][:, -1] += lin.mobility @ np.ravel(forcing(x))
         stages = np.linalg.solve(big, np.concatenate(rhs))
         phi = phi + h * sum(_RADAU_A[2, i] * stages[i * n3 : (i + 1) * n3] for i in range(3))
-    return path[-1], phi
+    weights = np.tile(h * _RADAU_A[2], steps)
+    return Variation(end=path[-1], phi=phi, times=times, path=path, weights=weights)
