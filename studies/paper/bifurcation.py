@@ -36,11 +36,16 @@ STARTS = ("flat_B005000.json", "flat_B013501.json", "flat_B022497.json")
 
 ORBIT_STARTS = {
     "L2+lub": (("flat/flat_B037244.json", 326.787), ("flat/flat_B040000.json", 160.927)),
-    "L2": (("nolub/flat_B035993.json", 301.758), ("nolub_rest/flat_B040000.json", 157.425)),
+    "L2": (
+        ("nolub/flat_B035993.json", 301.758),
+        ("nolub_rest/flat_B040000.json", 157.425),
+        ("nolub/flat_B037244.json", 306.616),
+    ),
 }
 """Each model's swinging and flapping runs' end states (``state/``) that branches of orbits
-start from (``--orbit``: ``o0`` the swinging, ``o1`` the flapping), with the runs' periods
-(results.csv, ``T_swing`` and ``T_flap``) as the guesses."""
+start from (``--orbit``: ``o0`` the swinging, ``o1`` the flapping, and for the variant ``o2``
+its asymmetric swinging at 37244, which drifts 1.7 d sideways a period: swinging.csv), with
+the runs' periods (results.csv, ``T_swing`` and ``T_flap``) as the guesses."""
 
 MODELS = {
     "L2+lub": (),
@@ -152,7 +157,7 @@ def mode_range(model: str, mode: str) -> str:
 
 
 def orbit_family(rows: list[dict], points: list[dict], prefix: str, name: str) -> str:
-    """The branches of orbits started from a run (``prefix`` ``o0`` or ``o1``): the range of
+    """The branches of orbits started from a run (``prefix`` ``o0``, ``o1``, ``o2``): the range of
     B computed, where their orbits are stable, their special points; or that none is yet."""
     mine = [r for r in rows if r["branch"].startswith(prefix)]
     if not mine:
@@ -246,6 +251,11 @@ def model_cells(model: str, folder: Path) -> dict[str, str]:
         "irregular -> tank-treading": f"frozen rotating {fr_text}; the tank-treading is not "
         "a steady state or an orbit continued here",
         "tank-treading -> swinging": orbit_family(rows, points, "o0", "swinging")
+        + (
+            "; " + orbit_family(rows, points, "o2", "asymmetric swinging")
+            if len(ORBIT_STARTS[model]) > 2
+            else ""
+        )
         + f"; frozen rotating {fr_text}; runs: swinging "
         f"{mode_range(model, 'swinging')} (symmetric swings unstable to mirror breaking, "
         "swinging.csv)",
