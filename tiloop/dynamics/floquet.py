@@ -17,16 +17,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from tiloop.analysis.observables import shape_normal
 from tiloop.dynamics import symmetry
 from tiloop.dynamics.flow import FlowMap
 from tiloop.dynamics.orbit import TURN_FREE, PeriodicOrbit, shape_velocity, turn_matrix
 from tiloop.dynamics.spectrum import SLIDE_OVERLAP, rigid_basis
 from tiloop.dynamics.variational import variational
 from tiloop.model.system import System
-
-SLIDE_MODULUS = 1e-2
-"""Largest ``| |mu| - 1 |`` of a multiplier taken for the beads' slide along the loop (its
-multiplier is 1 to 1e-5 where the slide is quasi-neutral)."""
 
 
 @dataclass(frozen=True)
@@ -44,8 +41,8 @@ class Floquet:
         Flow-map integrations spent.
     slide : ndarray, shape (K,), float64, optional
         Overlap (0 .. 1) of each multiplier's eigenvector with the beads' slide along the loop
-        (:func:`tiloop.dynamics.symmetry.slide`, outside the rigid and phase modes); None
-        where that part vanishes.
+        (the turn of the bead chain about the loop's normal, outside the rigid and phase
+        modes); None where the orbit's point has no defined normal.
     errors : ndarray, shape (K,), float64, optional
         Residual ``|M y - mu y|`` of each eigenpair on its block (unit ``y``), dimensionless:
         rounding only, the matrix being the monodromy itself.
@@ -60,18 +57,13 @@ class Floquet:
     def quasi_neutral(self) -> np.ndarray:
         """Which multiplier belongs to the beads' slide along the loop, shape (K,), bool: of
         those whose eigenvector overlaps the slide above
-        :data:`tiloop.dynamics.spectrum.SLIDE_OVERLAP` and within :data:`SLIDE_MODULUS` of
-        the unit circle, the one nearest 1 (the slide is quasi-neutral; a non-normal monodromy
-        can tilt another eigenvector towards it, as the growing one, 3.43, of the swing at
-        B = 20000, RPY, at some points of the orbit). Where the beads' spacing matters, the
-        slide is no neutral mode: on the flapping orbit at B = 40000 (L = 2 + lubrication) the
-        leading pair 0.932 e^(+-0.058 i) lies along it (overlap 0.999) and no multiplier near
-        1 does; that pair is the orbit's own, and nothing is left out."""
+        :data:`tiloop.dynamics.spectrum.SLIDE_OVERLAP`, the one nearest 1 (the slide is
+        quasi-neutral; a non-normal monodromy can tilt another eigenvector towards it, as the
+        growing one, 3.43, of the swing at B = 20000, RPY, at some points of the orbit)."""
         flags = np.zeros(len(self.multipliers), dtype=bool)
         if self.slide is None:
             return flags
-        near = np.abs(np.abs(self.multipliers) - 1.0) <= SLIDE_MODULUS
-        candidates = np.flatnonzero((self.slide > SLIDE_OVERLAP) & near)
+        candidates = np.flatnonzero(self.slide > SLIDE_OVERLAP)
         if len(candidates):
             nearest = np.argmin(np.abs(np.abs(self.multipliers[candidates]) - 1.0))
             flags[candidates[nearest]] = True
@@ -184,7 +176,7 @@ def floquet(
     w = np.concatenate(values)
     v = np.concatenate(vectors, axis=1)
     order = np.argsort(-np.abs(w), kind="stable")[:count]
-    slide = symmetry.slide(x0).ravel()
+    slide = np.cross(shape_normal(x0), x0 - x0.mean(axis=0)).ravel()
     slide = q @ (q.T @ slide)  # its part outside the rigid and phase modes
     length = float(np.linalg.norm(slide))
     overlap = None

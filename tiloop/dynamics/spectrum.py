@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
+from tiloop.analysis.observables import shape_normal
 from tiloop.dynamics import equilibrium, symmetry
 from tiloop.dynamics.equilibrium import RelativeEquilibrium, rotation_generator, rotation_matrix
 from tiloop.io import sources
@@ -58,9 +59,9 @@ class Spectrum:
         ``L``.
     slide : ndarray, shape (3N - 4,), float64, dimensionless
         For each eigenvalue, the overlap ``|<e, v>|`` of its eigenvector ``v`` with the unit
-        slide ``e`` of the beads along the loop (:func:`tiloop.dynamics.symmetry.slide`,
-        outside the rigid modes): close to 1 for the quasi-neutral mode of a loop of
-        identical beads (a symmetry of a continuous ring, broken only by the beads'
+        rotation ``e`` of the shape about its own normal (the loop's plane turning in itself):
+        close to 1 for the quasi-neutral mode of a loop of identical beads, whose beads slide
+        along the loop (a symmetry of a continuous ring, broken only by the beads'
         discreteness; its eigenvalue is of order 1e-8 / tau_b at N = 36).
     """
 
@@ -133,8 +134,8 @@ class Spectrum:
 
 
 SLIDE_OVERLAP = 0.8
-"""Overlap with the beads' slide along the loop (:func:`tiloop.dynamics.symmetry.slide`) above
-which a mode counts as that slide."""
+"""Overlap with the shape's rotation about its own normal above which a mode counts as the
+beads' slide along the loop."""
 
 
 def rigid_basis(positions: np.ndarray) -> np.ndarray:
@@ -225,9 +226,10 @@ def spectrum(
     order = np.lexsort((-w.imag, -w.real))
     v = v[:, order] / np.linalg.norm(v[:, order], axis=0)
     signs = [signs[k] for k in order]
-    along = q @ (q.T @ symmetry.slide(r).ravel())  # the slide outside the rigid modes
-    length = np.linalg.norm(along)
-    slide = np.abs(along.conj() @ v) / length if length > 1e-9 * np.abs(r).max() else None
+    turn = np.cross(shape_normal(r), r - r.mean(axis=0)).ravel()
+    turn = q @ (q.T @ turn)  # its part outside the rigid modes
+    length = np.linalg.norm(turn)
+    slide = np.abs(turn.conj() @ v) / length if length > 1e-9 * np.abs(r).max() else None
     return Spectrum(
         eigenvalues=w[order],
         parities=[_parity(s) for s in signs],
