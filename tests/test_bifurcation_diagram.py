@@ -103,6 +103,42 @@ def test_orbit_derivatives_are_the_central_differences():
     assert np.abs(g_u - exact_u).max() < 1e-5 * np.abs(exact_u).max()  # 1.4e-6 measured
 
 
+def test_orbit_equations_are_regular_where_the_shape_lies_flat():
+    """At a point whose best-plane normal is vertical (the packaged flapping shape at
+    B = 40000 turned so, as the flapping orbit's point lies), the turn about that normal is
+    the turn about the vertical, so a slide taken as that turn would duplicate the turning
+    rate's column; the slide along the chain does not, and G_u is regular there."""
+    from importlib.resources import files
+
+    from scipy.spatial.transform import Rotation
+
+    from tiloop.analysis.observables import shape_normal
+    from tiloop.dynamics.equilibrium import rotation_generator
+    from tiloop.dynamics.orbit_branches import PeriodicOrbits
+    from tiloop.dynamics.symmetry import slide
+
+    states, u_s, p = _states(*RPY)
+    _, velocity, omega = states.unpack(u_s)
+    r = np.load(files("tiloop.data") / "start_B40000_flapping.npy")
+    r = r - r.mean(axis=0)
+    n = shape_normal(r)
+    turn, _ = Rotation.align_vectors([[0.0, 0.0, 1.0]], [n])
+    flat = turn.apply(r)
+    assert abs(shape_normal(flat)[2]) == pytest.approx(1.0, abs=1e-12)
+    normal_turn = np.cross(shape_normal(flat), flat).ravel()
+    vertical_turn = rotation_generator(flat).ravel()
+    assert abs(normal_turn @ vertical_turn) == pytest.approx(
+        np.linalg.norm(normal_turn) * np.linalg.norm(vertical_turn), rel=1e-12
+    )
+    along = slide(flat).ravel()
+    cosine = abs(along @ vertical_turn) / (np.linalg.norm(along) * np.linalg.norm(vertical_turn))
+    assert cosine < 0.99
+    orbits = PeriodicOrbits(states.scene, flat, math.exp(p))
+    u = orbits.pack(flat, 20.0, velocity, omega)
+    values = np.linalg.svd(orbits.jacobian(u, p), compute_uv=False)
+    assert values[-1] > 1e-6 * values[0], values[-3:]
+
+
 def test_residual_is_nan_where_the_model_is_undefined():
     """A shape with a bond beyond the FENE range gives NaN, the continuation's failed step."""
     states, u, p = _states(*RPY)

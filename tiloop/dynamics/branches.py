@@ -8,9 +8,9 @@ s(r_ref) . (r - r_ref)]``
 
 with ``u = (r, U, omega, sigma)`` (3N + 5 unknowns: the bead positions [d], the translation
 velocity [d / tau_b], the rotation rate about the vertical [1 / tau_b], the slide rate
-[1 / tau_b]), ``g(r) = e_z x (r - r_cm)`` the turn about the vertical, ``s(r) = n_ref x (r -
-r_cm)`` the beads' slide along the loop (the turn of the bead chain about the reference
-shape's normal ``n_ref``) and ``r_ref`` the branch's first shape. The phase conditions fix the
+[1 / tau_b]), ``g(r) = e_z x (r - r_cm)`` the turn about the vertical, ``s(r)`` the
+beads' slide along the loop (:func:`tiloop.dynamics.symmetry.slide`: each bead moved along
+the chain) and ``r_ref`` the branch's first shape. The phase conditions fix the
 turn the dynamics is invariant under and the slide, a symmetry of the continuous ring that the
 beads' discreteness breaks only at the level of 1e-8 / tau_b: its eigenvalue crosses zero here
 and there along a branch (on the vertical branch without lubrication near B = 8256), where the
@@ -39,9 +39,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tiloop.analysis.observables import polar_angle, shape_normal
+from tiloop.analysis.observables import polar_angle
 from tiloop.dynamics import jacobian as jac
 from tiloop.dynamics import spectrum as sp
+from tiloop.dynamics import symmetry
 from tiloop.dynamics.continuation import POOLED, Problem
 from tiloop.dynamics.critical import system_at
 from tiloop.dynamics.equilibrium import rotation_generator, rotation_matrix
@@ -98,12 +99,7 @@ class SteadyStates:
             raise ValueError(f"reference: {len(r)} beads, the scene has {self.scene.fibre.beads}")
         self.reference = r - r.mean(axis=0)
         self._phase = rotation_generator(self.reference).ravel()
-        self._normal = shape_normal(self.reference)
-        self._slide_phase = self.slide_generator(self.reference).ravel()
-
-    def slide_generator(self, r: np.ndarray) -> np.ndarray:
-        """``s(r) = n_ref x (r_i - r_cm)``, shape (N, 3), float64 [d]."""
-        return np.cross(self._normal, r - r.mean(axis=0))
+        self._slide_phase = symmetry.slide(self.reference).ravel()
 
     @property
     def beads(self) -> int:
@@ -147,7 +143,7 @@ class SteadyStates:
         except (ValueError, FloatingPointError, np.linalg.LinAlgError):
             return np.full(len(u), np.nan)
         sigma = self.slide(u)
-        moving = v - velocity - omega * rotation_generator(r) - sigma * self.slide_generator(r)
+        moving = v - velocity - omega * rotation_generator(r) - sigma * symmetry.slide(r)
         dr = (r - self.reference).ravel()
         return np.concatenate(
             [moving.ravel(), r.mean(axis=0), [self._phase @ dr], [self._slide_phase @ dr]]
@@ -168,17 +164,15 @@ class SteadyStates:
         """``G_u``, shape (3N + 5, 3N + 5)."""
         r, _, omega = self.unpack(u)
         n, n3 = self.beads, 3 * self.beads
-        skew = np.cross(self._normal, np.eye(3)).T  # column a: n x e_a, so skew @ x = n x x
-        centring = np.eye(n) - np.full((n, n), 1.0 / n)
         m = np.zeros((n3 + 5, n3 + 5))
         m[:n3, :n3] = (
             self.velocity_jacobian(u, p)
             - omega * rotation_matrix(r)
-            - self.slide(u) * np.kron(centring, skew)
+            - self.slide(u) * symmetry.slide_operator(n)
         )
         m[:n3, n3 : n3 + 3] = -np.tile(np.eye(3), (n, 1))
         m[:n3, n3 + 3] = -rotation_generator(r).ravel()
-        m[:n3, n3 + 4] = -self.slide_generator(r).ravel()
+        m[:n3, n3 + 4] = -symmetry.slide(r).ravel()
         m[n3 : n3 + 3, :n3] = np.tile(np.eye(3), n) / n
         m[n3 + 3, :n3] = self._phase
         m[n3 + 4, :n3] = self._slide_phase

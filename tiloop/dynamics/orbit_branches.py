@@ -35,8 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tiloop.analysis.observables import polar_angle, shape_normal
+from tiloop.analysis.observables import polar_angle
 from tiloop.dynamics import floquet as fl
+from tiloop.dynamics import symmetry
 from tiloop.dynamics.branches import ELASTIC, SteadyStates, elasto_gravitation
 from tiloop.dynamics.continuation import POOLED, Problem
 from tiloop.dynamics.critical import system_at
@@ -96,8 +97,7 @@ class PeriodicOrbits:
         self.reference = r - r.mean(axis=0)
         g = rotation_generator(self.reference).ravel()
         self._turn = g / np.linalg.norm(g)
-        self._normal = shape_normal(self.reference)
-        s = self.slide_generator(self.reference).ravel()
+        s = symmetry.slide(self.reference).ravel()
         self._slide = s / np.linalg.norm(s)
         f = shape_velocity(self.system(math.log(self.b)), self.reference)
         self._section = f / max(np.linalg.norm(f), 1e-300)
@@ -106,10 +106,6 @@ class PeriodicOrbits:
     def beads(self) -> int:
         """N."""
         return len(self.reference)
-
-    def slide_generator(self, x: np.ndarray) -> np.ndarray:
-        """``s(x) = n_ref x (x_i - x_cm)``, shape (N, 3), float64 [d]."""
-        return np.cross(self._normal, x - x.mean(axis=0))
 
     def system(self, p: float) -> System:
         """The scene's system at ``B = exp(p)`` (the last few kept, one mobility shared)."""
@@ -183,7 +179,7 @@ class PeriodicOrbits:
         c = x0.mean(axis=0)
         turned = (x0 - c) @ turn_matrix(omega * period).T
         sigma = float(u[-1])
-        closure = found.end - turned - c - velocity * period - sigma * self.slide_generator(x0)
+        closure = found.end - turned - c - velocity * period - sigma * symmetry.slide(x0)
         dx = (x0 - self.reference).ravel()
         phases = [self._turn @ dx, self._section @ dx, self._slide @ dx]
         return np.concatenate([closure.ravel(), c, phases])
@@ -201,19 +197,18 @@ class PeriodicOrbits:
         centring = np.kron(np.full((n, n), 1.0 / n), np.eye(3))
         rotate = np.kron(np.eye(n), turn_matrix(omega * period))
         g = rotation_generator(turned).ravel()
-        skew = np.cross(self._normal, np.eye(3)).T  # skew @ x = n x x
         m = np.zeros((n3 + 6, n3 + 6))
         m[:n3, :n3] = (
             phi[:, :n3]
             - rotate @ (np.eye(n3) - centring)
             - centring
-            - float(u[-1]) * np.kron(np.eye(n) - np.full((n, n), 1.0 / n), skew)
+            - float(u[-1]) * symmetry.slide_operator(n)
         )
         v_end = system.mobility.velocities(end, system.total_forces(end)).ravel()
         m[:n3, n3] = T_SCALE * (v_end - np.tile(velocity, n) - omega * g)
         m[:n3, n3 + 1 : n3 + 4] = -period * np.tile(np.eye(3), (n, 1))
         m[:n3, n3 + 4] = -period * g
-        m[:n3, n3 + 5] = -self.slide_generator(x0).ravel()
+        m[:n3, n3 + 5] = -symmetry.slide(x0).ravel()
         m[n3 : n3 + 3, :n3] = np.tile(np.eye(3), n) / n
         m[n3 + 3, :n3], m[n3 + 4, :n3], m[n3 + 5, :n3] = self._turn, self._section, self._slide
         return m

@@ -206,3 +206,35 @@ def symmetrize(
         m = np.eye(3) - 2.0 * np.outer(mirror.normal, mirror.normal)
         r = 0.5 * (r + r[mirror.permutation] @ m.T)
     return r, planes
+
+
+def slide(positions: np.ndarray) -> np.ndarray:
+    """The beads' slide along the loop at ``positions``: each bead moved along the chain,
+    ``s_i = (r_(i+1) - r_(i-1)) / (2 sin(2 pi / N))``, shape (N, 3), float64 [d].
+
+    A continuous ring is unchanged when its material slides along it; the beads break that
+    symmetry only by their spacing (a shift of the labels by one is exact): the direction of
+    the slide's unfolding in the continuation problems (:mod:`tiloop.dynamics.branches`,
+    :mod:`tiloop.dynamics.orbit_branches`). On a regular polygon in a plane it is the turn
+    ``n x (r_i - r_c)`` about the plane's normal ``n``; unlike that turn it stays apart from
+    the turn about the vertical on a shape whose best plane is horizontal. Linear in the
+    positions (:func:`slide_operator`) and of zero sum.
+
+    Examples
+    --------
+    >>> from tiloop.model.fibre import ring
+    >>> r = ring(6, 1.0)
+    >>> s = slide(r)
+    >>> bool(np.allclose(s, np.cross([0.0, 0.0, 1.0], r - r.mean(axis=0))))
+    True
+    """
+    r = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+    return (np.roll(r, -1, axis=0) - np.roll(r, 1, axis=0)) / (2.0 * np.sin(2.0 * np.pi / len(r)))
+
+
+def slide_operator(beads: int) -> np.ndarray:
+    """``K`` with ``slide(r).ravel() = K @ r.ravel()``, shape (3N, 3N), float64."""
+    d = (np.roll(np.eye(beads), 1, axis=1) - np.roll(np.eye(beads), -1, axis=1)) / (
+        2.0 * np.sin(2.0 * np.pi / beads)
+    )
+    return np.kron(d, np.eye(3))
