@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from dataclasses import replace
@@ -112,24 +111,18 @@ def main() -> None:
         start, _, b = row.partition(":")
         if start not in SWEEPS or not b.replace(".", "", 1).isdigit():
             parser.error(f"--rows: {row!r} is not START:B with START one of {sorted(SWEEPS)}")
-    codes = {REPO: f"this {trees.commit(REPO)}"}
-    if args.base is not None:
-        codes = {args.base: f"base {trees.commit(args.base)}", **codes}
     extra = ["--t-max", repr(args.t_max)] if args.t_max is not None else []
     load = os.getloadavg()
     lines = []
     for row in args.rows:
-        for tree, code in codes.items():
-            out = trees.run_in(tree, __file__, "--row", row, *extra)
-            lines.append(line(row, code, json.loads(out.strip().splitlines()[-1])))
+        for tree, code in trees.labelled(args.base).items():
+            lines.append(line(row, code, trees.measured(tree, __file__, "--row", row, *extra)))
             print(lines[-1], end="", flush=True)
     text = (
         "## The certified stop's checks against the integration they check\n\n"
         f"`python bench/certify_cost.py{' --base <tree>' if args.base else ''}`: "
-        f"{platform.processor() or 'cpu'}, {os.cpu_count()} cores shared with other jobs (load "
-        f"average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end), one "
-        "thread, every row in a fresh process (its kernels' first use included); 'base' is "
-        "the tree given, 'this' the checkout ('+': uncommitted changes in tiloop/ or kernels/)."
+        f"{trees.machine(load)}), one thread, every row in a fresh process (its kernels' "
+        f"first use included); {trees.LABELS}."
         " The share is of the whole run's CPU; 'of the integration' divides by the rest."
         + (f" Base: {args.base_note}" if args.base_note else "")
         + "\n\n"

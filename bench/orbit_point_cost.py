@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
 import tempfile
 import time
@@ -122,23 +121,17 @@ def main() -> None:
         parts = row.split(":")
         if len(parts) != 3 or parts[0] not in MODELS or not parts[2].isdigit():
             parser.error(f"--rows: {row!r} is not MODEL:BRANCH:POINT, MODEL one of {list(MODELS)}")
-    codes = {REPO: f"this {trees.commit(REPO)}"}
-    if args.base is not None:
-        codes = {args.base: f"base {trees.commit(args.base)}", **codes}
     load = os.getloadavg()
     lines = []
     for row in args.rows:
-        for tree, code in codes.items():
-            out = trees.run_in(tree, __file__, "--row", row)
-            lines.append(line(row, code, json.loads(out.strip().splitlines()[-1])))
+        for tree, code in trees.labelled(args.base).items():
+            lines.append(line(row, code, trees.measured(tree, __file__, "--row", row)))
             print(lines[-1], end="", flush=True)
     text = (
         "## One point of a branch of periodic orbits\n\n"
         f"`python bench/orbit_point_cost.py{' --base <tree>' if args.base else ''}`: "
-        f"{platform.processor() or 'cpu'}, {os.cpu_count()} cores shared with other jobs (load "
-        f"average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end), one "
-        "thread, every row in a fresh process; 'base' is the tree given, 'this' the checkout "
-        "('+': uncommitted changes in tiloop/ or kernels/). A row continues the branch from "
+        f"{trees.machine(load)}), one thread, every row in a fresh process; {trees.LABELS}. "
+        "A row continues the branch from "
         "its stored point by one step (the corrections, the multipliers, the observables)."
         + (f" Base: {args.base_note}" if args.base_note else "")
         + "\n\n"

@@ -34,7 +34,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -191,8 +190,7 @@ def run_in(tree: Path, case: Case, scale: float) -> dict[str, object]:
     """:func:`measure` in a fresh process with tiloop imported from ``tree``."""
     from tiloop.bench import trees
 
-    out = trees.run_in(tree, __file__, "--case", case.name, "--scale", repr(scale))
-    return json.loads(out.strip().splitlines()[-1])
+    return trees.measured(tree, __file__, "--case", case.name, "--scale", repr(scale))
 
 
 EARLIER = "## Earlier measurements"
@@ -234,11 +232,10 @@ def main() -> None:
 
     if args.base is None:
         parser.error("--base is required")
-    codes = {args.base: f"base {trees.commit(args.base)}", REPO: f"this {trees.commit(REPO)}"}
     load = os.getloadavg()
     lines, free, contact = [], {}, []
     for case in CASES:
-        for tree, code in codes.items():
+        for tree, code in trees.labelled(args.base).items():
             m = run_in(tree, case, args.scale)
             lines.append(row(case, code, m))
             print(lines[-1], end="", flush=True)
@@ -253,11 +250,9 @@ def main() -> None:
     )
     text = (
         "## Lasting self-contact: mobility evaluations per time unit, per model\n\n"
-        f"`python bench/self_contact.py --base <tree>`: {platform.processor() or 'cpu'}, "
-        f"{os.cpu_count()} cores shared with other jobs (load average {load[0]:.1f} at the "
-        f"start, {os.getloadavg()[0]:.1f} at the end: CPU seconds are indicative, the counts "
-        "are not), one thread, every case in a fresh process; 'base' is the tree given, "
-        "'this' the checkout ('+': uncommitted changes in tiloop/ or kernels/). The cases and "
+        f"`python bench/self_contact.py --base <tree>`: {trees.machine(load)}: CPU seconds "
+        "are indicative, the counts are not), one thread, every case in a fresh process; "
+        f"{trees.LABELS}. The cases and "
         "the counters are described in the script's docstring."
         + (f" Base: {args.base_note}" if args.base_note else "")
         + "\n\n"

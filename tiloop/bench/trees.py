@@ -77,3 +77,35 @@ def commit(tree: Path) -> str:
         return out.stdout.strip() + ("+" if dirty.stdout.strip() else "")
     except (OSError, subprocess.CalledProcessError):
         return "?"
+
+
+def labelled(base: Path | None) -> dict[Path, str]:
+    """The trees a bench measures, the baseline ``base`` first where given, then this
+    checkout, with the labels its table shows (``base <commit>``, ``this <commit>``)."""
+    trees = {REPO: f"this {commit(REPO)}"}
+    return trees if base is None else {base: f"base {commit(base)}", **trees}
+
+
+def measured(tree: Path, script: str | Path, *args: str) -> dict:
+    """The JSON object that ``script args`` prints last, run by :func:`run_in` in ``tree``."""
+    import json
+
+    return json.loads(run_in(tree, script, *args).strip().splitlines()[-1])
+
+
+LABELS = (
+    "'base' is the tree given, 'this' the checkout ('+': uncommitted changes in tiloop/ or "
+    "kernels/)"
+)
+"""What a bench's table says of its :func:`labelled` trees."""
+
+
+def machine(load: tuple[float, ...]) -> str:
+    """``cpu, K cores shared with other jobs (load average a at the start, b at the end)`` for a
+    bench's table, ``load`` the load averages taken at its start."""
+    import platform
+
+    return (
+        f"{platform.processor() or 'cpu'}, {os.cpu_count()} cores shared with other jobs (load "
+        f"average {load[0]:.1f} at the start, {os.getloadavg()[0]:.1f} at the end"
+    )
